@@ -1,0 +1,1 @@
+"""Benchmarks of refit3d: ``python -m benchmarks NAME [options]``; never part of the tests."""

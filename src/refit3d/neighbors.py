@@ -1,0 +1,73 @@
+"""k-neighbourhoods on a kd-tree, and the point spacing ``h`` every default scales with."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from refit3d._validate import as_points
+
+__all__ = ["SPACING_K", "knn", "point_spacing"]
+
+#: The neighbour rank whose median distance defines the spacing ``h`` (DESIGN.md,
+#: "Units and scale"). Six neighbours make about one ring around a point on a surface.
+SPACING_K = 6
+
+
+def knn(points: np.ndarray, k: int, *, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The `k` nearest neighbours of every point, the point itself excluded (paper 2.1.1).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    k : int
+        Neighbours per point; clipped to N - 1.
+    tree : cKDTree, optional
+        A tree already built on `points`.
+
+    Returns
+    -------
+    dist : ndarray of shape (N, k), float64
+        Distances, ascending along each row.
+    idx : ndarray of shape (N, k), int64
+        Neighbour indices into `points`.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    k = int(min(k, n - 1))
+    if k < 1:
+        return np.empty((n, 0)), np.empty((n, 0), dtype=np.int64)
+    tree = cKDTree(pts) if tree is None else tree
+    dist, idx = tree.query(pts, k=k + 1, workers=-1)
+    # Row i lists i itself first unless duplicates tie with it: drop i wherever it is.
+    self_col = idx == np.arange(n)[:, None]
+    has_self = self_col.any(axis=1)
+    drop = np.where(has_self, np.argmax(self_col, axis=1), k)
+    keep = np.ones_like(idx, dtype=bool)
+    keep[np.arange(n), drop] = False
+    return dist[keep].reshape(n, k), idx[keep].reshape(n, k).astype(np.int64)
+
+
+def point_spacing(points: np.ndarray, *, k: int = SPACING_K) -> float:
+    """The spacing ``h``: the median distance from a point to its `k`-th nearest neighbour.
+
+    Every length default of refit3d is a multiple of ``h`` (DESIGN.md).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    k : int
+        Neighbour rank.
+
+    Returns
+    -------
+    h : float
+        Same unit as the coordinates; > 0 unless all points coincide.
+    """
+    pts = as_points(points, name="points", min_points=2)
+    dist, _ = knn(pts, k)
+    h = float(np.median(dist[:, -1]))
+    if h <= 0.0:
+        nz = dist[dist > 0]
+        h = float(np.median(nz)) if nz.size else 0.0
+    return h
