@@ -14,7 +14,9 @@ __all__ = ["SPACING_K", "knn", "point_spacing"]
 SPACING_K = 6
 
 
-def knn(points: np.ndarray, k: int, *, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+def knn(
+    points: np.ndarray, k: int, *, tree: cKDTree | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The `k` nearest neighbours of every point, the point itself excluded (paper 2.1.1).
 
     Parameters

@@ -5,11 +5,29 @@ This is the one place that chains the stages; every stage is a module of pure fu
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["FragmentFeatures", "Join", "Params", "Reassembly"]
+from refit3d.colors import palette
+from refit3d.errors import InputError
+from refit3d.io import Fragment
+from refit3d.progress import progress
+
+__all__ = [
+    "FragmentFeatures",
+    "Join",
+    "Params",
+    "Reassembly",
+    "boundary_cloud",
+    "fragment_features",
+    "match_pair",
+    "reassemble",
+]
 
 
 @dataclass(frozen=True)
@@ -176,3 +194,297 @@ class Reassembly:
             "joins": [j.to_dict(self.names) for j in self.joins],
             "parameters": self.params,
         }
+
+
+# ---------------------------------------------------------------------------- orchestration
+
+#: Curves shorter than this many spacings h are too short to match (noise-sized loops).
+MIN_CURVE_LENGTH_H = 15.0
+#: Candidate segment matches kept per curve pair before alignment and verification.
+CANDIDATES_PER_CURVE_PAIR = 6
+#: Most points of a fragment used for the overlap and collision checks.
+MAX_CHECK_POINTS = 6000
+
+
+def _workers(jobs: int, n_tasks: int) -> int:
+    n = (os.cpu_count() or 1) if jobs <= 0 else jobs
+    return max(1, min(n, n_tasks))
+
+
+def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str) -> list:
+    """``[fn(x) for x in items]``, in worker processes when ``jobs != 1``; order kept."""
+    workers = _workers(jobs, len(items))
+    if workers == 1:
+        return [fn(x) for x in progress(items, desc=desc, total=len(items))]
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        return list(progress(ex.map(fn, items, chunksize=1), desc=desc, total=len(items)))
+
+
+def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
+    """Boundary points, ordered contours and fitted curves of one fragment.
+
+    Paper 2.1.1 (boundary, eq 1-7), 2.1.2 (sorting, B-spline fitting, eq 8-13).
+
+    Parameters
+    ----------
+    fragment : Fragment
+    params : Params
+        ``k`` and ``sigma`` of the boundary test; ``None`` takes the data-derived defaults.
+
+    Returns
+    -------
+    FragmentFeatures
+        Curves shorter than ``MIN_CURVE_LENGTH_H * h`` are dropped (with their contours).
+    """
+    from refit3d import boundary, contour, curve
+
+    pts = fragment.points
+    kw = {k: v for k, v in (("k", params.k), ("sigma", params.sigma)) if v is not None}
+    try:
+        br = boundary.detect_boundary(pts, **kw)
+    except InputError as exc:
+        raise InputError(f"{fragment.file}: {exc}") from None
+    bidx = np.flatnonzero(br.mask).astype(np.int64)
+    loops = contour.order_contours(pts, bidx, h=br.h) if len(bidx) else []
+    contours, curves = [], []
+    for c in loops:
+        if len(c.indices) < 8:
+            continue
+        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
+        if cv.length < MIN_CURVE_LENGTH_H * br.h:
+            continue
+        contours.append(c)
+        curves.append(cv)
+    return FragmentFeatures(name=fragment.name, h=float(br.h), normals=br.normals,
+                            boundary_indices=bidx, contours=contours, curves=curves)
+
+
+def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary points of a fragment coloured by contour (grey: on no contour).
+
+    Returns
+    -------
+    points : ndarray of shape (B, 3)
+    colors : ndarray of shape (B, 3), uint8
+    """
+    col = np.full((len(fragment.points), 3), 160, dtype=np.uint8)
+    pal = palette(max(1, len(feats.contours)))
+    for i, c in enumerate(feats.contours):
+        col[c.indices] = pal[i]
+    return fragment.points[feats.boundary_indices], col[feats.boundary_indices]
+
+
+@dataclass(frozen=True, eq=False)
+class _MatchData:
+    """What pairwise matching needs of one fragment: small enough to send to workers."""
+
+    h: float
+    curves: list
+    points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
+    normals: np.ndarray  # (P, 3)
+
+
+def _voxel_subsample(points: np.ndarray, size: float, max_points: int) -> np.ndarray:
+    """Indices of one point per voxel (the one nearest the voxel centre): order independent.
+
+    The voxel grows until at most `max_points` remain.
+    """
+    size = max(size, 1e-12)
+    lo = points.min(axis=0)
+    while True:
+        cell = np.floor((points - lo) / size)
+        off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
+        keys = np.ascontiguousarray(cell.astype(np.int64))
+        order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
+        k = keys[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = np.any(k[1:] != k[:-1], axis=1)
+        idx = np.sort(order[first])
+        if len(idx) <= max_points:
+            return idx
+        size *= 1.3
+
+
+def _match_data(fragment: Fragment, feats: FragmentFeatures) -> _MatchData:
+    idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
+    return _MatchData(h=feats.h, curves=feats.curves, points=fragment.points[idx],
+                      normals=feats.normals[idx])
+
+
+def _score(similarity: float, seam_length: float, rms: float, h: float) -> float:
+    """Ranking score of a join, comparable across fragment pairs (higher is better).
+
+    ``xi * (1 - exp(-seam / 30h)) / (1 + (rms / h)^2)``: the LCS similarity (paper 2.2),
+    weighted by how long the aligned seam is and how tightly the two contours coincide.
+    """
+    return float(similarity * (1.0 - np.exp(-seam_length / (30.0 * h))) / (1.0 + (rms / h) ** 2))
+
+
+def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndarray,
+                  params: Params) -> list[Join]:
+    """Candidate joins of fragment b onto a: LCS hypotheses, aligned and verified."""
+    from refit3d import align, match
+
+    h = 0.5 * (da.h + db.h)
+    joins: list[Join] = []
+    for ia, ca in enumerate(da.curves):
+        fa = match.feature_string(ca.kappa, ca.tau, scale)
+        for ib, cb in enumerate(db.curves):
+            fb = match.feature_string(cb.kappa, cb.tau, scale)
+            cands = match.match_features(fa, fb, closed_a=ca.closed, closed_b=cb.closed,
+                                         top=CANDIDATES_PER_CURVE_PAIR)
+            for fm in cands:
+                if len(fm.pairs) < 4:
+                    continue
+                T0 = align.kabsch(cb.points[fm.pairs[:, 1]], ca.points[fm.pairs[:, 0]])
+                T, _ = align.refine_join(da.points, ca.points, db.points, cb.points, T0, h=h)
+                v = align.verify_join(da.points, da.normals, ca.points,
+                                      db.points, db.normals, cb.points, T, h=h)
+                joins.append(Join(
+                    a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
+                    score=_score(fm.similarity, v.seam_length, v.rms, h),
+                    lcs_length=int(fm.lcs_length), similarity=float(fm.similarity),
+                    m=int(fm.m), n=int(fm.n), pairs=fm.pairs, rms=float(v.rms),
+                    seam_length=float(v.seam_length), accepted=bool(v.accepted),
+                    reason=v.reason, evidence=dict(v.evidence),
+                ))
+    joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
+    return joins
+
+
+def _feature_scale(features: Sequence[FragmentFeatures]) -> np.ndarray:
+    from refit3d import match
+
+    arrays = [np.column_stack([c.kappa, c.tau]) for f in features for c in f.curves]
+    if not arrays:
+        return np.ones(2)
+    return np.asarray(match.feature_scale(arrays), dtype=np.float64)
+
+
+def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> list[Join]:
+    """Candidate joins between two fragments, best first (``refit3d match``).
+
+    Returns
+    -------
+    list of Join
+        Accepted joins first, each group by descending score; ``transform`` maps b into a.
+    """
+    fa, fb = fragment_features(fragment_a, params), fragment_features(fragment_b, params)
+    for frag, f in ((fragment_a, fa), (fragment_b, fb)):
+        if not f.curves:
+            raise InputError(f"{frag.file}: no boundary contour long enough to match was found")
+    scale = _feature_scale([fa, fb])
+    return _match_curves(_match_data(fragment_a, fa), _match_data(fragment_b, fb), 0, 1,
+                         scale, params)
+
+
+# Worker-process state for the pairwise stage (sent once per worker, not once per task).
+_SHARED: dict = {}
+
+
+def _init_shared(data: list, scale: np.ndarray, params: Params) -> None:
+    _SHARED.update(data=data, scale=scale, params=params)
+
+
+def _pair_task(pair: tuple[int, int]) -> list[Join]:
+    a, b = pair
+    d = _SHARED["data"]
+    return _match_curves(d[a], d[b], a, b, _SHARED["scale"], _SHARED["params"])
+
+
+def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
+    return fragment_features(*args)
+
+
+def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
+               verbose: bool = False) -> Reassembly:
+    """Reassemble fragments: the whole pipeline of DESIGN.md.
+
+    Parameters
+    ----------
+    fragments : sequence of Fragment
+        At least two; each in its own coordinate frame.
+    params : Params
+    verbose : bool
+        Log the time of each stage to stderr.
+
+    Returns
+    -------
+    Reassembly
+        One pose per fragment (maps its coordinates into the assembled frame), the joins
+        used and the candidates rejected with their reasons.
+
+    Raises
+    ------
+    InputError
+        Fewer than two fragments, duplicate names, or a fragment whose boundary cannot be
+        found.
+    """
+    import sys
+
+    from refit3d import assemble
+
+    frags = list(fragments)
+    if len(frags) < 2:
+        raise InputError(f"reassemble needs at least two fragments, got {len(frags)}")
+    names = [f.name for f in frags]
+    if len(set(names)) != len(names):
+        raise InputError("fragment names must be unique")
+    timings: dict[str, float] = {}
+
+    def lap(stage: str, t0: float) -> float:
+        t = time.perf_counter()
+        timings[stage] = round(t - t0, 3)
+        if verbose:
+            print(f"refit3d: {stage}: {t - t0:.2f} s", file=sys.stderr)
+        return t
+
+    t = time.perf_counter()
+    feats = _pool_map(_features_task, [(f, params) for f in frags], jobs=params.jobs,
+                      desc="boundaries and curves")
+    t = lap("boundary, contour, curve", t)
+    data = [_match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
+    scale = _feature_scale(feats)
+    pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))
+             if feats[a].curves and feats[b].curves]
+    workers = _workers(params.jobs, len(pairs))
+    if workers == 1:
+        _init_shared(data, scale, params)
+        cand = [_pair_task(p) for p in progress(pairs, desc="matching pairs", total=len(pairs))]
+    else:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_shared,
+                                 initargs=(data, scale, params)) as ex:
+            cand = list(progress(ex.map(_pair_task, pairs, chunksize=1),
+                                 desc="matching pairs", total=len(pairs)))
+    _SHARED.clear()
+    t = lap("match, align, verify", t)
+
+    # The best accepted join of each fragment pair becomes an edge of the pose graph.
+    best: list[Join] = []
+    rejected: list[Join] = []
+    for joins in cand:
+        acc = [j for j in joins if j.accepted]
+        if acc:
+            best.append(acc[0])
+        rejected += [j for j in joins if j is not (acc[0] if acc else None)]
+    best.sort(key=lambda j: (-j.score, j.a, j.b))
+    edges = [(j.a, j.b, j.transform, j.score) for j in best]
+    h = float(np.median([f.h for f in feats]))
+    asm = assemble.assemble(len(frags), edges, clouds=[d.points for d in data], h=h)
+    used = set(asm.used)
+    reasons = dict(asm.rejected)
+    joins = [j for e, j in enumerate(best) if e in used]
+    for e, j in enumerate(best):
+        if e not in used:
+            why = reasons.get(e, "redundant")
+            rejected.append(replace(j, accepted=False, reason=f"not used by the assembly: {why}"))
+    rejected.sort(key=lambda j: (-j.score, j.a, j.b))
+    t = lap("assemble", t)
+
+    p = params.to_dict()
+    p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
+             min_curve_length_h=MIN_CURVE_LENGTH_H,
+             candidates_per_curve_pair=CANDIDATES_PER_CURVE_PAIR)
+    return Reassembly(names=names, files=[f.file for f in frags], poses=asm.poses,
+                      placed=asm.placed, component=asm.component, joins=joins,
+                      rejected=rejected, features=list(feats), params=p, timings=timings)
