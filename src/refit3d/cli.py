@@ -123,6 +123,8 @@ def _cmd_boundary(a: argparse.Namespace) -> int:
     frag = io.read_fragment(a.file)
     params = pipeline.Params(k=a.k, sigma=a.sigma)
     feats = pipeline.fragment_features(frag, params)
+    if not len(feats.boundary_indices):
+        raise InputError(f"{a.file}: no boundary points found (a closed surface?)")
     if a.out:
         pipeline_out = pipeline.boundary_cloud(frag, feats)
         io.write_ply(a.out, pipeline_out[0], colors=pipeline_out[1])

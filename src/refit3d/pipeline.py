@@ -443,10 +443,13 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     feats = _pool_map(_features_task, [(f, params) for f in frags], jobs=params.jobs,
                       desc="boundaries and curves")
     t = lap("boundary, contour, curve", t)
+    empty = [f.file for f, ft in zip(frags, feats, strict=True) if not ft.curves]
+    if empty:
+        raise InputError(f"{', '.join(empty)}: no boundary contour long enough to match was "
+                         "found (a closed surface, or too few points?)")
     data = [_match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
     scale = _feature_scale(feats)
-    pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))
-             if feats[a].curves and feats[b].curves]
+    pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
     workers = _workers(params.jobs, len(pairs))
     if workers == 1:
         _init_shared(data, scale, params)
