@@ -32,7 +32,9 @@ __all__ = [
 ]
 
 #: File extensions read as fragments (lower case, with the dot).
-FRAGMENT_EXTENSIONS = (".ply", ".pcd", ".xyz", ".txt", ".pts", ".csv", ".obj", ".stl", ".off", ".npy")
+FRAGMENT_EXTENSIONS = (
+    ".ply", ".pcd", ".xyz", ".txt", ".pts", ".csv", ".obj", ".stl", ".off", ".npy",
+)
 _MESH_EXTENSIONS = (".obj", ".stl", ".off")
 #: Fewest points a fragment may have (a k-neighbourhood needs a few).
 MIN_FRAGMENT_POINTS = 10
@@ -123,7 +125,8 @@ def read_fragment(path: str | os.PathLike, *, min_points: int = MIN_FRAGMENT_POI
 def read_folder(folder: str | os.PathLike, *, min_fragments: int = 1) -> list[Fragment]:
     """Read every fragment file of a folder, in sorted file-name order.
 
-    Files whose extension is not a fragment format (a README, ``ground_truth.json``) are
+    Files whose extension is not a fragment format (a README, ``ground_truth.json``) and
+    hidden files (``.name``, e.g. macOS ``._a.ply`` or an unfinished temporary file) are
     skipped.
 
     Raises
@@ -138,7 +141,8 @@ def read_folder(folder: str | os.PathLike, *, min_fragments: int = 1) -> list[Fr
     if not d.is_dir():
         raise InputError(f"{d}: is not a folder")
     files = sorted(
-        f for f in d.iterdir() if f.is_file() and f.suffix.lower() in FRAGMENT_EXTENSIONS
+        f for f in d.iterdir()
+        if f.is_file() and f.suffix.lower() in FRAGMENT_EXTENSIONS and not f.name.startswith(".")
     )
     if len(files) < min_fragments:
         raise InputError(
@@ -148,7 +152,9 @@ def read_folder(folder: str | os.PathLike, *, min_fragments: int = 1) -> list[Fr
     seen: dict[str, str] = {}
     for f in files:
         if f.stem in seen:
-            raise InputError(f"{d}: duplicate fragment name {f.stem!r} ({seen[f.stem]} and {f.name})")
+            raise InputError(
+                f"{d}: duplicate fragment name {f.stem!r} ({seen[f.stem]} and {f.name})"
+            )
         seen[f.stem] = f.name
     return [read_fragment(f) for f in files]
 
@@ -171,7 +177,8 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None
             warnings.simplefilter("ignore")  # plyfile warns on empty list elements
             ply = PlyData.read(str(p))
     except PlyParseError as exc:
-        raise InputError(f"{p}: not a valid PLY file ({exc})") from None
+        what = "truncated" if "end-of-file" in str(exc) else "not a valid"
+        raise InputError(f"{p}: {what} PLY file ({exc})") from None
     names = [e.name for e in ply.elements]
     if "vertex" not in names:
         raise InputError(f"{p}: PLY file has no 'vertex' element")
@@ -186,11 +193,31 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None
     faces = None
     if "face" in names and len(ply["face"].data):
         fd = ply["face"].data
-        prop = fd.dtype.names[0]
-        tris = [np.asarray(f, dtype=np.int64) for f in fd[prop] if len(f) == 3]
-        if tris:
-            faces = np.vstack(tris)
+        fnames = fd.dtype.names or ()
+        prop = next((c for c in ("vertex_indices", "vertex_index") if c in fnames), None)
+        if prop is None:  # any list property
+            prop = next((c for c in fnames if fd.dtype[c] == np.dtype(object)), None)
+        if prop is not None:
+            faces = _triangulate(p, list(fd[prop]), len(pts))
     return pts, normals, faces
+
+
+def _triangulate(p: Path, polygons: list, n_vertices: int) -> np.ndarray | None:
+    """Fan-triangulate polygons (sequences of 0-based vertex indices), in file order."""
+    tris: list[np.ndarray] = []
+    for poly in polygons:
+        f = np.asarray(poly, dtype=np.int64).ravel()
+        if len(f) >= 3:
+            tris.append(np.column_stack([np.full(len(f) - 2, f[0]), f[1:-1], f[2:]]))
+    if not tris:
+        return None
+    faces = np.vstack(tris)
+    if faces.min() < 0 or faces.max() >= n_vertices:
+        raise InputError(
+            f"{p}: a face refers to vertex {int(faces.min() if faces.min() < 0 else faces.max())}"
+            f" but the file has {n_vertices} vertices"
+        )
+    return faces
 
 
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
@@ -204,7 +231,9 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
     while True:
         end = raw.find(b"\n", pos)
         if end < 0:
-            raise InputError(f"{p}: PCD header has no DATA line")
+            if pos >= len(raw):
+                raise InputError(f"{p}: PCD header has no DATA line")
+            end = len(raw)
         line = raw[pos:end].decode("ascii", errors="replace").strip()
         pos = end + 1
         if not line or line.startswith("#"):
@@ -218,7 +247,9 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
         sizes = [int(s) for s in header["SIZE"]]
         types = header["TYPE"]
         counts = [int(c) for c in header.get("COUNT", ["1"] * len(fields))]
-        n = int(header.get("POINTS", [0])[0]) or int(header["WIDTH"][0]) * int(header.get("HEIGHT", ["1"])[0])
+        n = int(header.get("POINTS", [0])[0]) or (
+            int(header["WIDTH"][0]) * int(header.get("HEIGHT", ["1"])[0])
+        )
     except (KeyError, ValueError, IndexError) as exc:
         raise InputError(f"{p}: PCD header incomplete ({exc})") from None
     if not all(c in fields for c in "xyz"):
@@ -232,15 +263,26 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
             raise InputError(f"{p}: PCD declares {n} points but the data is truncated")
         table = np.array([r[:width] for r in rows[:n]], dtype=np.float64)
         cols = np.cumsum([0] + counts)
-        col = {f: table[:, cols[i]] for i, f in enumerate(fields)}
+        col = {}
+        for i, f in enumerate(fields):
+            col.setdefault(f, table[:, cols[i]])
     elif mode == "binary":
-        dt = np.dtype([(f if c == 1 else f"{f}", "<" + _PCD_TYPES[(t.upper(), s)], (c,) if c > 1 else ())
-                       for f, s, t, c in zip(fields, sizes, types, counts, strict=False)])
+        if not len(fields) == len(sizes) == len(types) == len(counts):
+            raise InputError(f"{p}: PCD header FIELDS, SIZE, TYPE and COUNT differ in length")
+        try:
+            codes = [_PCD_TYPES[(t.upper(), s)] for s, t in zip(sizes, types, strict=True)]
+        except KeyError as exc:
+            raise InputError(f"{p}: PCD field type/size {exc} is not supported") from None
+        # unique dtype names: PCL pads with repeated "_" fields
+        dt = np.dtype([(f"{i}:{f}", "<" + code, (c,) if c > 1 else ())
+                       for i, (f, code, c) in enumerate(zip(fields, codes, counts, strict=True))])
         need = dt.itemsize * n
         if len(raw) - pos < need:
             raise InputError(f"{p}: PCD declares {n} points but the binary data is truncated")
         arr = np.frombuffer(raw, dtype=dt, count=n, offset=pos)
-        col = {f: arr[f] for f in fields}
+        col = {}
+        for i, f in enumerate(fields):
+            col.setdefault(f, arr[f"{i}:{f}"])
     else:
         raise InputError(f"{p}: PCD DATA {mode!r} is not supported (use ascii or binary)")
     pts = np.column_stack([np.asarray(col[c], dtype=np.float64) for c in "xyz"])
@@ -252,15 +294,137 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    import trimesh
+    """Vertices in file order and triangles (polygons fan-triangulated) of an OBJ/OFF/STL.
 
+    Small dedicated parsers rather than trimesh: trimesh drops the vertices of an OBJ without
+    faces, splits OBJ vertices by texture coordinate and repeats every STL vertex per facet.
+    """
+    ext = p.suffix.lower()
+    if ext == ".obj":
+        return _read_obj(p)
+    if ext == ".off":
+        return _read_off(p)
+    return _read_stl(p)
+
+
+def _floats(p: Path, toks: list[str], lineno: int) -> list[float]:
     try:
-        mesh = trimesh.load(str(p), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for corrupt files
-        raise InputError(f"{p}: unreadable mesh ({type(exc).__name__}: {exc})") from None
-    verts = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float64)
-    faces = np.asarray(getattr(mesh, "faces", np.empty((0, 3))), dtype=np.int64)
-    return verts, (faces if faces.size else None)
+        return [float(t) for t in toks]
+    except ValueError:
+        got = " ".join(toks)[:60]
+        raise InputError(f"{p}: line {lineno}: expected numbers, got {got!r}") from None
+
+
+def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    verts: list[list[float]] = []
+    polys: list[list[int]] = []
+    with open(p, encoding="utf-8-sig", errors="replace") as fh:
+        for lineno, line in enumerate(fh, 1):
+            toks = line.split()
+            if not toks:
+                continue
+            if toks[0] == "v":
+                if len(toks) < 4:
+                    raise InputError(f"{p}: line {lineno}: vertex needs x y z")
+                verts.append(_floats(p, toks[1:4], lineno))
+            elif toks[0] == "f":
+                try:
+                    idx = [int(t.split("/")[0]) for t in toks[1:]]
+                except ValueError:
+                    bad = line.strip()[:60]
+                    raise InputError(f"{p}: line {lineno}: bad face {bad!r}") from None
+                # 1-based; negative indices count back from the latest vertex
+                polys.append([i - 1 if i > 0 else len(verts) + i for i in idx])
+    if not verts and p.stat().st_size and not _is_text(p):
+        raise InputError(f"{p}: not an OBJ file (binary data)")
+    pts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    return pts, _triangulate(p, polys, len(pts))
+
+
+def _is_text(p: Path) -> bool:
+    with open(p, "rb") as fh:
+        head = fh.read(4096)
+    return b"\0" not in head
+
+
+def _read_off(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    raw = p.read_bytes()
+    if b"\0" in raw[:4096]:
+        raise InputError(f"{p}: not an ASCII OFF file (binary OFF is not supported)")
+    lines = [ln.split("#", 1)[0].split() for ln in raw.decode("utf-8-sig", errors="replace")
+             .splitlines()]
+    lines = [t for t in lines if t]
+    if not lines or not lines[0][0].upper().endswith("OFF"):
+        raise InputError(f"{p}: not an OFF file (first line must be OFF)")
+    head = lines[0][1:]
+    rest = lines[1:]
+    if not head:
+        if not rest:
+            raise InputError(f"{p}: OFF file has no vertex/face counts")
+        head, rest = rest[0], rest[1:]
+    try:
+        nv, nf = int(head[0]), int(head[1])
+    except (ValueError, IndexError):
+        raise InputError(f"{p}: OFF counts line must be 'n_vertices n_faces n_edges'") from None
+    if len(rest) < nv + nf:
+        raise InputError(
+            f"{p}: truncated OFF file (declares {nv} vertices and {nf} faces, "
+            f"has {len(rest)} data lines)"
+        )
+    verts = [_floats(p, r[:3], i) for i, r in enumerate(rest[:nv])]
+    if any(len(v) < 3 for v in verts):
+        raise InputError(f"{p}: an OFF vertex line has fewer than 3 coordinates")
+    polys = []
+    for r in rest[nv:nv + nf]:
+        try:
+            k = int(r[0])
+            polys.append([int(t) for t in r[1:1 + k]])
+        except (ValueError, IndexError):
+            raise InputError(f"{p}: bad OFF face line {' '.join(r)[:60]!r}") from None
+    pts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    return pts, _triangulate(p, polys, len(pts))
+
+
+_STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def _read_stl(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    raw = p.read_bytes()
+    if len(raw) >= 84:
+        n = int(np.frombuffer(raw, dtype="<u4", count=1, offset=80)[0])
+        if len(raw) == 84 + 50 * n:  # binary (its header may also start with "solid")
+            tri = np.frombuffer(raw, dtype=_STL_DTYPE, count=n, offset=84)["v"]
+            return _merge_stl(tri.astype(np.float64))
+    if raw.lstrip()[:5].lower() == b"solid" and b"\0" not in raw[:4096]:
+        text = raw.decode("ascii", errors="replace")
+        vals = re.findall(r"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.M | re.I)
+        if len(vals) % 3:
+            raise InputError(
+                f"{p}: truncated ASCII STL ({len(vals)} vertices, not whole triangles)"
+            )
+        try:
+            tri = np.asarray(vals, dtype=np.float64).reshape(-1, 3, 3)
+        except ValueError:
+            raise InputError(f"{p}: ASCII STL has a non-numeric vertex") from None
+        return _merge_stl(tri)
+    if len(raw) < 84:
+        raise InputError(f"{p}: not an STL file (too short for binary, no 'solid' header)")
+    raise InputError(
+        f"{p}: truncated or not an STL file (binary header declares {n} triangles = "
+        f"{84 + 50 * n} bytes, the file has {len(raw)})"
+    )
+
+
+def _merge_stl(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """STL repeats each vertex per facet: merge equal ones, keeping first-appearance order."""
+    flat = tri.reshape(-1, 3)
+    if not len(flat):
+        return flat, None
+    _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # unique rows sorted by first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return flat[first[order]], rank[inverse.ravel()].reshape(-1, 3).astype(np.int64)
 
 
 def _read_npy(p: Path) -> np.ndarray:
@@ -279,7 +443,7 @@ _NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^[+-]?(nan|inf|infin
 
 def _read_text_points(p: Path) -> np.ndarray:
     rows: list[list[float]] = []
-    with open(p, encoding="utf-8", errors="replace") as fh:
+    with open(p, encoding="utf-8-sig", errors="replace") as fh:
         for lineno, line in enumerate(fh, 1):
             s = line.strip()
             if not s or s.startswith(("#", "//", "%")):
@@ -312,7 +476,11 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
     try:
-        with os.fdopen(fd, mode) as fh:
+        # mkstemp makes the file private (0600); give it the usual umask permissions
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
@@ -324,10 +492,20 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator:
 
 
 def write_json(path: str | os.PathLike, obj: object) -> None:
-    """Write `obj` as indented JSON, atomically."""
+    """Write `obj` as indented UTF-8 JSON, atomically (numpy scalars and arrays allowed)."""
     with atomic_output(path, "w") as fh:
-        json.dump(obj, fh, indent=1)
+        json.dump(obj, fh, indent=1, default=_json_default)
         fh.write("\n")
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
 
 
 def write_ply(
