@@ -416,8 +416,9 @@ _GARBAGE = bytes(range(256)) * 4  # has NUL bytes, is not text
     (".obj", "not an OBJ file"),
     (".stl", "truncated or not an STL file"),
     (".off", "not an ASCII OFF file"),
-    (".npy", "unreadable or truncated .npy file|not a plain numeric .npy array"),
-    (".xyz", "contains no points"),
+    (".npy", "not a .npy file \\(no NUMPY magic"),
+    (".xyz", "not a text file of x y z lines \\(binary data\\)"),
+    (".csv", "not a text file of x y z lines \\(binary data\\)"),
 ])
 def test_garbage_file(tmp_path, ext, message):
     f = _write(tmp_path / f"junk{ext}", _GARBAGE)
@@ -428,7 +429,7 @@ def test_garbage_file(tmp_path, ext, message):
 @pytest.mark.parametrize("ext", [".ply", ".pcd", ".stl", ".npy", ".off", ".xyz", ".obj"])
 def test_empty_file(tmp_path, ext):
     f = _write(tmp_path / f"empty{ext}", b"")
-    with pytest.raises(InputError, match=f"^{_names(f)}: "):
+    with pytest.raises(InputError, match=f"^{_names(f)}: empty file$"):
         io.read_fragment(f)
 
 
@@ -497,7 +498,7 @@ def test_truncated_stl_and_off(tmp_path):
         io.read_fragment(f)
 
 
-@pytest.mark.parametrize("content", ["", "# only a comment\n", "x y z\n", "3\n"])
+@pytest.mark.parametrize("content", ["# only a comment\n", "x y z\n", "3\n", "\n\n"])
 def test_zero_points(tmp_path, content):
     f = _write(tmp_path / "z.xyz", content)
     with pytest.raises(InputError, match=f"^{_names(f)}: contains no points$"):
@@ -563,9 +564,44 @@ def test_wrong_dimensionality_text(tmp_path):
         io.read_fragment(f)
 
 
+def test_two_values_before_three_column_data(tmp_path):
+    f = _write(tmp_path / "t.xyz", "1 2\n" + "".join(f"{i} 0 1\n" for i in range(12)))
+    with pytest.raises(InputError, match=f"^{_names(f)}: line 1 has 2 value\\(s\\), expected "
+                                         "x y z$"):
+        io.read_fragment(f)
+
+
+def test_text_uniform_and_ragged_columns_agree(tmp_path):
+    """The vectorized path (uniform numeric columns) and the line-by-line one give the same."""
+    pts = _cloud(30, seed=44)
+    lines = [f"{x!r} {y!r} {z!r}" for x, y, z in pts.tolist()]
+    uniform = _write(tmp_path / "u.xyz", "X Y Z\n" + "\n".join(lines) + "\n\n")
+    ragged = [ln + (" 7 8" if i % 3 else " label") for i, ln in enumerate(lines)]
+    ragged.insert(10, "# a comment in the middle")
+    ragged = _write(tmp_path / "r.xyz", "X Y Z\n" + "\n".join(ragged) + "\n")
+    np.testing.assert_array_equal(io.read_fragment(uniform).points, pts)
+    np.testing.assert_array_equal(io.read_fragment(ragged).points, pts)
+
+
 def test_non_numeric_line_after_data(tmp_path):
     f = _write(tmp_path / "t.xyz", "".join(f"{i} 0 1\n" for i in range(12)) + "oops here\n")
     with pytest.raises(InputError, match=f"^{_names(f)}: line 13 is not numeric: 'oops here'$"):
+        io.read_fragment(f)
+
+
+def test_npy_structured_xyz(tmp_path):
+    pts = _cloud(11, seed=45)
+    rec = np.zeros(11, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "u1")])
+    rec["x"], rec["y"], rec["z"] = pts.T
+    np.save(tmp_path / "s.npy", rec)
+    np.testing.assert_array_equal(io.read_fragment(tmp_path / "s.npy").points,
+                                  pts.astype(np.float32).astype(np.float64))
+
+
+def test_npz_named_npy(tmp_path):
+    np.savez(tmp_path / "z.npz", a=_cloud(11))
+    f = (tmp_path / "z.npz").rename(tmp_path / "z.npy")
+    with pytest.raises(InputError, match=f"^{_names(f)}: not a .npy file"):
         io.read_fragment(f)
 
 

@@ -98,6 +98,8 @@ def read_fragment(path: str | os.PathLike, *, min_points: int = MIN_FRAGMENT_POI
         raise InputError(
             f"{p}: unknown extension {p.suffix!r} (expected one of {' '.join(FRAGMENT_EXTENSIONS)})"
         )
+    if p.stat().st_size == 0:
+        raise InputError(f"{p}: empty file")
     normals = faces = None
     try:
         if ext == ".ply":
@@ -428,11 +430,16 @@ def _merge_stl(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _read_npy(p: Path) -> np.ndarray:
+    with open(p, "rb") as fh:
+        if fh.read(6) != b"\x93NUMPY":
+            raise InputError(f"{p}: not a .npy file (no NUMPY magic; .npz is not supported)")
     try:
         a = np.load(str(p), allow_pickle=False)
     except ValueError as exc:
         raise InputError(f"{p}: not a plain numeric .npy array ({exc})") from None
     a = np.asarray(a)
+    if a.dtype.names and all(c in a.dtype.names for c in "xyz"):  # structured x, y, z
+        a = np.column_stack([np.asarray(a[c], dtype=np.float64).ravel() for c in "xyz"])
     if a.ndim == 2 and a.shape[1] > 3 and np.issubdtype(a.dtype, np.number):
         a = a[:, :3]
     return a
@@ -442,25 +449,70 @@ _NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^[+-]?(nan|inf|infin
 
 
 def _read_text_points(p: Path) -> np.ndarray:
-    rows: list[list[float]] = []
-    with open(p, encoding="utf-8-sig", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            s = line.strip()
-            if not s or s.startswith(("#", "//", "%")):
-                continue
-            toks = [t for t in re.split(r"[,\s;]+", s) if t]
-            if not all(_NUM.match(t) for t in toks[:3]):
-                if rows:
-                    raise InputError(f"{p}: line {lineno} is not numeric: {s[:60]!r}")
-                continue  # a header line before the data
-            if len(toks) < 3:
-                if len(toks) == 1 and not rows:
-                    continue  # a point count line (.pts files)
-                raise InputError(f"{p}: line {lineno} has {len(toks)} value(s), expected x y z")
-            rows.append([float(t) for t in toks[:3]])
+    if not _is_text(p):
+        raise InputError(f"{p}: not a text file of x y z lines (binary data)")
+    lines = p.read_text(encoding="utf-8-sig", errors="replace").splitlines()
+    start = _text_data_start(lines)
+    if start is not None:
+        fast = _text_table_fast(lines[start:])
+        if fast is not None:
+            return fast
+    rows: list[list[float]] = []  # line by line: exact errors, ragged or labelled columns
+    for lineno, line in enumerate(lines, 1):
+        s = line.strip()
+        if not s or s.startswith(_COMMENTS):
+            continue
+        toks = _tokens(s)
+        if not all(_NUM.match(t) for t in toks[:3]):
+            if rows:
+                raise InputError(f"{p}: line {lineno} is not numeric: {s[:60]!r}")
+            continue  # a header line before the data
+        if len(toks) < 3:
+            if len(toks) == 1 and not rows:
+                continue  # a point count line (.pts files)
+            raise InputError(f"{p}: line {lineno} has {len(toks)} value(s), expected x y z")
+        rows.append([float(t) for t in toks[:3]])
     if not rows:
         raise InputError(f"{p}: contains no points")
     return np.asarray(rows, dtype=np.float64)
+
+
+_COMMENTS = ("#", "//", "%")
+
+
+def _tokens(s: str) -> list[str]:
+    return [t for t in re.split(r"[,\s;]+", s) if t]
+
+
+def _text_data_start(lines: list[str]) -> int | None:
+    """Index of the first data line, skipping exactly what the line-by-line reader skips."""
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if not s or s.startswith(_COMMENTS):
+            continue
+        toks = _tokens(s)
+        if all(_NUM.match(t) for t in toks[:3]):
+            if len(toks) >= 3:
+                return i
+            if len(toks) != 1:
+                return None
+    return None
+
+
+def _text_table_fast(body: list[str]) -> np.ndarray | None:
+    """Vectorized reading when every line from the first data line on has the same number of
+    numeric columns; None otherwise (the line-by-line reader then decides)."""
+    while body and not body[-1].strip():
+        body = body[:-1]
+    rows = "\n".join(body).replace(",", " ").replace(";", " ").split("\n")
+    ncol = len(rows[0].split())
+    if any(len(r.split()) != ncol for r in rows):
+        return None
+    try:
+        vals = np.array(" ".join(rows).split(), dtype=np.float64)
+    except ValueError:
+        return None
+    return vals.reshape(-1, ncol)[:, :3]
 
 
 # ---------------------------------------------------------------------------- writing
