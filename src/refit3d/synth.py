@@ -1,0 +1,505 @@
+"""Synthetic broken vessels with ground truth: the benchmark every stage is scored on.
+
+A vessel is a thin-shell, one-sided surface (a single sheet, no wall thickness, as the
+paper's method expects, Nie et al. section 2.1) sampled uniformly by area. It is broken
+into connected pieces with jagged borders, every piece is moved by its own rigid motion,
+noised and shuffled, and the ground truth (poses, true boundary points, adjacency) is kept
+in a JSON-ready dict.
+
+Geometry
+    Every shape is a map ``surf(u, theta) -> (x, y, z)`` with ``u = 0`` the centre of the
+    base and ``u = 1`` the rim, so the base is closed and the rim is the one open edge.
+    Surfaces of revolution (``bowl``, ``jar``, ``vase``, ``plate``) turn a potter's profile
+    ``(r(u), z(u))`` about the z axis; ``lobed`` modulates the radius with the angle
+    (four lobes that twist with height), so it is *not* a surface of revolution. The map is
+    triangulated on a fine grid and points are drawn on the triangles with probability
+    proportional to area (uniform over area up to the grid's chordal error, < 0.05 mm).
+Fracture
+    Seeds by geodesic farthest-point sampling on the kNN graph of the points; every point
+    goes to the seed with the smallest *perturbed* geodesic distance
+    ``d_k(x) + n_k(x)``, where ``n_k`` is a multi-octave smooth random field (a sum of
+    random Fourier waves at wavelengths ``L/2 .. L/16``, ``L`` the typical piece size, each
+    octave with amplitude proportional to its wavelength), different for every seed. So the
+    border between two pieces wiggles at several scales; it is neither a straight cut nor a
+    plain Voronoi edge. Each label is then made connected on the kNN graph (its largest
+    component is kept, the orphans join a neighbouring label) and an attempt whose smallest
+    piece is below 30 % of the average is redrawn.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import ConvexHull, cKDTree
+
+from refit3d.errors import InputError
+from refit3d.neighbors import knn, point_spacing
+
+__all__ = [
+    "SHAPES",
+    "BrokenVessel",
+    "make_broken_vessel",
+    "random_rotation",
+    "sample_vessel",
+    "write_broken_vessel",
+]
+
+#: Shapes the generator knows. ``lobed`` is not a surface of revolution; ``plate`` is
+#: nearly flat (torsion of its fracture borders almost zero).
+SHAPES = ("bowl", "jar", "vase", "lobed", "plate")
+
+#: Potter's profiles ``(r, z)`` in mm, from the centre of the base (r = 0) to the rim.
+#: Interpolated with a monotone cubic (PCHIP) in chord length, so the flat base does not
+#: overshoot below z = 0.
+_PROFILES: dict[str, list[tuple[float, float]]] = {
+    # shallow hemispherical bowl on a flat base, slightly in-turned rim
+    "bowl": [(0, 0), (20, 0), (34, 0), (38, 1.5), (52, 9), (66, 22), (77, 38), (84, 54),
+             (86, 64), (85.5, 68)],
+    # round-bellied jar: shoulder, short neck, everted rim
+    "jar": [(0, 0), (25, 0), (42, 0), (47, 3), (58, 22), (66, 50), (67, 78), (61, 104),
+            (49, 122), (40, 132), (38, 140), (41, 148), (46, 152)],
+    # baluster vase: foot, belly, long narrow neck, flaring lip
+    "vase": [(0, 0), (20, 0), (33, 0), (35, 3), (33, 8), (42, 22), (58, 50), (66, 80),
+             (62, 110), (45, 140), (27, 162), (21, 178), (20.5, 196), (24, 210), (33, 218),
+             (38, 220)],
+    # lobed jar (profile of the radius before the angular modulation)
+    "lobed": [(0, 0), (25, 0), (40, 0), (45, 3), (57, 24), (63, 55), (60, 88), (50, 110),
+              (44, 122), (46, 132)],
+    # plate: flat well, gently rising rim; nearly flat everywhere
+    "plate": [(0, 0), (40, 0), (70, 0), (85, 1.2), (97, 4.0), (106, 7.0), (112, 8.6)],
+}
+
+_N_U = 220  # profile stations of the triangulation
+_N_THETA = 288  # angular stations
+_LOBES, _LOBE_AMP, _LOBE_TWIST = 4, 0.12, 0.9  # lobed shape: count, relative depth, twist (rad)
+_MIN_PIECE_FRACTION = 0.3  # smallest piece, as a fraction of the average piece
+_OCTAVES = 4  # wavelengths L/2, L/4, L/8, L/16 of the border perturbation
+_WAVES = 8  # random Fourier waves per octave
+_WIGGLE = 0.12  # amplitude of an octave / its wavelength
+_GRAPH_K = 8  # neighbours of the kNN graph used for geodesics and connectivity
+_SAMPLES_PER_PIECE = 200  # points per piece stored in the ground truth for scoring
+
+
+@dataclass(frozen=True, eq=False)
+class BrokenVessel:
+    """A synthetic broken vessel and its ground truth.
+
+    Attributes
+    ----------
+    pieces : list of (str, ndarray of shape (N_i, 3) float64)
+        ``("piece_00", points)``: each piece already moved by its rigid motion, noised and
+        shuffled (the "file" coordinates).
+    ground_truth : dict
+        JSON-ready ground truth (see :func:`make_broken_vessel`).
+    object_points : ndarray of shape (N, 3), float64
+        The noise-free samples in the object frame, before breaking.
+    labels : ndarray of shape (N,), int64
+        Piece of every object point.
+    """
+
+    pieces: list[tuple[str, np.ndarray]]
+    ground_truth: dict
+    object_points: np.ndarray = field(repr=False)
+    labels: np.ndarray = field(repr=False)
+
+
+# ---------------------------------------------------------------------------- geometry
+
+
+def _profile_curve(shape: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(r, z)`` of the profile at `n` stations, equally spaced in arc length."""
+    ctrl = np.asarray(_PROFILES[shape], dtype=np.float64)
+    chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(ctrl, axis=0), axis=1))]
+    f = PchipInterpolator(chord, ctrl, axis=0)
+    fine = f(np.linspace(0.0, chord[-1], 20 * n))
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))]
+    t = np.interp(np.linspace(0.0, s[-1], n), s, np.linspace(0.0, chord[-1], 20 * n))
+    rz = f(t)
+    rz[0, 0] = 0.0
+    return rz[:, 0], rz[:, 1]
+
+
+def _surface(shape: str, u_idx_r: np.ndarray, z: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Points of the surface for profile values ``(r, z)`` and angles (broadcast)."""
+    r = u_idx_r
+    if shape == "lobed":
+        zmax = _PROFILES["lobed"][-1][1]
+        r = r * (1.0 + _LOBE_AMP * np.cos(_LOBES * (theta - _LOBE_TWIST * z / zmax)))
+    return np.stack([r * np.cos(theta), r * np.sin(theta), z + 0.0 * theta], axis=-1)
+
+
+def _mesh(shape: str) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulated grid of the shape: vertices (V, 3) and faces (F, 3)."""
+    r, z = _profile_curve(shape, _N_U)
+    theta = np.linspace(0.0, 2.0 * np.pi, _N_THETA, endpoint=False)
+    verts = _surface(shape, r[:, None], z[:, None], theta[None, :]).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(_N_U - 1), np.arange(_N_THETA), indexing="ij")
+    j1 = (j + 1) % _N_THETA
+    a, b = i * _N_THETA + j, i * _N_THETA + j1
+    c, d = (i + 1) * _N_THETA + j, (i + 1) * _N_THETA + j1
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
+                            np.stack([a, d, c], -1).reshape(-1, 3)])
+    return verts, faces
+
+
+def _rim_curve(shape: str, n: int = 8192) -> np.ndarray:
+    """Dense samples (n, 3) of the rim (the open edge, u = 1)."""
+    r, z = _profile_curve(shape, _N_U)
+    theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return _surface(shape, np.full(n, r[-1]), np.full(n, z[-1]), theta)
+
+
+def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, float]:
+    """Points uniform over the area of a vessel surface.
+
+    Parameters
+    ----------
+    shape : str
+        One of :data:`SHAPES`.
+    points : int
+        Number of samples.
+    rng : None, int or numpy.random.Generator
+
+    Returns
+    -------
+    samples : ndarray of shape (points, 3), float64
+        Object frame, mm; the base at z = 0, the axis along z.
+    area : float
+        Surface area (mm^2) of the triangulation.
+    """
+    rng = np.random.default_rng(rng)
+    verts, faces = _mesh(shape)
+    tri = verts[faces]
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    cdf = np.cumsum(areas)
+    area = float(cdf[-1])
+    pick = np.searchsorted(cdf, rng.random(points) * area, side="right")
+    pick = np.minimum(pick, len(faces) - 1)
+    u, v = rng.random(points), rng.random(points)
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    t = tri[pick]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return pts, area
+
+
+def _diameter(points: np.ndarray) -> float:
+    """Largest distance between two points: exact on up to 2000 convex-hull vertices, then
+    refined by alternating farthest-point steps over all hull vertices."""
+    hv = points[ConvexHull(points).vertices]
+    sub = hv[np.linspace(0, len(hv) - 1, min(len(hv), 2000)).astype(np.int64)]
+    d = np.sqrt(((sub[:, None, :] - sub[None, :, :]) ** 2).sum(-1))
+    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+    a, b = sub[i], sub[j]
+    best = float(d[i, j])
+    for _ in range(4):
+        da = np.linalg.norm(hv - a, axis=1)
+        k = int(np.argmax(da))
+        if da[k] <= best:
+            break
+        best, b = float(da[k]), hv[k]
+        a, b = b, a
+    return best
+
+
+def random_rotation(rng=None) -> np.ndarray:
+    """A rotation matrix (3, 3) uniform on SO(3) (normalised Gaussian quaternion)."""
+    rng = np.random.default_rng(rng)
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+# ---------------------------------------------------------------------------- fracture
+
+
+def _knn_graph(points: np.ndarray, k: int):
+    """Symmetric sparse kNN graph with Euclidean edge lengths, and the kNN indices."""
+    dist, idx = knn(points, k)
+    n = len(points)
+    rows = np.repeat(np.arange(n), idx.shape[1])
+    g = coo_matrix((dist.ravel(), (rows, idx.ravel())), shape=(n, n)).tocsr()
+    g = g.maximum(g.T)
+    return g, idx
+
+
+def _smooth_field(points: np.ndarray, wavelengths: np.ndarray, rng) -> np.ndarray:
+    """A multi-octave smooth random field at `points`: sum over octaves of
+    ``_WIGGLE * lambda_o * sqrt(2/J) * sum_j cos(w_j . x + phi_j)``, ``|w_j| ~ 2 pi/lambda_o``."""
+    n_oct = len(wavelengths)
+    dirs = rng.normal(size=(n_oct, _WAVES, 3))
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    freq = 2.0 * np.pi / wavelengths[:, None] * rng.uniform(0.8, 1.25, size=(n_oct, _WAVES))
+    w = (dirs * freq[..., None]).reshape(-1, 3)
+    phase = rng.uniform(0.0, 2.0 * np.pi, size=n_oct * _WAVES)
+    amp = np.repeat(_WIGGLE * wavelengths * np.sqrt(2.0 / _WAVES), _WAVES)
+    return np.cos(points @ w.T + phase) @ amp
+
+
+def _connect_labels(labels: np.ndarray, nbr: np.ndarray, n_labels: int) -> np.ndarray:
+    """Keep the largest kNN-connected component of every label; orphans join neighbours."""
+    labels = labels.copy()
+    n = len(labels)
+    rows = np.repeat(np.arange(n), nbr.shape[1])
+    cols = nbr.ravel()
+    for _ in range(10):
+        same = labels[rows] == labels[cols]
+        g = coo_matrix((np.ones(same.sum()), (rows[same], cols[same])), shape=(n, n))
+        _, comp = connected_components(g, directed=False)
+        # largest component of each label
+        key = labels.astype(np.int64) * n + comp
+        uniq, counts = np.unique(key, return_counts=True)
+        lab_of = uniq // n
+        best = np.full(n_labels, -1, dtype=np.int64)
+        best_count = np.zeros(n_labels, dtype=np.int64)
+        for kk, lab, c in zip(uniq, lab_of, counts, strict=True):
+            if c > best_count[lab]:
+                best_count[lab], best[lab] = c, kk % n
+        orphan = comp != best[labels]
+        if not orphan.any():
+            return labels
+        # orphans take the most frequent non-orphan neighbour label, repeatedly
+        for _ in range(n):
+            if not orphan.any():
+                break
+            nl = np.where(orphan[nbr], -1, labels[nbr])  # (n, k)
+            ok = orphan & (nl >= 0).any(axis=1)
+            if not ok.any():
+                break
+            idx = np.flatnonzero(ok)
+            votes = np.zeros((len(idx), n_labels), dtype=np.int64)
+            for col in range(nbr.shape[1]):
+                v = nl[idx, col]
+                m = v >= 0
+                np.add.at(votes, (np.flatnonzero(m), v[m]), 1)
+            labels[idx] = np.argmax(votes, axis=1)
+            orphan[idx] = False
+    return labels
+
+
+def _fracture(points: np.ndarray, pieces: int, area: float, h: float, rng):
+    """Labels (N,) of a jagged, connected partition into `pieces` pieces."""
+    graph, nbr = _knn_graph(points, _GRAPH_K)
+    n = len(points)
+    size = np.sqrt(area / pieces)
+    wavelengths = size / 2.0 ** np.arange(1, _OCTAVES + 1)
+    wavelengths = np.maximum(wavelengths, 6.0 * h)
+    best_labels, best_min = None, -1
+    for _attempt in range(12):
+        # geodesic farthest-point seeds (randomised among the far points)
+        seeds = [int(rng.integers(n))]
+        dist = [dijkstra(graph, directed=False, indices=seeds[0])]
+        mind = dist[0].copy()
+        for _ in range(1, pieces):
+            far = np.flatnonzero(mind >= 0.85 * mind.max())
+            s = int(far[rng.integers(len(far))])
+            seeds.append(s)
+            d = dijkstra(graph, directed=False, indices=s)
+            dist.append(d)
+            mind = np.minimum(mind, d)
+        cost = np.stack(dist, axis=1)  # (N, K) geodesic distances
+        for k in range(pieces):
+            cost[:, k] += _smooth_field(points, wavelengths, rng)
+        labels = np.argmin(cost, axis=1).astype(np.int64)
+        labels = _connect_labels(labels, nbr, pieces)
+        counts = np.bincount(labels, minlength=pieces)
+        if counts.min() > best_min:
+            best_min, best_labels = int(counts.min()), labels
+        if counts.min() >= _MIN_PIECE_FRACTION * n / pieces:
+            break
+    return best_labels
+
+
+# ---------------------------------------------------------------------------- the vessel
+
+
+def _check(shape, pieces, noise, points, fmt=None) -> None:
+    if shape not in SHAPES:
+        raise InputError(f"shape: unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
+    if not isinstance(points, (int, np.integer)) or points < 1000:
+        raise InputError(f"points: expected an integer >= 1000, got {points!r}")
+    if not isinstance(pieces, (int, np.integer)) or not 1 <= pieces <= points // 300:
+        raise InputError(
+            f"pieces: expected an integer from 1 to {points // 300} (points / 300), got {pieces!r}"
+        )
+    if not np.isfinite(noise) or not 0.0 <= noise <= 0.05:
+        raise InputError(f"noise: expected a fraction of the diameter in [0, 0.05], got {noise!r}")
+    if fmt is not None and fmt not in ("ply", "npy", "xyz"):
+        raise InputError(f"fmt: unknown format {fmt!r} (expected ply, npy or xyz)")
+
+
+def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0.0,
+                       points: int = 30000, seed: int = 0) -> BrokenVessel:
+    """Make a broken vessel with ground truth (pure, no I/O).
+
+    Parameters
+    ----------
+    shape : str
+        One of :data:`SHAPES`.
+    pieces : int
+        Number of pieces (1 .. points / 300).
+    noise : float
+        Standard deviation of the Gaussian noise per coordinate, as a fraction of the
+        object diameter ``D`` (0 .. 0.05).
+    points : int
+        Total number of points over all pieces (>= 1000); the pieces' counts sum to it.
+    seed : int
+        Seed of every random draw: same seed, same vessel, bit for bit.
+
+    Returns
+    -------
+    BrokenVessel
+        ``ground_truth`` holds ``shape, seed, noise, points, diameter`` (``D``, mm),
+        ``h`` (point spacing of the noise-free object, :func:`refit3d.neighbors.point_spacing`),
+        ``area`` (mm^2), ``pieces`` (a list, one dict per piece: ``name``, ``file``,
+        ``n_points``, ``pose`` (4x4 row-major, maps the piece's file coordinates into the
+        object frame: ``p_obj = pose @ [p_file, 1]`` up to noise), ``rotation`` (3x3) and
+        ``translation`` (3) of the applied motion ``p_file = R p_obj + t`` (+ noise),
+        ``boundary_indices`` (sorted indices into the piece's point order of its true
+        boundary points: within h/2 of the fracture border, i.e. a point of another piece
+        closer than h, or within h/2 of the rim), ``rim_indices`` (the subset on the rim),
+        ``sample_points`` (up to 200 of the piece's points, file coordinates, for scoring))
+        and ``adjacency``: ``[i, j, seam_length]`` for every pair ``i < j`` of pieces that
+        share a border, seam length in mm (band estimate: points within ``w = 2h`` of the
+        other piece, area per point / ``2 w``; pairs with a seam under ``4h``, i.e. touching
+        at a corner only, are left out).
+
+    Raises
+    ------
+    InputError
+        Unknown shape, or `pieces`, `noise`, `points` out of range.
+    """
+    _check(shape, pieces, noise, points)
+    rng = np.random.default_rng(seed)
+    obj, area = sample_vessel(shape, points, rng=rng)
+    h = point_spacing(obj)
+    diameter = _diameter(obj)
+    labels = _fracture(obj, pieces, area, h, rng) if pieces > 1 else np.zeros(points, np.int64)
+
+    # distances from every point to every label (up to w) and to the rim
+    w = 2.0 * h
+    to_label = np.full((points, pieces), np.inf)
+    for k in range(pieces):
+        tree = cKDTree(obj[labels == k])
+        to_label[:, k] = tree.query(obj, distance_upper_bound=w, workers=-1)[0]
+    to_label[np.arange(points), labels] = np.inf
+    rim_d = cKDTree(_rim_curve(shape)).query(obj, distance_upper_bound=h, workers=-1)[0]
+    on_rim = rim_d <= 0.5 * h
+    on_border = to_label.min(axis=1) <= h
+    area_per_point = area / points
+
+    adjacency = []
+    for i in range(pieces):
+        for j in range(i + 1, pieces):
+            band = np.count_nonzero((labels == i) & (to_label[:, j] <= w))
+            band += np.count_nonzero((labels == j) & (to_label[:, i] <= w))
+            seam = band * area_per_point / (2.0 * w)
+            if seam >= 4.0 * h:
+                adjacency.append([i, j, round(float(seam), 3)])
+
+    recs, out_pieces = [], []
+    for k in range(pieces):
+        idx = np.flatnonzero(labels == k)
+        rot = random_rotation(rng)
+        trans = rng.uniform(-1.0, 1.0, size=3) * diameter
+        moved = obj[idx] @ rot.T + trans
+        moved = moved + rng.normal(scale=noise * diameter, size=moved.shape)
+        perm = rng.permutation(len(idx))
+        pts = moved[perm]
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))  # old position -> new position
+        bnd = np.sort(inv[np.flatnonzero(on_border[idx] | on_rim[idx])])
+        rim = np.sort(inv[np.flatnonzero(on_rim[idx])])
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rot.T, -rot.T @ trans
+        name = f"piece_{k:02d}"
+        recs.append({
+            "name": name,
+            "file": f"{name}.ply",
+            "n_points": int(len(idx)),
+            "pose": pose.tolist(),
+            "rotation": rot.tolist(),
+            "translation": trans.tolist(),
+            "boundary_indices": bnd.tolist(),
+            "rim_indices": rim.tolist(),
+            "sample_points": pts[:_SAMPLES_PER_PIECE].tolist(),
+        })
+        out_pieces.append((name, pts))
+    gt = {
+        "shape": shape, "seed": int(seed), "noise": float(noise), "points": int(points),
+        "diameter": float(diameter), "h": float(h), "area": float(area),
+        "pieces": recs, "adjacency": adjacency,
+    }
+    return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
+
+
+def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", pieces: int = 6,
+                        noise: float = 0.0, points: int = 30000, seed: int = 0,
+                        fmt: str = "ply") -> str:
+    """Make a broken vessel and write one file per piece plus ``ground_truth.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Created when missing. Files of a previous run with the same names are replaced;
+        a folder holding other fragment files (which would be read with the pieces) is
+        refused.
+    shape, pieces, noise, points, seed
+        As in :func:`make_broken_vessel`.
+    fmt : {"ply", "npy", "xyz"}
+        Binary PLY (float64), ``numpy.save`` arrays, or "x y z" text lines.
+
+    Returns
+    -------
+    str
+        A one-line summary.
+
+    Raises
+    ------
+    InputError
+        Bad arguments, `out_dir` is a file, or it holds other fragment files.
+    """
+    from refit3d import io
+
+    _check(shape, pieces, noise, points, fmt)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    names = {f"piece_{k:02d}.{fmt}" for k in range(pieces)}
+    if out.is_dir():
+        stray = sorted(p.name for p in out.iterdir()
+                       if p.suffix.lower() in io.FRAGMENT_EXTENSIONS and p.name not in names)
+        if stray:
+            raise InputError(f"{out}: already holds other fragment files ({', '.join(stray[:3])}"
+                             f"{', ...' if len(stray) > 3 else ''}); choose an empty folder")
+    vessel = make_broken_vessel(shape=shape, pieces=pieces, noise=noise, points=points,
+                                seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    gt = vessel.ground_truth
+    for rec, (name, pts) in zip(gt["pieces"], vessel.pieces, strict=True):
+        fname = f"{name}.{fmt}"
+        rec["file"] = fname
+        path = out / fname
+        if fmt == "ply":
+            io.write_ply(path, pts)
+        elif fmt == "npy":
+            with io.atomic_output(path, "wb") as fh:
+                np.save(fh, pts)
+        else:
+            with io.atomic_output(path, "w") as fh:
+                np.savetxt(fh, pts, fmt="%.17g")
+    io.write_json(out / "ground_truth.json", gt)
+    n = [r["n_points"] for r in gt["pieces"]]
+    return (f"{shape}: {pieces} piece(s), {sum(n)} points ({min(n)}-{max(n)} per piece), "
+            f"diameter {gt['diameter']:.1f}, noise {noise:g} x D, {len(gt['adjacency'])} "
+            f"adjacent pair(s) -> {out}/piece_*.{fmt} + ground_truth.json")
