@@ -353,6 +353,23 @@ def test_write_ply_without_colours_and_bad_colours(tmp_path):
     assert not (tmp_path / "b.ply").exists()
 
 
+def _ply_colours(path: Path) -> np.ndarray:
+    raw = path.read_bytes()
+    end = raw.index(b"end_header\n") + len(b"end_header\n")
+    rec = np.frombuffer(raw[end:], dtype=[("p", "<f8", (3,)), ("c", "u1", (3,))])
+    return rec["c"]
+
+
+def test_write_ply_float_and_out_of_range_colours(tmp_path):
+    pts = _cloud(4, seed=27)
+    io.write_ply(tmp_path / "f.ply", pts, colors=[[0, 0.5, 1]] * 4)  # matplotlib-style floats
+    np.testing.assert_array_equal(_ply_colours(tmp_path / "f.ply"), [[0, 128, 255]] * 4)
+    io.write_ply(tmp_path / "i.ply", pts, colors=[[-5, 300, 7]] * 4)  # ints are clipped
+    np.testing.assert_array_equal(_ply_colours(tmp_path / "i.ply"), [[0, 255, 7]] * 4)
+    with pytest.raises(InputError, match="^colors: expected finite numeric RGB values$"):
+        io.write_ply(tmp_path / "n.ply", pts, colors=[[np.nan, 0, 0]] * 4)
+
+
 def test_write_json_numpy_values(tmp_path):
     obj = {"a": np.arange(3), "b": np.float32(0.5), "c": np.int64(7), "d": [1, "x"]}
     io.write_json(tmp_path / "r.json", obj)

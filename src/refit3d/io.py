@@ -569,8 +569,9 @@ def write_ply(
     ----------
     points : ndarray of shape (N, 3)
         Coordinates, written as float64 ("double") to keep precision.
-    colors : ndarray of shape (N, 3), uint8, optional
-        Per-point RGB.
+    colors : ndarray of shape (N, 3), optional
+        Per-point RGB: integers 0-255, or floats in [0, 1] (as matplotlib gives), which are
+        scaled by 255 and rounded. Values outside 0-255 are clipped.
     """
     from plyfile import PlyData, PlyElement
 
@@ -580,6 +581,12 @@ def write_ply(
         colors = np.asarray(colors)
         if colors.shape != pts.shape:
             raise InputError(f"colors: expected shape {pts.shape}, got {colors.shape}")
+        if not np.issubdtype(colors.dtype, np.number) or not np.isfinite(colors).all():
+            raise InputError("colors: expected finite numeric RGB values")
+        if np.issubdtype(colors.dtype, np.floating):
+            if colors.size and colors.min() >= 0 and colors.max() <= 1:
+                colors = colors * 255.0
+            colors = np.rint(colors)
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     arr = np.empty(len(pts), dtype=fields)
     arr["x"], arr["y"], arr["z"] = pts.T
