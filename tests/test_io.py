@@ -121,6 +121,31 @@ def test_ply_without_normals_and_with_extra_element(tmp_path, fmt):
     assert frag.normals is None and frag.faces is None
 
 
+def test_ply_ascii_fast_path_matches_plyfile(tmp_path, monkeypatch):
+    """ASCII point clouds are read without plyfile; the result must be plyfile's exactly."""
+    pts = _cloud(40, seed=46) * 1e3
+    nrm = _unit(_cloud(40, seed=47))
+    vx = {"x": ("f4", pts[:, 0]), "y": ("f4", pts[:, 1]), "z": ("f8", pts[:, 2]),
+          "intensity": ("u1", np.arange(40)), "nx": ("f4", nrm[:, 0]), "ny": ("f4", nrm[:, 1]),
+          "nz": ("f4", nrm[:, 2])}
+    f = _write(tmp_path / "a.ply", _ply_bytes("ascii", vx, extra=[[i] for i in range(40)]))
+    fast = io.read_fragment(f)
+    monkeypatch.setattr(io, "_read_ply_ascii_vertices", lambda p: None)
+    slow = io.read_fragment(f)
+    np.testing.assert_array_equal(fast.points, slow.points)
+    np.testing.assert_array_equal(fast.normals, slow.normals)
+    want = np.column_stack([pts[:, :2].astype(np.float32), pts[:, 2]])
+    np.testing.assert_array_equal(fast.points, want)
+
+
+def test_truncated_ascii_ply(tmp_path):
+    pts = _cloud(20, seed=48)
+    raw = _ply_bytes("ascii", {c: ("f4", pts[:, i]) for i, c in enumerate("xyz")})
+    f = _write(tmp_path / "cut.ply", b"\n".join(raw.split(b"\n")[:-4]) + b"\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: truncated PLY file"):
+        io.read_fragment(f)
+
+
 def test_ply_vertex_element_after_another_element(tmp_path):
     pts = _cloud(11, seed=5)
     head = (b"ply\nformat binary_little_endian 1.0\nelement camera 1\nproperty float f\n"

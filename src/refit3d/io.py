@@ -174,6 +174,9 @@ def read_polyline(path: str | os.PathLike) -> np.ndarray:
 def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     from plyfile import PlyData, PlyParseError
 
+    fast = _read_ply_ascii_vertices(p)
+    if fast is not None:
+        return fast
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # plyfile warns on empty list elements
@@ -202,6 +205,68 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None
         if prop is not None:
             faces = _triangulate(p, list(fd[prop]), len(pts))
     return pts, normals, faces
+
+
+_PLY_SCALARS = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _read_ply_ascii_vertices(p: Path) -> tuple[np.ndarray, np.ndarray | None, None] | None:
+    """Fast path for an ASCII PLY whose first element is 'vertex' (scalar properties) and
+    that has no 'face' element, e.g. a range scan with a ``range_grid`` element: read the
+    vertex lines only, values rounded to their declared type as plyfile does. None when
+    the file is anything else or irregular (plyfile then reads it, with its messages)."""
+    with open(p, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            return None
+        header: list[list[str]] = []
+        for _ in range(10_000):
+            line = fh.readline()
+            if not line:
+                return None
+            toks = line.decode("ascii", errors="replace").split()
+            if toks and toks[0] == "end_header":
+                break
+            header.append(toks)
+        else:
+            return None
+        if ["format", "ascii", "1.0"] not in header:
+            return None
+        elements = [t for t in header if t and t[0] == "element"]
+        first_is_vertex = bool(elements) and elements[0][1:2] == ["vertex"]
+        if not first_is_vertex or any(e[1:2] == ["face"] for e in elements):
+            return None
+        props: list[tuple[str, str]] = []
+        for t in header[header.index(elements[0]) + 1:]:
+            if not t or t[0] in ("comment", "obj_info"):
+                continue
+            if t[0] != "property":
+                break
+            if len(t) != 3 or t[1] not in _PLY_SCALARS:
+                return None  # a list property in the vertex element
+            props.append((t[2], _PLY_SCALARS[t[1]]))
+        try:
+            n = int(elements[0][2])
+        except (IndexError, ValueError):
+            return None
+        rows = [fh.readline() for _ in range(n)]
+    if n == 0 or any(len(r.split()) != len(props) for r in rows):
+        return None
+    try:
+        vals = np.array(b" ".join(rows).split(), dtype=np.float64).reshape(n, len(props))
+    except ValueError:
+        return None
+    col = {name: vals[:, j].astype(t).astype(np.float64) for j, (name, t) in enumerate(props)}
+    if not all(c in col for c in "xyz"):
+        return None
+    pts = np.column_stack([col[c] for c in "xyz"])
+    normals = None
+    if all(c in col for c in ("nx", "ny", "nz")):
+        normals = np.column_stack([col[c] for c in ("nx", "ny", "nz")])
+    return pts, normals, None
 
 
 def _triangulate(p: Path, polygons: list, n_vertices: int) -> np.ndarray | None:
