@@ -1,0 +1,818 @@
+"""Rigid alignment of two fragments along a seam, and verification of the join (paper 2.2).
+
+The paper ends its pipeline with "complete the point cloud fragments of stitching" once two
+contour curves match (section 2.2, eq 14-15). Here that step is made explicit:
+
+* :func:`kabsch` — the least-squares rigid motion between matched points (Kabsch / Umeyama
+  without scale [2]_, [3]_);
+* :func:`icp` — trimmed iterative closest point (Besl & McKay [1]_, the paper's reference
+  [1]) with an optional point-to-plane term, robust to partial overlap;
+* :func:`refine_join` — ICP on the two seam contours, then jointly with the surfaces near the
+  seam (point-to-plane, so that the surfaces are not pulled on top of each other);
+* :func:`verify_join` — a high LCS similarity xi is a hypothesis; a join is accepted only when
+  the contours coincide over a long enough seam, the thin shells do not overlap away from it,
+  and the surface continues across it (DESIGN.md, "What makes it hard").
+
+Every length threshold is a multiple of the point spacing ``h``
+(:func:`refit3d.neighbors.point_spacing`); every transform maps the *second* (moving) point set
+into the frame of the *first* (fixed) one.
+
+References
+----------
+.. [1] P. J. Besl, N. D. McKay, "A method for registration of 3-D shapes", IEEE TPAMI 14(2),
+   239-256, 1992.
+.. [2] W. Kabsch, "A solution for the best rotation to relate two sets of vectors",
+   Acta Cryst. A32, 922-923, 1976.
+.. [3] S. Umeyama, "Least-squares estimation of transformation parameters between two point
+   patterns", IEEE TPAMI 13(4), 376-380, 1991.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse.csgraph import minimum_spanning_tree
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from refit3d._validate import as_points
+from refit3d.errors import InputError
+
+__all__ = [
+    "IcpResult",
+    "Verification",
+    "VerifyThresholds",
+    "apply_transform",
+    "icp",
+    "kabsch",
+    "refine_join",
+    "verify_join",
+]
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def apply_transform(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``p' = R p + t`` for every row of `points`.
+
+    Parameters
+    ----------
+    transform : ndarray of shape (4, 4)
+        Homogeneous rigid transform.
+    points : ndarray of shape (N, 3)
+
+    Returns
+    -------
+    ndarray of shape (N, 3), float64
+    """
+    T = np.asarray(transform, dtype=np.float64)
+    return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def _as_transform(x: object, *, name: str) -> np.ndarray:
+    try:
+        T = np.array(x, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a (4, 4) numeric matrix ({exc})") from None
+    if T.shape != (4, 4):
+        raise InputError(f"{name}: expected shape (4, 4), got {T.shape}")
+    if not np.isfinite(T).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return T
+
+
+def _as_normals(x: object, n: int, *, name: str) -> np.ndarray | None:
+    if x is None:
+        return None
+    nrm = as_points(x, name=name)
+    if len(nrm) != n:
+        raise InputError(f"{name}: expected {n} normals (one per point), got {len(nrm)}")
+    length = np.linalg.norm(nrm, axis=1)
+    return nrm / np.where(length > 0, length, 1.0)[:, None]
+
+
+def _positive(x: float, *, name: str) -> float:
+    v = float(x)
+    if not np.isfinite(v) or v <= 0:
+        raise InputError(f"{name}: expected a positive finite number, got {x!r}")
+    return v
+
+
+def _pca_normals(points: np.ndarray, *, k: int = 12, tree: cKDTree | None = None) -> np.ndarray:
+    """Unoriented unit normals: the least-variance direction of each k-neighbourhood."""
+    n = len(points)
+    k = int(min(k, n))
+    if k < 3:
+        return np.tile([0.0, 0.0, 1.0], (n, 1))
+    tree = cKDTree(points) if tree is None else tree
+    _, idx = tree.query(points, k=k, workers=-1)
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vec = np.linalg.eigh(cov)
+    return vec[:, :, 0]
+
+
+def _extent(points: np.ndarray) -> float:
+    """Rotation-invariant size: the diagonal of the box spanned along the principal axes."""
+    if len(points) < 2:
+        return 0.0
+    c = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    proj = c @ vt.T
+    return float(np.linalg.norm(proj.max(axis=0) - proj.min(axis=0)))
+
+
+def _curve_length(stations: np.ndarray, *, h: float, max_gap: float) -> float:
+    """Length of the curve(s) sampled by `stations`, independent of their order.
+
+    The stations are thinned to one per ``h`` (greedy, in lexicographic order, so the result
+    does not depend on the input order) and the length of the minimum spanning tree with edges
+    no longer than `max_gap` is returned: about the polyline length for a curve sampled
+    densely, and robust to stations given unordered or as a band a few points wide.
+    """
+    if len(stations) < 2:
+        return 0.0
+    # Greedy order: by distance from the centroid (ties by coordinates), which neither the
+    # input order nor a rigid motion of the stations changes.
+    c = stations.mean(axis=0)
+    r = np.round(np.linalg.norm(stations - c, axis=1) / h, 9)
+    order = np.lexsort((*stations.T[::-1], r))
+    pts = stations[order]
+    tree = cKDTree(pts)
+    keep = np.ones(len(pts), dtype=bool)
+    nbrs = tree.query_ball_point(pts, r=h * (1 - 1e-9), workers=-1)
+    for i in range(len(pts)):
+        if keep[i]:
+            for j in nbrs[i]:
+                if j > i:
+                    keep[j] = False
+    sub = pts[keep]
+    if len(sub) < 2:
+        return 0.0
+    g = cKDTree(sub).sparse_distance_matrix(cKDTree(sub), max_gap, output_type="coo_matrix")
+    mst = minimum_spanning_tree(g.tocsr())
+    return float(mst.sum())
+
+
+# ---------------------------------------------------------------------------- kabsch
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, *, weights: np.ndarray | None = None) -> np.ndarray:
+    """The rigid transform that maps `src` onto `dst` in the least-squares sense.
+
+    Solves ``min_{R in SO(3), t} sum_i w_i ||R src_i + t - dst_i||^2`` with the SVD of the
+    weighted cross-covariance (Kabsch [2]_, Umeyama [3]_ without scale). The sign correction
+    ``diag(1, 1, det(V U^T))`` guarantees ``det R = +1``: a reflection is never returned.
+
+    Parameters
+    ----------
+    src, dst : ndarray of shape (N, 3)
+        Corresponding points, N >= 1 (N >= 3 non-collinear for a unique rotation).
+    weights : ndarray of shape (N,), optional
+        Non-negative weights; uniform by default.
+
+    Returns
+    -------
+    transform : ndarray of shape (4, 4), float64
+        Sends `src` to `dst`: ``dst_i ~ T @ [src_i, 1]``.
+
+    Raises
+    ------
+    InputError
+        Mismatched shapes, non-finite values, negative weights or zero total weight.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> T = kabsch(a, a + [1., 2, 3])
+    >>> np.allclose(T[:3, 3], [1, 2, 3]) and np.allclose(T[:3, :3], np.eye(3))
+    True
+    """
+    P = as_points(src, name="src")
+    Q = as_points(dst, name="dst")
+    if P.shape != Q.shape:
+        raise InputError(f"src and dst: expected the same shape, got {P.shape} and {Q.shape}")
+    if weights is None:
+        w = np.full(len(P), 1.0 / len(P))
+    else:
+        w = np.array(weights, dtype=np.float64, copy=True).reshape(-1)
+        if w.shape != (len(P),):
+            raise InputError(f"weights: expected shape ({len(P)},), got {w.shape}")
+        if not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise InputError("weights: expected finite non-negative values with a positive sum")
+        w = w / w.sum()
+    cp = w @ P
+    cq = w @ Q
+    H = (P - cp).T @ ((Q - cq) * w[:, None])  # weighted cross-covariance, Umeyama eq (38)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    D = np.diag([1.0, 1.0, d if d != 0 else 1.0])  # Umeyama eq (39): no reflection
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = cq - R @ cp
+    return T
+
+
+# ---------------------------------------------------------------------------- ICP
+
+
+@dataclass(frozen=True, eq=False)
+class IcpResult:
+    """Result of :func:`icp`.
+
+    Attributes
+    ----------
+    transform : ndarray of shape (4, 4)
+        Maps `src` into `dst`'s frame.
+    rms : float
+        Root-mean-square closest-point distance over the inliers at the final pose (point to
+        point, whatever the metric minimised), coordinate units; ``inf`` if no inlier.
+    n_inliers : int
+        Source points kept at the final pose (within `max_dist`, then trimmed).
+    inlier_fraction : float
+        ``n_inliers / len(src)``.
+    iterations : int
+        Iterations run.
+    converged : bool
+        Whether the increment fell below `tol` before `iterations` ran out.
+    """
+
+    transform: np.ndarray
+    rms: float
+    n_inliers: int
+    inlier_fraction: float
+    iterations: int = 0
+    converged: bool = False
+
+
+def _matches(src_cur: np.ndarray, tree: cKDTree, *, max_dist: float,
+             trim: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points within `max_dist`, keeping the `trim` fraction of the closest.
+
+    Returns (source indices, target indices, distances), the source indices ascending.
+    """
+    ub = max_dist if np.isfinite(max_dist) else np.inf
+    dist, idx = tree.query(src_cur, k=1, distance_upper_bound=ub, workers=-1)
+    ok = np.flatnonzero(np.isfinite(dist))
+    if ok.size == 0:
+        return ok, ok, np.empty(0)
+    n_keep = max(1, int(np.ceil(trim * len(src_cur))))
+    if ok.size > n_keep:
+        # Stable ordering by (distance, index): deterministic under ties.
+        order = np.lexsort((ok, dist[ok]))[:n_keep]
+        ok = np.sort(ok[order])
+    return ok, idx[ok], dist[ok]
+
+
+def icp(
+    src: np.ndarray,
+    dst: np.ndarray,
+    *,
+    init: np.ndarray | None = None,
+    max_dist: float | None = None,
+    iterations: int = 30,
+    trim: float = 0.8,
+    tol: float = 1e-7,
+    dst_normals: np.ndarray | None = None,
+    point_weight: float = 0.1,
+) -> IcpResult:
+    """Trimmed iterative closest point: refine the rigid transform sending `src` onto `dst`.
+
+    Each iteration pairs every transformed source point with its nearest target point (a
+    cKDTree on `dst`), drops pairs farther than `max_dist`, keeps the `trim` fraction of the
+    closest remaining pairs (trimmed ICP: the unmatched parts of a partial overlap do not
+    pull), and solves for the rigid motion — point to point with :func:`kabsch` (Besl & McKay
+    [1]_), or, when `dst_normals` are given, point to plane plus ``point_weight`` times point
+    to point (linearised, so that in-plane sliding stays determined).
+
+    Parameters
+    ----------
+    src : ndarray of shape (N, 3)
+        Moving points.
+    dst : ndarray of shape (M, 3)
+        Fixed points.
+    init : ndarray of shape (4, 4), optional
+        Starting transform (src -> dst); identity by default.
+    max_dist : float, optional
+        Pairs farther apart than this are ignored (coordinate units). ``None``: no distance
+        gate, trimming only. Callers pass a multiple of ``h`` (e.g. ``3 h``).
+    iterations : int
+        Largest number of iterations.
+    trim : float in (0, 1]
+        Fraction of the source points (closest pairs) that may count as inliers.
+    tol : float
+        Stop when the increment moves no point of `src` by more than ``tol * extent(src)``.
+    dst_normals : ndarray of shape (M, 3), optional
+        Unit normals of `dst` (sign irrelevant): switches to the point-to-plane metric.
+    point_weight : float
+        Weight of the point-to-point rows when `dst_normals` are given.
+
+    Returns
+    -------
+    IcpResult
+
+    Raises
+    ------
+    InputError
+        Bad arrays, `trim` outside (0, 1], non-positive `max_dist` or `iterations` < 0.
+
+    References
+    ----------
+    Besl & McKay 1992 [1]_ (paper reference [1]); Chetverikov et al., "The trimmed iterative
+    closest point algorithm", ICPR 2002 (trimming).
+    """
+    P = as_points(src, name="src")
+    Q = as_points(dst, name="dst")
+    N = _as_normals(dst_normals, len(Q), name="dst_normals")
+    T = np.eye(4) if init is None else _as_transform(init, name="init")
+    md = np.inf if max_dist is None else _positive(max_dist, name="max_dist")
+    if not (0 < float(trim) <= 1):
+        raise InputError(f"trim: expected a fraction in (0, 1], got {trim!r}")
+    if int(iterations) < 0:
+        raise InputError(f"iterations: expected >= 0, got {iterations!r}")
+    tree = cKDTree(Q)
+    scale = max(_extent(P), 1e-300)
+    it = 0
+    converged = False
+    for it in range(1, int(iterations) + 1):  # noqa: B007 - it is read after the loop
+        cur = apply_transform(T, P)
+        si, ti, _ = _matches(cur, tree, max_dist=md, trim=float(trim))
+        if si.size < 3:
+            break
+        if N is None:
+            dT = kabsch(cur[si], Q[ti])
+        else:
+            m = si.size
+            dT = _weighted_increment(cur[si], Q[ti], N[ti], np.full(m, float(point_weight)),
+                                     np.ones(m))
+        T = dT @ T
+        # Largest displacement of a source point under the increment.
+        moved = np.abs(apply_transform(dT, cur) - cur).max()
+        if moved <= tol * scale:
+            converged = True
+            break
+    cur = apply_transform(T, P)
+    si, _, d = _matches(cur, tree, max_dist=md, trim=float(trim))
+    rms = float(np.sqrt(np.mean(d**2))) if si.size else float("inf")
+    return IcpResult(transform=T, rms=rms, n_inliers=int(si.size),
+                     inlier_fraction=float(si.size / len(P)), iterations=it,
+                     converged=converged)
+
+
+# ---------------------------------------------------------------------------- refinement
+
+
+def _tangents(stations: np.ndarray, *, k: int = 7) -> np.ndarray:
+    """Unit tangent of a curve at each station: principal direction of its k nearest."""
+    k = int(min(k, len(stations)))
+    _, idx = cKDTree(stations).query(stations, k=k, workers=-1)
+    nb = stations[idx] - stations[idx].mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("mki,mkj->mij", nb, nb))
+    return vec[:, :, -1]
+
+
+def _line_normals(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors orthogonal to each unit tangent `t` (and to each other)."""
+    ref = np.where(np.abs(t[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0.0, 1, 0]])
+    n1 = np.cross(t, ref)
+    n1 /= np.linalg.norm(n1, axis=1, keepdims=True)
+    return n1, np.cross(t, n1)
+
+
+def refine_join(
+    points_a: np.ndarray,
+    seam_a: np.ndarray,
+    points_b: np.ndarray,
+    seam_b: np.ndarray,
+    transform: np.ndarray,
+    *,
+    h: float,
+    normals_a: np.ndarray | None = None,
+    iterations: int = 30,
+    trim: float = 0.7,
+) -> tuple[np.ndarray, float]:
+    """Refine a join transform (b -> a) on the seam contours, then with the surfaces.
+
+    Stage 1: trimmed ICP of `seam_b`'s stations onto `seam_a` (gate ``3 h``, the `trim`
+    fraction of closest pairs), point to *line* — the distance to the tangent line of a's
+    contour at the matched station, plus 0.05 times point to point — so that neither the
+    station spacing along the curves nor the unmatched part of each outline (a rim, another
+    seam) pulls. Stage 2: the same seam pairs plus point-to-plane pairs from B's points near
+    the seam (within ``4 h``) to A's tangent planes, with the same total weight as the seam:
+    this fixes the tilt about the seam, which a nearly straight seam leaves free, without
+    pulling B on top of A (a point-to-point surface term would). The stage-2 result is kept
+    only if the seam residual does not grow by more than 10 % (and 0.1 h): "if it helps".
+
+    Parameters
+    ----------
+    points_a, points_b : ndarray of shape (Na, 3), (Nb, 3)
+        Surface points of each fragment in its own frame.
+    seam_a, seam_b : ndarray of shape (Ma, 3), (Mb, 3)
+        Contour stations (ordered or not) in their own fragment's frame.
+    transform : ndarray of shape (4, 4)
+        Initial transform mapping b's coordinates into a's.
+    h : float
+        Point spacing (coordinate units).
+    normals_a : ndarray of shape (Na, 3), optional
+        Normals of A; estimated from 12-neighbourhoods (PCA) if omitted.
+    iterations : int
+        ICP iterations per stage.
+    trim : float
+        Fraction of seam stations kept as inliers.
+
+    Returns
+    -------
+    transform : ndarray of shape (4, 4)
+        Refined, b -> a.
+    rms : float
+        Seam residual: RMS point-to-point distance of the inlier stations of b to a's.
+
+    References
+    ----------
+    Besl & McKay 1992 [1]_; Chen & Medioni 1992 (point to plane).
+    """
+    A = as_points(points_a, name="points_a")
+    B = as_points(points_b, name="points_b")
+    SA = as_points(seam_a, name="seam_a", min_points=3)
+    SB = as_points(seam_b, name="seam_b", min_points=3)
+    T0 = _as_transform(transform, name="transform")
+    h = _positive(h, name="h")
+    NA = _as_normals(normals_a, len(A), name="normals_a")
+    gate = 3.0 * h
+    tree_sa = cKDTree(SA)
+    n1, n2 = _line_normals(_tangents(SA))
+    scale = max(_extent(SB), 1e-300)
+
+    def seam_rms(T: np.ndarray) -> tuple[float, int]:
+        si, _, d = _matches(apply_transform(T, SB), tree_sa, max_dist=gate, trim=trim)
+        return (float(np.sqrt(np.mean(d**2))) if si.size else float("inf")), int(si.size)
+
+    def solve(T: np.ndarray, surf: tuple | None) -> np.ndarray:
+        for _ in range(int(iterations)):
+            cs = apply_transform(T, SB)
+            si, ti, _ = _matches(cs, tree_sa, max_dist=gate, trim=trim)
+            if si.size < 3:
+                break
+            p = [cs[si], cs[si], cs[si]]
+            q = [SA[ti], SA[ti], SA[ti]]
+            nrm = [np.zeros((si.size, 3)), n1[ti], n2[ti]]
+            w_pt = [np.full(si.size, 0.05), np.zeros(si.size), np.zeros(si.size)]
+            w_pl = [np.zeros(si.size), np.ones(si.size), np.ones(si.size)]
+            if surf is not None:
+                Bn, An, NAn, tree_an = surf
+                cb = apply_transform(T, Bn)
+                bi, ai, _ = _matches(cb, tree_an, max_dist=gate, trim=trim)
+                if bi.size >= 3:
+                    p.append(cb[bi])
+                    q.append(An[ai])
+                    nrm.append(NAn[ai])
+                    w_pt.append(np.zeros(bi.size))
+                    w_pl.append(np.full(bi.size, 2.0 * si.size / bi.size))
+            dT = _weighted_increment(np.vstack(p), np.vstack(q), np.vstack(nrm),
+                                     np.concatenate(w_pt), np.concatenate(w_pl))
+            T = dT @ T
+            if np.abs(apply_transform(dT, cs) - cs).max() <= 1e-7 * scale:
+                break
+        return T
+
+    rms0, n0 = seam_rms(T0)
+    if n0 < 3:
+        return T0, rms0
+    T1 = solve(T0, None)
+    rms1, n1_in = seam_rms(T1)
+    if n1_in < 3:
+        return T0, rms0
+
+    # Stage 2: add point-to-plane pairs of B's near-seam points on A's near-seam surface.
+    near_a = np.isfinite(tree_sa.query(A, k=1, distance_upper_bound=4 * h, workers=-1)[0])
+    near_b = np.isfinite(cKDTree(SB).query(B, k=1, distance_upper_bound=4 * h,
+                                           workers=-1)[0])
+    if near_a.sum() < 10 or near_b.sum() < 10:
+        return T1, rms1
+    An = A[near_a]
+    NAn = NA[near_a] if NA is not None else _pca_normals(A)[near_a]
+    T2 = solve(T1, (B[near_b], An, NAn, cKDTree(An)))
+    rms2, n2_in = seam_rms(T2)
+    if n2_in >= 3 and rms2 <= max(1.1 * rms1, rms1 + 0.1 * h):
+        return T2, rms2
+    return T1, rms1
+
+
+def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np.ndarray,
+                        w_plane: np.ndarray) -> np.ndarray:
+    """Linearised least-squares step for ``R p + t ~ q`` (small angles), as a (4, 4).
+
+    Unknowns ``x = (omega, t)`` with ``R ~ I + [omega]x``. Per pair, point-to-point rows
+    ``-[p]x omega + t = q - p`` with weight `w_point`, and one point-to-plane row
+    ``(p x n) . omega + n . t = (q - p) . n`` with weight `w_plane` (Chen & Medioni's
+    metric; a zero normal gives an empty row). The rotation of the step is
+    ``exp([omega]x)``, so the result is exactly rigid.
+    """
+    d = q - p
+    m = len(p)
+    A = np.zeros((m, 3, 6))
+    # -[p]x omega, written out (omega x p)
+    A[:, 0, 1], A[:, 0, 2] = p[:, 2], -p[:, 1]
+    A[:, 1, 0], A[:, 1, 2] = -p[:, 2], p[:, 0]
+    A[:, 2, 0], A[:, 2, 1] = p[:, 1], -p[:, 0]
+    A[:, :, 3:] = np.eye(3)
+    sw = np.sqrt(w_point)
+    A1 = (A * sw[:, None, None]).reshape(-1, 6)
+    b1 = (d * sw[:, None]).reshape(-1)
+    sp = np.sqrt(w_plane)
+    A2 = np.hstack([np.cross(p, n), n]) * sp[:, None]
+    b2 = np.einsum("ij,ij->i", d, n) * sp
+    M = np.vstack([A1, A2])
+    b = np.concatenate([b1, b2])
+    AtA = M.T @ M
+    AtA += 1e-9 * (np.trace(AtA) / 6 + 1e-30) * np.eye(6)  # tiny ridge: degenerate geometry
+    x = np.linalg.solve(AtA, M.T @ b)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+    T[:3, 3] = x[3:]
+    return T
+
+
+# ---------------------------------------------------------------------------- verification
+
+
+@dataclass(frozen=True)
+class VerifyThresholds:
+    """Thresholds of :func:`verify_join`, lengths in multiples of ``h``.
+
+    Attributes
+    ----------
+    seam_tol : float
+        A station of a's contour is on the seam when b's contour passes within
+        ``seam_tol * h`` (2.5: each fragment's boundary lies about half a spacing inside
+        the fracture line, so two true contours are about one spacing, ~0.7 h, apart,
+        plus noise and the station step).
+    max_rms : float
+        Largest RMS residual over the seam stations, in h (1.25: measured 0.5-0.85 h on true
+        joins of noise-free halves with stations taken from the points themselves).
+    min_seam : float
+        Shortest seam in h (8: shorter coincidences happen by chance between any outlines).
+    min_seam_fraction : float
+        Shortest seam as a fraction of the smaller fragment's extent (0.15: two real
+        neighbours share a good part of an edge; a chance touch is short).
+    away : float
+        Points farther than ``away * h`` from the seam are "away from the seam" (4).
+    overlap_dist : float
+        A point away from the seam overlaps when the other surface is within
+        ``overlap_dist * h`` (2: thin shells that continue each other are never that close
+        away from the seam; stacked shells always are).
+    max_overlap : float
+        Largest fraction of away-from-seam points of either fragment that overlap (0.03).
+    local_radius : float
+        Radius in h of the neighbourhoods at each seam station for normals and sides (4).
+    min_normal_agreement : float
+        Smallest median ``|n_a . n_b|`` at the seam (0.9, about 25 degrees): unoriented
+        normals, so the sign is ignored.
+    min_side_fraction : float
+        Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
+        sides of the seam (in-plane directions with cosine below -0.5) (0.7).
+    """
+
+    seam_tol: float = 2.5
+    max_rms: float = 1.25
+    min_seam: float = 8.0
+    min_seam_fraction: float = 0.15
+    away: float = 4.0
+    overlap_dist: float = 2.0
+    max_overlap: float = 0.03
+    local_radius: float = 4.0
+    min_normal_agreement: float = 0.9
+    min_side_fraction: float = 0.7
+
+
+@dataclass(frozen=True, eq=False)
+class Verification:
+    """Verdict of :func:`verify_join`.
+
+    Attributes
+    ----------
+    accepted : bool
+    reason : str
+        Human-readable: the first failed test, or a summary of an accepted join.
+    rms : float
+        RMS distance of a's seam stations to b's contour, over the seam (coordinate units).
+    seam_length : float
+        Length of the stretch of a's contour along which b's contour lies within
+        ``seam_tol * h`` (coordinate units).
+    overlap_fraction : float
+        Largest fraction, over the two fragments, of away-from-seam points that lie within
+        ``overlap_dist * h`` of the other surface.
+    normal_agreement : float
+        Median ``|n_a . n_b|`` over the seam stations (1 = tangent planes agree).
+    evidence : dict
+        Every number the verdict was drawn from (str -> float/int).
+    """
+
+    accepted: bool
+    reason: str
+    rms: float
+    seam_length: float
+    overlap_fraction: float
+    normal_agreement: float
+    evidence: dict = field(default_factory=dict)
+
+
+def _local_frames(stations: np.ndarray, sel: np.ndarray, pts: np.ndarray, nrm: np.ndarray,
+                  tree: cKDTree, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per selected station: principal normal of `nrm` within `r`, point centroid, count."""
+    lists = tree.query_ball_point(stations[sel], r=r, workers=-1)
+    cnt = np.array([len(x) for x in lists], dtype=np.int64)
+    m = len(sel)
+    normal = np.zeros((m, 3))
+    cen = np.zeros((m, 3))
+    if cnt.sum() == 0:
+        return normal, cen, cnt
+    flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    owner = np.repeat(np.arange(m), cnt)
+    S = np.zeros((m, 3, 3))
+    np.add.at(S, owner, np.einsum("ni,nj->nij", nrm[flat], nrm[flat]))
+    np.add.at(cen, owner, pts[flat])
+    cen /= np.maximum(cnt, 1)[:, None]
+    _, vec = np.linalg.eigh(S)
+    normal = vec[:, :, -1]  # sign-invariant mean direction of the normals
+    return normal, cen, cnt
+
+
+def verify_join(
+    points_a: np.ndarray,
+    normals_a: np.ndarray | None,
+    seam_a: np.ndarray,
+    points_b: np.ndarray,
+    normals_b: np.ndarray | None,
+    seam_b: np.ndarray,
+    transform: np.ndarray,
+    *,
+    h: float,
+    thresholds: VerifyThresholds | None = None,
+) -> Verification:
+    """Decide whether fragment B, moved by `transform`, joins fragment A along a seam.
+
+    Fragments are thin shells (one-sided surface clouds). After B is moved into A's frame, a
+    correct join has, with the thresholds of :class:`VerifyThresholds`:
+
+    1. *Coinciding contours*: the stations of a's contour within ``seam_tol h`` of b's
+       contour form the seam; their RMS distance is at most ``max_rms h`` and its length
+       (order-free, see below) at least ``max(min_seam h, min_seam_fraction * extent)``,
+       ``extent`` being the smaller fragment's principal-box diagonal.
+    2. *No overlap*: of the points of each fragment farther than ``away h`` from the seam,
+       at most ``max_overlap`` lie within ``overlap_dist h`` of the other fragment's points.
+    3. *Continuity*: at each seam station, the principal directions of A's and B's normals
+       within ``local_radius h`` agree (median ``|n_a . n_b| >= min_normal_agreement``), and
+       the centroids of A's and B's local points lie on opposite sides of the seam (their
+       offsets from the station, with the seam tangent removed, have cosine < -0.5) at a
+       fraction ``>= min_side_fraction`` of the stations.
+
+    The tests are applied in that order (the seam length before its residual); the first
+    that fails gives `reason`.
+
+    Parameters
+    ----------
+    points_a, points_b : ndarray of shape (Na, 3), (Nb, 3)
+        Surface points, each in its own fragment's frame.
+    normals_a, normals_b : ndarray of shape (Na, 3), (Nb, 3), or None
+        Unit normals (sign irrelevant); estimated from 12-neighbourhoods (PCA) if None.
+    seam_a, seam_b : ndarray of shape (Ma, 3), (Mb, 3)
+        Contour stations in their own fragment's frame. Ordered curve stations are expected,
+        but no test depends on the order (the seam length is the length of a minimum
+        spanning tree over the seam stations thinned to one per h).
+    transform : ndarray of shape (4, 4)
+        Maps b's coordinates into a's: ``p_a = T @ [p_b, 1]``.
+    h : float
+        Point spacing, coordinate units.
+    thresholds : VerifyThresholds, optional
+
+    Returns
+    -------
+    Verification
+
+    Raises
+    ------
+    InputError
+        Bad arrays, a non-positive `h` or a malformed `transform`.
+
+    References
+    ----------
+    Paper section 2.2 ("complete the point cloud fragments of stitching"); DESIGN.md, "A good
+    LCS score is a hypothesis, not a join".
+    """
+    th = VerifyThresholds() if thresholds is None else thresholds
+    A = as_points(points_a, name="points_a", min_points=3)
+    B0 = as_points(points_b, name="points_b", min_points=3)
+    SA = as_points(seam_a, name="seam_a", min_points=2)
+    SB0 = as_points(seam_b, name="seam_b", min_points=2)
+    T = _as_transform(transform, name="transform")
+    h = _positive(h, name="h")
+    NA = _as_normals(normals_a, len(A), name="normals_a")
+    NB0 = _as_normals(normals_b, len(B0), name="normals_b")
+    R = T[:3, :3]
+    if abs(np.linalg.det(R) - 1.0) > 1e-6 or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        raise InputError("transform: expected a rigid motion (orthonormal rotation, det +1)")
+
+    B = apply_transform(T, B0)
+    SB = apply_transform(T, SB0)
+    tree_a, tree_b = cKDTree(A), cKDTree(B)
+    NA = _pca_normals(A, tree=tree_a) if NA is None else NA
+    NB = _pca_normals(B, tree=tree_b) if NB0 is None else NB0 @ R.T
+
+    ev: dict = {"h": h, "n_points_a": len(A), "n_points_b": len(B0),
+                "n_stations_a": len(SA), "n_stations_b": len(SB)}
+
+    # (i) coinciding contours ---------------------------------------------------------------
+    d_ab, _ = cKDTree(SB).query(SA, k=1, workers=-1)
+    on_a = d_ab <= th.seam_tol * h
+    d_ba, _ = cKDTree(SA).query(SB, k=1, workers=-1)
+    on_b = d_ba <= th.seam_tol * h
+    n_seam = int(on_a.sum())
+    rms = float(np.sqrt(np.mean(d_ab[on_a] ** 2))) if n_seam else float("inf")
+    seam_length = _curve_length(SA[on_a], h=h, max_gap=max(3.0 * h, th.seam_tol * h))
+    extent = min(_extent(A), _extent(B0))
+    min_len = max(th.min_seam * h, th.min_seam_fraction * extent)
+    ev.update({"seam_stations": n_seam, "seam_fraction_a": float(on_a.mean()),
+               "seam_fraction_b": float(on_b.mean()), "rms": rms, "rms_h": rms / h,
+               "seam_length": seam_length, "seam_length_h": seam_length / h,
+               "min_seam_length": min_len, "extent": extent})
+
+    # (ii) overlap away from the seam -------------------------------------------------------
+    seam_pts = np.vstack([SA[on_a], SB[on_b]]) if n_seam else np.vstack([SA, SB])
+    tree_s = cKDTree(seam_pts)
+    far_a = tree_s.query(A, k=1, workers=-1)[0] > th.away * h
+    far_b = tree_s.query(B, k=1, workers=-1)[0] > th.away * h
+    ov_b = tree_a.query(B[far_b], k=1, workers=-1)[0] <= th.overlap_dist * h if far_b.any() \
+        else np.zeros(0, bool)
+    ov_a = tree_b.query(A[far_a], k=1, workers=-1)[0] <= th.overlap_dist * h if far_a.any() \
+        else np.zeros(0, bool)
+    frac_b = float(ov_b.mean()) if ov_b.size else 0.0
+    frac_a = float(ov_a.mean()) if ov_a.size else 0.0
+    overlap = max(frac_a, frac_b)
+    ev.update({"overlap_fraction": overlap, "overlap_fraction_a": frac_a,
+               "overlap_fraction_b": frac_b, "far_points_a": int(far_a.sum()),
+               "far_points_b": int(far_b.sum())})
+
+    # (iii) continuity across the seam ------------------------------------------------------
+    sel = np.flatnonzero(on_a)
+    normal_agreement = 0.0
+    side_fraction = 0.0
+    if sel.size:
+        r = th.local_radius * h
+        na, ca, cnta = _local_frames(SA, sel, A, NA, tree_a, r)
+        nb, cb, cntb = _local_frames(SA, sel, B, NB, tree_b, r)
+        # Seam tangent at each station: principal direction of nearby seam stations.
+        k = int(min(7, len(SA)))
+        _, nbi = cKDTree(SA).query(SA[sel], k=k, workers=-1)
+        nbp = SA[nbi] - SA[nbi].mean(axis=1, keepdims=True)
+        _, vec = np.linalg.eigh(np.einsum("mki,mkj->mij", nbp, nbp))
+        tan = vec[:, :, -1]
+        valid = (cnta >= 3) & (cntb >= 3)
+        if valid.any():
+            dots = np.abs(np.einsum("ij,ij->i", na[valid], nb[valid]))
+            normal_agreement = float(np.median(dots))
+            oa = ca[valid] - SA[sel][valid]
+            ob = cb[valid] - SA[sel][valid]
+            t = tan[valid]
+            oa -= np.einsum("ij,ij->i", oa, t)[:, None] * t
+            ob -= np.einsum("ij,ij->i", ob, t)[:, None] * t
+            den = np.linalg.norm(oa, axis=1) * np.linalg.norm(ob, axis=1)
+            cos = np.einsum("ij,ij->i", oa, ob) / np.where(den > 0, den, 1.0)
+            side_fraction = float(np.mean((cos < -0.5) & (den > 0)))
+        ev["continuity_stations"] = int(valid.sum())
+    else:
+        ev["continuity_stations"] = 0
+    ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction})
+
+    # verdict -------------------------------------------------------------------------------
+    if n_seam == 0:
+        reason = f"contours never within {th.seam_tol:g}h of each other"
+    elif seam_length < min_len:
+        reason = f"seam {seam_length / h:.1f}h shorter than {min_len / h:.1f}h"
+    elif rms > th.max_rms * h:
+        reason = f"seam residual {rms / h:.2f}h > {th.max_rms:g}h"
+    elif overlap > th.max_overlap:
+        who = "B within" if frac_b >= frac_a else "A within"
+        other = "A" if frac_b >= frac_a else "B"
+        reason = (f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of {other} "
+                  f"away from the seam")
+    elif ev["continuity_stations"] == 0:
+        reason = "no surface points near the seam to check continuity"
+    elif normal_agreement < th.min_normal_agreement:
+        ang = np.degrees(np.arccos(np.clip(normal_agreement, -1, 1)))
+        reason = f"surfaces do not continue: normals differ by {ang:.0f} deg at the seam"
+    elif side_fraction < th.min_side_fraction:
+        reason = (f"B on the same side of the seam as A at {100 * (1 - side_fraction):.0f}% "
+                  "of the seam")
+    else:
+        reason = (f"accepted: seam {seam_length / h:.1f}h at rms {rms / h:.2f}h, overlap "
+                  f"{100 * overlap:.1f}%, normals {normal_agreement:.3f}, opposite sides "
+                  f"{100 * side_fraction:.0f}%")
+    accepted = reason.startswith("accepted")
+    return Verification(accepted=accepted, reason=reason, rms=rms, seam_length=seam_length,
+                        overlap_fraction=overlap, normal_agreement=normal_agreement,
+                        evidence=ev)

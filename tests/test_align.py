@@ -1,0 +1,376 @@
+"""Tests of refit3d.align: Kabsch, trimmed ICP, join refinement and join verification."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from refit3d.align import (
+    IcpResult,
+    VerifyThresholds,
+    apply_transform,
+    icp,
+    kabsch,
+    refine_join,
+    verify_join,
+)
+from refit3d.errors import InputError
+from refit3d.neighbors import point_spacing
+
+
+def rigid(seed: int, scale: float = 1.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    T[:3, 3] = rng.normal(scale=scale, size=3)
+    return T
+
+
+def inv(T: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(T)
+
+
+def rot_deg(T: np.ndarray, S: np.ndarray) -> float:
+    return float(np.degrees(Rotation.from_matrix(T[:3, :3] @ S[:3, :3].T).magnitude()))
+
+
+def about_axis(angle: float, axis: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Rotation by `angle` (radians) about the line through `point` along `axis`."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    R = Rotation.from_rotvec(angle * axis).as_matrix()
+    W = np.eye(4)
+    W[:3, :3] = R
+    W[:3, 3] = point - R @ point
+    return W
+
+
+# ---------------------------------------------------------------------------- kabsch
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kabsch_recovers_rigid_motion_exactly(seed):
+    rng = np.random.default_rng(seed)
+    src = rng.normal(size=(50, 3))
+    T = rigid(seed, scale=5.0)
+    got = kabsch(src, apply_transform(T, src))
+    np.testing.assert_allclose(got, T, atol=1e-10)
+    np.testing.assert_allclose(apply_transform(got, src), apply_transform(T, src), atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kabsch_with_noise_is_close(seed):
+    rng = np.random.default_rng(100 + seed)
+    src = rng.uniform(-1, 1, size=(300, 3))
+    T = rigid(seed)
+    dst = apply_transform(T, src) + rng.normal(scale=1e-3, size=src.shape)
+    got = kabsch(src, dst)
+    assert rot_deg(got, T) < 0.05
+    assert np.linalg.norm(got[:3, 3] - T[:3, 3]) < 5e-4
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kabsch_never_returns_a_reflection(seed):
+    rng = np.random.default_rng(seed)
+    src = rng.normal(size=(20, 3))
+    mirrored = src * [-1.0, 1.0, 1.0]  # the best orthogonal map is a reflection
+    for dst in (mirrored, rng.normal(size=(20, 3)), src[:, [1, 0, 2]]):
+        R = kabsch(src, dst)[:3, :3]
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+
+
+def test_kabsch_planar_points_and_weights():
+    rng = np.random.default_rng(7)
+    src = np.c_[rng.normal(size=(30, 2)), np.zeros(30)]  # coplanar: det correction matters
+    T = rigid(7)
+    dst = apply_transform(T, src)
+    np.testing.assert_allclose(kabsch(src, dst), T, atol=1e-10)
+    # Zero-weight outliers are ignored.
+    dst_bad = dst.copy()
+    dst_bad[:5] += 10.0
+    w = np.ones(30)
+    w[:5] = 0
+    np.testing.assert_allclose(kabsch(src, dst_bad, weights=w), T, atol=1e-10)
+    assert not np.allclose(kabsch(src, dst_bad), T, atol=1e-3)
+
+
+def test_kabsch_rejects_bad_input():
+    with pytest.raises(InputError, match=r"src and dst: expected the same shape"):
+        kabsch(np.zeros((4, 3)), np.zeros((5, 3)))
+    with pytest.raises(InputError, match=r"weights: expected shape \(4,\)"):
+        kabsch(np.zeros((4, 3)), np.zeros((4, 3)), weights=[1, 2])
+    with pytest.raises(InputError, match=r"weights: expected finite non-negative"):
+        kabsch(np.zeros((4, 3)), np.zeros((4, 3)), weights=[1, -1, 0, 0])
+    with pytest.raises(InputError, match=r"src: expected an array of shape \(N, 3\)"):
+        kabsch(np.zeros((4, 2)), np.zeros((4, 2)))
+
+
+# ---------------------------------------------------------------------------- icp
+
+
+def helix(t: np.ndarray) -> np.ndarray:
+    """A generic space curve (a true helix would slide along itself)."""
+    return np.c_[np.cos(t), np.sin(t) * (1 + 0.3 * np.cos(3 * t)), 0.2 * t + 0.1 * np.sin(2 * t)]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_icp_curve_partial_overlap(seed):
+    rng = np.random.default_rng(seed)
+    dst = helix(np.sort(rng.uniform(0, 6, 600)))
+    # the source shares only [3, 6] with the target; [6, 8] has no counterpart
+    src_true = helix(np.sort(rng.uniform(3, 8, 500)))
+    G = rigid(seed, scale=2.0)
+    src = apply_transform(G, src_true)        # src in its own frame; inv(G) maps it back
+    P = np.eye(4)
+    P[:3, :3] = Rotation.from_rotvec(np.radians(4) * rng.normal(size=3) / np.sqrt(3)).as_matrix()
+    P[:3, 3] = rng.normal(scale=0.03, size=3)
+    init = P @ inv(G)
+    res = icp(src, dst, init=init, max_dist=0.2, trim=0.55, iterations=100)
+    assert isinstance(res, IcpResult)
+    assert rot_deg(res.transform, inv(G)) < 0.5
+    moved = apply_transform(res.transform, src)
+    assert np.abs(moved - src_true).max() < 0.03
+    assert res.rms < 0.02
+    assert 0.4 < res.inlier_fraction <= 0.55 + 1e-9
+    # Without trimming or gate, the unmatched part pulls the result away.
+    bad = icp(src, dst, init=init, trim=1.0, iterations=100)
+    assert np.abs(apply_transform(bad.transform, src) - src_true).max() > 0.1
+
+
+def saddle(n: int, rng, x=(-1, 1), y=(-1, 1)) -> tuple[np.ndarray, np.ndarray]:
+    u = rng.uniform(*x, n)
+    v = rng.uniform(*y, n)
+    p = np.c_[u, v, 0.4 * (u**2 - v**2)]
+    nrm = np.c_[-0.8 * u, 0.8 * v, np.ones(n)]
+    return p, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("plane", [False, True])
+def test_icp_surface_partial_overlap(plane):
+    rng = np.random.default_rng(3)
+    dst, dst_n = saddle(4000, rng, x=(-1, 0.4))
+    src_true, _ = saddle(3000, rng, x=(-0.4, 1))   # independent samples, 50% overlap
+    h = point_spacing(dst)
+    G = rigid(11)
+    src = apply_transform(G, src_true)
+    P = about_axis(np.radians(5), [1, 2, 3], np.zeros(3))
+    P[:3, 3] += [0.03, -0.02, 0.02]
+    res = icp(src, dst, init=P @ inv(G), max_dist=3 * h, trim=0.5, iterations=60,
+              dst_normals=dst_n if plane else None)
+    err = np.abs(apply_transform(res.transform, src) - src_true).max()
+    assert err < h, err
+    assert rot_deg(res.transform, inv(G)) < 1.0
+
+
+def test_icp_identity_is_a_fixed_point_and_validates():
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(100, 3))
+    res = icp(p, p, max_dist=1.0, trim=1.0)
+    np.testing.assert_allclose(res.transform, np.eye(4), atol=1e-12)
+    assert res.rms < 1e-12 and res.n_inliers == 100 and res.converged
+    with pytest.raises(InputError, match="trim"):
+        icp(p, p, trim=0.0)
+    with pytest.raises(InputError, match="max_dist"):
+        icp(p, p, max_dist=-1)
+    with pytest.raises(InputError, match=r"init: expected shape \(4, 4\)"):
+        icp(p, p, init=np.eye(3))
+
+
+# ---------------------------------------------------------------------------- two halves
+
+CAP_THETA = 0.9
+AMP, FREQ = 0.06, 9.0
+
+
+def cap_points(n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform samples of a spherical cap of the unit sphere, polar angle <= CAP_THETA."""
+    u = rng.uniform(np.cos(CAP_THETA), 1, n)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(1 - u**2)
+    p = np.c_[s * np.cos(phi), s * np.sin(phi), u]
+    return p, p.copy()
+
+
+def split_curve() -> np.ndarray:
+    """The wiggly split curve x = AMP sin(FREQ y) on the sphere, inside the cap, densely."""
+    y = np.linspace(-1, 1, 20001)
+    x = AMP * np.sin(FREQ * y)
+    z = np.sqrt(np.clip(1 - x**2 - y**2, 0, None))
+    return np.c_[x, y, z][z > np.cos(CAP_THETA)]
+
+
+def seam_stations(pts: np.ndarray, h: float) -> np.ndarray:
+    """Ordered points of `pts` nearest the split curve (the fragment's contour there)."""
+    c = split_curve()[::50]
+    d, i = cKDTree(pts).query(c)
+    idx = i[d < h]
+    _, first = np.unique(idx, return_index=True)
+    return pts[idx[np.sort(first)]]
+
+
+def make_halves() -> dict:
+    rng = np.random.default_rng(0)
+    p, n = cap_points(6000, rng)
+    m = p[:, 0] < AMP * np.sin(FREQ * p[:, 1])
+    h = point_spacing(p)
+    A, NA, Bw, NBw = p[m], n[m], p[~m], n[~m]
+    SA, SBw = seam_stations(A, h), seam_stations(Bw, h)
+    G = rigid(5, scale=2.0)                      # B's own frame
+    B, NB, SB = apply_transform(G, Bw), NBw @ G[:3, :3].T, apply_transform(G, SBw)
+    return dict(A=A, NA=NA, SA=SA, B=B, NB=NB, SB=SB, T=inv(G), h=h)
+
+
+@pytest.fixture(scope="module")
+def halves() -> dict:
+    """Two halves of a spherical cap split along a wiggly curve; B in its own frame."""
+    return make_halves()
+
+
+def run(hv, T, **kw):
+    return verify_join(hv["A"], hv["NA"], hv["SA"], hv["B"], hv["NB"], hv["SB"], T,
+                       h=hv["h"], **kw)
+
+
+def test_verify_accepts_true_join(halves):
+    v = run(halves, halves["T"])
+    assert v.accepted, v.reason
+    assert v.reason.startswith("accepted")
+    h = halves["h"]
+    assert v.rms < 1.0 * h
+    assert v.overlap_fraction == 0.0
+    assert v.normal_agreement > 0.99
+    assert v.evidence["side_fraction"] > 0.95
+    # seam length ~ the analytic length of the split curve inside the cap
+    c = split_curve()
+    true_len = np.linalg.norm(np.diff(c, axis=0), axis=1).sum()
+    assert v.seam_length == pytest.approx(true_len, rel=0.1)
+    # without normals (estimated by PCA) the verdict is the same
+    v2 = verify_join(halves["A"], None, halves["SA"], halves["B"], None, halves["SB"],
+                     halves["T"], h=h)
+    assert v2.accepted, v2.reason
+
+
+def test_verify_is_invariant_to_frame_and_point_order(halves):
+    hv = halves
+    v = run(hv, hv["T"])
+    rng = np.random.default_rng(1)
+    G = rigid(9, scale=3.0)                    # move A's frame
+    pa, pb = rng.permutation(len(hv["A"])), rng.permutation(len(hv["B"]))
+    v2 = verify_join(apply_transform(G, hv["A"])[pa], (hv["NA"] @ G[:3, :3].T)[pa],
+                     apply_transform(G, hv["SA"]), hv["B"][pb], hv["NB"][pb], hv["SB"],
+                     G @ hv["T"], h=hv["h"])
+    assert v2.accepted == v.accepted
+    for key in ("rms", "seam_length", "overlap_fraction", "normal_agreement", "side_fraction"):
+        assert v2.evidence[key] == pytest.approx(v.evidence[key], rel=1e-6, abs=1e-9), key
+
+
+def test_verify_rejects_shifted_pose(halves):
+    h = halves["h"]
+    S = np.eye(4)
+    S[:3, 3] = [-0.3, 0.05, 0]                 # B slid over A
+    v = run(halves, S @ halves["T"])
+    assert not v.accepted
+    S[:3, 3] = [3 * h, 0, 0]                   # B pulled 3h away from A
+    v = run(halves, S @ halves["T"])
+    assert not v.accepted
+
+
+def test_verify_rejects_flipped_mate_realigned_on_its_contour(halves):
+    """B turned 180 deg about the surface normal at the seam, then ICP'd onto A's contour:
+    the contours still coincide along a stretch, but B now lies folded over A."""
+    hv = halves
+    c = hv["SA"].mean(axis=0)
+    W = about_axis(np.pi, c, c)
+    r = icp(hv["SB"], hv["SA"], init=W @ hv["T"], max_dist=5 * hv["h"], trim=0.7,
+            iterations=50)
+    v = run(hv, r.transform)
+    assert not v.accepted
+    assert "overlap" in v.reason
+    assert v.overlap_fraction > 0.5
+
+
+def test_verify_side_test_catches_folded_mate(halves):
+    """With the overlap test disabled, a fold onto A is still caught by the side test."""
+    hv = halves
+    c = hv["SA"].mean(axis=0)
+    W = about_axis(np.pi, c, c)
+    r = icp(hv["SB"], hv["SA"], init=W @ hv["T"], max_dist=5 * hv["h"], trim=0.7,
+            iterations=50)
+    v = run(hv, r.transform, thresholds=VerifyThresholds(max_overlap=1.0))
+    assert not v.accepted
+    assert "same side" in v.reason
+
+
+def plane_halves(seed=0):
+    rng = np.random.default_rng(seed)
+    p = np.c_[rng.uniform(-1, 1, (5000, 2)), np.zeros(5000)]
+    n = np.tile([0.0, 0, 1], (5000, 1))
+    h = point_spacing(p)
+    m = p[:, 0] < 0
+    A, B = p[m], p[~m]
+    ys = np.arange(-1, 1, h / 2)
+    SA = A[np.unique(cKDTree(A).query(np.c_[np.zeros_like(ys), ys, 0 * ys])[1])]
+    SB = B[np.unique(cKDTree(B).query(np.c_[np.zeros_like(ys), ys, 0 * ys])[1])]
+    return A, n[m], SA, B, n[~m], SB, h
+
+
+@pytest.mark.parametrize("deg", [40, 90])
+def test_verify_rejects_hinged_mate(deg):
+    """A straight seam lets B hinge about it with the contours still coinciding: the
+    normals must disagree."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    assert verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=h).accepted
+    W = about_axis(np.radians(deg), [0, 1, 0], np.zeros(3))
+    v = verify_join(A, NA, SA, B, NB, SB, W, h=h)
+    assert not v.accepted
+    assert "normals" in v.reason
+    assert v.evidence["seam_fraction_a"] > 0.9
+
+
+def test_verify_rejects_short_seam():
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    short = SB[np.abs(SB[:, 1]) < 2 * h]     # b's contour touches a's over ~4h only
+    v = verify_join(A, NA, SA, B, NB, short, np.eye(4), h=h)
+    assert not v.accepted and "shorter" in v.reason
+
+
+def test_verify_validates():
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    with pytest.raises(InputError, match="h: expected a positive"):
+        verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=0)
+    with pytest.raises(InputError, match="transform: expected a rigid motion"):
+        verify_join(A, NA, SA, B, NB, SB, 2 * np.eye(4), h=h)
+    with pytest.raises(InputError, match="normals_a: expected"):
+        verify_join(A, NA[:-1], SA, B, NB, SB, np.eye(4), h=h)
+
+
+# ---------------------------------------------------------------------------- refine
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_refine_join_improves_a_perturbed_pose(halves, seed):
+    """From 5 deg and 2 h off, refinement comes back to within the inherent bias: the two
+    contours are each about half a spacing inside their fragment, and closing that gap
+    moves B by up to about one h."""
+    hv = halves
+    h = hv["h"]
+    rng = np.random.default_rng(seed)
+    P = about_axis(np.radians(5.0), rng.normal(size=3), hv["SA"].mean(axis=0))
+    P[:3, 3] += rng.normal(size=3) * 2 * h / np.sqrt(3)
+    T0 = P @ hv["T"]
+    assert not run(hv, T0).accepted
+    T1, rms = refine_join(hv["A"], hv["SA"], hv["B"], hv["SB"], T0, h=h, normals_a=hv["NA"])
+
+    def err(T):
+        return np.abs(apply_transform(T, hv["B"]) - apply_transform(hv["T"], hv["B"])).max()
+
+    assert err(T0) > 2 * h
+    assert err(T1) < 1.0 * h
+    assert rot_deg(T1, hv["T"]) < 2.0
+    assert rms < 0.8 * h
+    assert run(hv, T1).accepted
+    # without normals (estimated), the same
+    T2, _ = refine_join(hv["A"], hv["SA"], hv["B"], hv["SB"], T0, h=h)
+    assert err(T2) < 1.0 * h
