@@ -491,8 +491,35 @@ def test_ply_without_xyz_and_bad_face_index(tmp_path):
     pts = _cloud(12, seed=41)
     vx = {c: ("f4", pts[:, i]) for i, c in enumerate("xyz")}
     f = _write(tmp_path / "r.ply", _ply_bytes("ascii", vx, faces=[[0, 1, 12]]))
-    with pytest.raises(InputError, match=f"^{_names(f)}: a face refers to vertex 12 but the file"
-                                         " has 12 vertices"):
+    with pytest.raises(InputError, match=f"^{_names(f)}: a face refers to vertex index 12 "
+                                         "\\(0-based\\) but the file has 12 vertices$"):
+        io.read_fragment(f)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("v 1 2\n", "line 1: vertex needs x y z"),
+    ("v 1 2 3\nv 1 2 x\n", "line 2: expected numbers, got '1 2 x'"),
+    ("v 1 2 3\nf 1 2 x\n", "line 2: bad face 'f 1 2 x'"),
+    ("v 1 2 3\nv 1 2 4\nv 1 2 5\nf 1 2 4\n",
+     "a face refers to vertex index 3 \\(0-based\\) but the file has 3 vertices"),
+])
+def test_bad_obj(tmp_path, text, message):
+    f = _write(tmp_path / "bad.obj", text)
+    with pytest.raises(InputError, match=f"^{_names(f)}: {message}$"):
+        io.read_fragment(f)
+
+
+def test_ply_count_larger_than_the_file(tmp_path):
+    for fmt, data in [("ascii", b"1 2 3\n"), ("binary_little_endian", b"\0" * 12)]:
+        f = _write(tmp_path / f"{fmt}.ply", (f"ply\nformat {fmt} 1.0\nelement vertex "
+                                             "1000000000000\nproperty float x\nproperty float y\n"
+                                             "property float z\nend_header\n").encode() + data)
+        with pytest.raises(InputError, match=f"^{_names(f)}: truncated PLY file"):
+            io.read_fragment(f)
+    f = _write(tmp_path / "mesh.ply", b"ply\nformat ascii 1.0\nelement vertex 1000000000000\n"
+               b"property float x\nproperty float y\nproperty float z\nelement face 1\n"
+               b"property list uchar int vertex_indices\nend_header\n1 2 3\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: (truncated PLY file|the sizes declared)"):
         io.read_fragment(f)
 
 

@@ -116,6 +116,8 @@ def read_fragment(path: str | os.PathLike, *, min_points: int = MIN_FRAGMENT_POI
         raise
     except (OSError, ValueError, IndexError, KeyError, EOFError, TypeError) as exc:
         raise InputError(f"{p}: unreadable or truncated {ext} file ({exc})") from None
+    except MemoryError:
+        raise InputError(f"{p}: the sizes declared in the file do not fit in memory") from None
     points = as_points(pts, name=str(p), min_points=min_points)
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float64)
@@ -252,8 +254,17 @@ def _read_ply_ascii_vertices(p: Path) -> tuple[np.ndarray, np.ndarray | None, No
             n = int(elements[0][2])
         except (IndexError, ValueError):
             return None
-        rows = [fh.readline() for _ in range(n)]
-    if n == 0 or any(len(r.split()) != len(props) for r in rows):
+        rows = []
+        for _ in range(n):  # a count larger than the file stops at its end
+            r = fh.readline()
+            if not r:
+                raise InputError(
+                    f"{p}: truncated PLY file (declares {n} vertices, ends after {len(rows)})"
+                )
+            if len(r.split()) != len(props):
+                return None
+            rows.append(r)
+    if n == 0:
         return None
     try:
         vals = np.array(b" ".join(rows).split(), dtype=np.float64).reshape(n, len(props))
@@ -281,8 +292,9 @@ def _triangulate(p: Path, polygons: list, n_vertices: int) -> np.ndarray | None:
     faces = np.vstack(tris)
     if faces.min() < 0 or faces.max() >= n_vertices:
         raise InputError(
-            f"{p}: a face refers to vertex {int(faces.min() if faces.min() < 0 else faces.max())}"
-            f" but the file has {n_vertices} vertices"
+            f"{p}: a face refers to vertex index "
+            f"{int(faces.min() if faces.min() < 0 else faces.max())} (0-based) but the file has "
+            f"{n_vertices} vertices"
         )
     return faces
 
