@@ -15,14 +15,14 @@ import json
 import os
 import re
 import shutil
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from plyfile import PlyData
 from scipy.spatial import cKDTree
 
-from refit3d import io, report, synth
+from refit3d import io, metrics, report, synth
 from refit3d.colors import palette
 from refit3d.curve import fit_curve
 from refit3d.pipeline import FragmentFeatures, Join, Reassembly
@@ -46,21 +46,6 @@ def _seam_polyline(obj_a: np.ndarray, obj_b: np.ndarray, h: float) -> np.ndarray
     which = np.clip(np.searchsorted(edges, t) - 1, 0, len(edges) - 2)
     return np.array([near[which == k].mean(axis=0) for k in range(len(edges) - 1)
                      if np.any(which == k)])
-
-
-@dataclass
-class _Score:
-    """Stand-in with the interface of refit3d.metrics.Score that the report uses."""
-
-    part_accuracy: float
-    rotation_error: list
-
-    def to_dict(self) -> dict:
-        return {"part_accuracy": self.part_accuracy, "rotation_error": self.rotation_error,
-                "median_rotation_error": float(np.median(self.rotation_error))}
-
-    def summary(self) -> str:
-        return f"part accuracy {self.part_accuracy:.3f} <all pieces>"
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +83,8 @@ def case():
             rms=float(np.sqrt(np.mean(d[keep] ** 2))), seam_length=float(ca.length),
             accepted=True, reason="residual within 2 h", evidence={"rms_h": 0.3}))
     rejected = [replace(joins[2], accepted=False, reason="rms < 2 h but surfaces overlap & cross",
-                        score=-1.0)]
+                        score=-1.0),
+                replace(joins[2], reason="not used by the assembly", score=5.0)]
     feats = [FragmentFeatures(name=f.name, h=h, normals=np.zeros_like(f.points),
                               boundary_indices=np.zeros(0, np.int64), contours=[],
                               curves=curves[i]) for i, f in enumerate(frags)]
@@ -107,7 +93,7 @@ def case():
         placed=placed, component=np.array([0, 0, 0, 1]), joins=joins[:2], rejected=rejected,
         features=feats, params={"k": 12, "sigma": None, "h": h, "eps": np.float64(0.1)},
         timings={"boundary": 0.5, "match": np.float64(1.25)})
-    score = _Score(part_accuracy=0.75, rotation_error=[0.1, 0.2, 0.3, float("nan")])
+    score = metrics.score_assembly(gt, result.transforms_dict(), source="test")
     return {"frags": frags, "result": result, "score": score, "gt": gt, "h": h}
 
 
@@ -154,10 +140,16 @@ def test_transforms_json_is_the_contract(out, case):
     assert len(doc["joins"]) == 2 and doc["joins"][0]["a"] == r.names[0]
     np.testing.assert_allclose(doc["joins"][1]["transform"], r.joins[1].transform, atol=1e-12)
     assert doc["parameters"]["eps"] == 0.1 and doc["parameters"]["sigma"] is None
-    # the score, with its NaN as null so that the file is strict JSON
-    assert doc["score"]["part_accuracy"] == 0.75
-    assert doc["score"]["rotation_error"] == [0.1, 0.2, 0.3, None]
-    json.loads((out / "transforms.json").read_text(), parse_constant=pytest.fail)
+    assert doc["score"] == case["score"].to_dict()
+    assert doc["score"]["part_accuracy"] == 1.0  # the true poses
+    json.loads((out / "transforms.json").read_text(), parse_constant=pytest.fail)  # strict JSON
+
+
+def test_jsonable_makes_strict_json():
+    got = report._jsonable({"a": np.float64("nan"), "b": [np.int64(2), np.bool_(True)],
+                            "c": np.arange(2.0), 3: (float("inf"), None, "x")})
+    assert got == {"a": None, "b": [2, True], "c": [0.0, 1.0], "3": [None, None, "x"]}
+    json.dumps(got, allow_nan=False)
 
 
 def test_assembled_ply_holds_placed_points_at_their_poses(out, case):
@@ -225,9 +217,14 @@ def test_html_tables_and_escaping(out, case):
     rejected = html[html.index('id="rejected-table"'):]
     assert "rms &lt; 2 h but surfaces overlap &amp; cross" in rejected
     assert 'class="rejected">rejected' in rejected
+    assert 'class="unused">verified, unused' in rejected
+    assert rejected.index("not used by the assembly") < rejected.index("overlap")  # by score
     # names escaped everywhere, never raw (the embedded JSON escapes < > & too)
     assert ODD_ESCAPED in html and ODD_NAME not in html and '<b>&"' not in html
-    assert "&lt;all pieces&gt;" in html  # the score summary
+    scores = html[html.index('id="score-per-fragment"'):html.index('id="view"')]
+    assert scores.count("<tr>") == 1 + len(r.names)  # header + every fragment, matched by name
+    assert "<th>rotation_error_deg</th>" in scores and ODD_ESCAPED in scores
+    assert 'part accuracy <b>1</b>' in html
     assert 'id="params-table"' in html and "<th>eps</th><td>0.1</td>" in html
     assert 'id="timings-table"' in html and "<th>total</th><td>1.75</td>" in html
     assert html.count('<svg class="profile"') == 2 * len(r.joins)  # kappa and tau per join

@@ -31,6 +31,8 @@ __all__ = ["MAX_VIEW_POINTS", "write_outputs"]
 MAX_VIEW_POINTS = 30_000
 #: Most points per fragment set drawn in each PNG.
 _MAX_PNG_POINTS = 20_000
+#: Most rejected candidates listed in the report (best score first).
+_MAX_REJECTED_ROWS = 300
 #: Fewest points kept per fragment when subsampling (small fragments stay visible).
 _MIN_FRAGMENT_POINTS = 300
 
@@ -249,15 +251,20 @@ _JOIN_HEAD = ("#", "curve 1", "feature points", "curve 2", "feature points",
 
 
 def _join_rows(joins: Sequence, names: Sequence[str], colors: np.ndarray, *,
-               with_reason: bool) -> str:
+               with_reason: bool, in_assembly: bool) -> str:
     rows = []
     for k, j in enumerate(joins, 1):
         ca = _swatch(colors[j.a]) + _e(_curve_label(names, j.a, j.curve_a))
         cb = _swatch(colors[j.b]) + _e(_curve_label(names, j.b, j.curve_b))
-        verdict = "accepted" if j.accepted else "rejected"
+        if not j.accepted:
+            verdict, cls = "rejected", "rejected"
+        elif in_assembly:
+            verdict, cls = "accepted", "accepted"
+        else:  # passed verification but the assembly did not use it
+            verdict, cls = "verified, unused", "unused"
         cells = [str(k), ca, _fmt(j.m), cb, _fmt(j.n), _fmt(j.lcs_length),
                  _fmt(j.similarity, 3), _fmt(j.rms), _fmt(j.seam_length), _fmt(j.score),
-                 f'<span class="{verdict}">{verdict}</span>']
+                 f'<span class="{cls}">{verdict}</span>']
         if with_reason:
             cells.append(_e(j.reason))
         tds = "".join(f"<td>{c}</td>" for c in cells)
@@ -265,14 +272,20 @@ def _join_rows(joins: Sequence, names: Sequence[str], colors: np.ndarray, *,
     return "\n".join(rows)
 
 
-def _join_table(joins: Sequence, names, colors, *, table_id: str, with_reason: bool) -> str:
-    head = list(_JOIN_HEAD) + (["reason"] if with_reason else [])
+def _join_table(joins: Sequence, names, colors, *, table_id: str, in_assembly: bool,
+                max_rows: int | None = None) -> str:
+    head = list(_JOIN_HEAD) + ["reason"]
     ths = "".join(f"<th>{h}</th>" for h in head)
-    body = _join_rows(joins, names, colors, with_reason=with_reason)
+    shown = list(joins)[:max_rows] if max_rows else list(joins)
+    body = _join_rows(shown, names, colors, with_reason=True, in_assembly=in_assembly)
     if not joins:
         body = f'<tr><td colspan="{len(head)}" class="none">none</td></tr>'
+    more = ""
+    if len(shown) < len(joins):
+        more = (f'<p class="muted">The first {len(shown)} of {len(joins)} candidates, '
+                "best score first; the rest are left out.</p>")
     return (f'<table id="{table_id}" class="joins"><thead><tr>{ths}</tr></thead>'
-            f"<tbody>\n{body}\n</tbody></table>")
+            f"<tbody>\n{body}\n</tbody></table>{more}")
 
 
 def _kv_table(d: dict, table_id: str) -> str:
@@ -326,6 +339,7 @@ def _profile_svg(ca, cb, pairs: np.ndarray, attr: str, symbol: str, label_a: str
             parts.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{y0:.1f}" y2="{y0:.1f}" '
                          'class="zero"/>')
         for y, v in ((top + 10, hi), (top + band, lo)):
+            v = 0.0 if abs(v) < 1e-9 * (hi - lo) else v
             parts.append(f'<text x="{ml - 6}" y="{y}" class="tick" '
                          f'text-anchor="end">{v:.3g}</text>')
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
@@ -376,29 +390,56 @@ def _profiles_section(result, names, colors) -> str:
     return "\n".join(out)
 
 
-def _score_section(score, names: Sequence[str]) -> str:
+def _score_section(score, names: Sequence[str], colors: np.ndarray) -> str:
     if score is None:
         return ('<p class="none">No ground truth was given, so the result is not scored '
                 "(run <code>refit3d reassemble ... --ground-truth FILE</code> or "
                 "<code>refit3d demo</code>).</p>")
     d = _jsonable(score.to_dict()) if hasattr(score, "to_dict") else {}
+    F = len(names)
     scal = {k: v for k, v in d.items() if not isinstance(v, (list, dict))}
-    per = {k: v for k, v in d.items() if isinstance(v, list) and len(v) == len(names)}
-    other = {k: v for k, v in d.items() if k not in scal and k not in per}
+    # per-fragment values: lists of F scalars, or a list of F dicts (one per fragment)
+    # (dicts with a "name" are matched to the fragments by name)
+    cols: dict[str, list] = {}
+    used = set(scal)
+    for k, v in d.items():
+        if not isinstance(v, list) or not v:
+            continue
+        if all(isinstance(x, dict) and "name" in x for x in v):
+            by_name = {x["name"]: x for x in v}
+            if not set(by_name) & set(names):
+                continue
+            rows_d = [by_name.get(n, {}) for n in names]
+        elif len(v) == F and all(isinstance(x, dict) for x in v):
+            rows_d = v
+        elif len(v) == F and not any(isinstance(x, (list, dict)) for x in v):
+            cols[k] = v
+            used.add(k)
+            continue
+        else:
+            continue
+        for key in dict.fromkeys(kk for x in rows_d for kk in x if kk != "name"):
+            cols[key] = [x.get(key) for x in rows_d]
+        used.add(k)
+    other = {k: v for k, v in d.items() if k not in used}
     parts = []
-    if hasattr(score, "summary"):
-        parts.append(f'<pre class="summary">{_e(score.summary())}</pre>')
+    if "part_accuracy" in scal:
+        parts.append(f'<p class="headline">part accuracy <b>{_fmt(scal["part_accuracy"], 3)}'
+                     "</b></p>")
     parts.append(_kv_table(scal, "score-table"))
-    if per:
-        ths = "<th>fragment</th>" + "".join(f"<th>{_e(k)}</th>" for k in per)
+    if cols:
+        ths = "<th>fragment</th>" + "".join(f"<th>{_e(k)}</th>" for k in cols)
         rows = []
         for i, n in enumerate(names):
-            tds = "".join(f"<td>{_fmt(v[i])}</td>" for v in per.values())
-            rows.append(f"<tr><td>{_e(n)}</td>{tds}</tr>")
+            tds = "".join(f"<td>{_fmt(v[i])}</td>" for v in cols.values())
+            rows.append(f"<tr><td>{_swatch(colors[i])}{_e(n)}</td>{tds}</tr>")
         parts.append(f'<table id="score-per-fragment" class="kv"><tr>{ths}</tr>'
                      f'{"".join(rows)}</table>')
     if other:
         parts.append(_kv_table(other, "score-other"))
+    if hasattr(score, "summary"):
+        parts.append(f'<details><summary>as printed by the command line</summary>'
+                     f'<pre class="summary">{_e(score.summary())}</pre></details>')
     return "\n".join(parts)
 
 
@@ -429,7 +470,7 @@ table{border-collapse:collapse;margin:6px 0}td,th{border:1px solid #ddd;padding:
 table.joins td:last-child{white-space:normal}
 .sw{display:inline-block;width:11px;height:11px;border-radius:2px;margin-right:5px;
  vertical-align:-1px;border:1px solid rgba(0,0,0,.25)}
-.accepted{color:#17803d;font-weight:600}.rejected{color:#b42318;font-weight:600}
+.accepted{color:#17803d;font-weight:600}.unused{color:#8a6d00;font-weight:600}.rejected{color:#b42318;font-weight:600}
 .views{display:flex;gap:12px;flex-wrap:wrap}.view{flex:1 1 520px;min-width:320px}
 .view canvas{width:100%;height:440px;border:1px solid #ccc;border-radius:4px;
  background:#fff;touch-action:none;cursor:grab;display:block}
@@ -439,6 +480,7 @@ svg.profile{max-width:920px;display:block;margin:4px 0 10px}
 svg .band{fill:#fafafa;stroke:#ddd}svg .zero{stroke:#bbb;stroke-dasharray:3 3}
 svg .match{stroke:#999;stroke-width:.6;opacity:.7}svg .lcs{fill:#000;opacity:.75}
 svg .tick{font-size:10px;fill:#666}svg .lab{font-size:11px;fill:#333}
+p.headline{font-size:16px}
 pre.summary{background:#f7f7f7;padding:8px;border:1px solid #eee;overflow:auto}
 """
 
@@ -647,6 +689,8 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
     if timings:
         tot = sum(float(v) for v in timings.values() if isinstance(v, (int, float, np.number)))
         timings = {**timings, "total": tot}
+    rejected = sorted(result.rejected, key=lambda j: -float(j.score)
+                      if math.isfinite(float(j.score)) else math.inf)
     params = getattr(result, "params", {}) or {}
     if hasattr(params, "to_dict"):
         params = params.to_dict()
@@ -663,7 +707,7 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
 {_HOW_TO_READ}
 <h2 id="scores">Scores</h2>
 {gt_note}
-{_score_section(score, names)}
+{_score_section(score, names, colors)}
 <h2 id="view">3-D view</h2>
 <div id="legend"></div>
 <p><label><input type="checkbox" id="show-seams" checked> show seams</label>
@@ -675,9 +719,10 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
  aria-label="3-D view of the reassembled fragments"></canvas></div>
 </div>
 <h2 id="joins">Joins (accepted)</h2>
-{_join_table(result.joins, names, colors, table_id="joins-table", with_reason=True)}
+{_join_table(result.joins, names, colors, table_id="joins-table", in_assembly=True)}
 <h2 id="rejected">Rejected candidates</h2>
-{_join_table(result.rejected, names, colors, table_id="rejected-table", with_reason=True)}
+{_join_table(rejected, names, colors, table_id="rejected-table", in_assembly=False,
+             max_rows=_MAX_REJECTED_ROWS)}
 <h2 id="profiles">Curvature and torsion profiles of the accepted joins</h2>
 {_profiles_section(result, names, colors)}
 <h2 id="fragments-h">Fragments</h2>
