@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import refit3d.match as match_module
 from refit3d.errors import InputError
 from refit3d.match import (
     DEFAULT_EPS,
+    _segment_chain,
     _segment_scores,
+    _segment_scores_dense,
     _segment_scores_reference,
+    _sparse_matches,
     feature_points,
     feature_scale,
     feature_string,
@@ -185,18 +189,44 @@ def test_cost_breaks_ties_towards_best_diagonal():
     np.testing.assert_array_equal(pairs, np.column_stack([np.arange(10), np.arange(10)]))
 
 
-def test_segment_scores_equal_reference():
+def test_segment_kernels_equal_reference():
     rng = np.random.default_rng(6)
-    for _ in range(10):
+    for _ in range(12):
         fa = rng.normal(size=(60, 2))
         fb = rng.normal(size=(70, 2))
         sa = np.array([0, 7, 20, 35], dtype=np.int64)
         sb = np.array([0, 11, 40], dtype=np.int64)
         wa, wb, f = 25, 30, int(rng.integers(0, 3))
-        eps = float(rng.uniform(0.3, 1.5))
-        fast = _segment_scores(fa, fb, sa, sb, wa, wb, eps, f)
+        eps = float(rng.uniform(0.3, 1.2))
         ref = _segment_scores_reference(fa, fb, sa, sb, wa, wb, eps, f)
-        np.testing.assert_array_equal(fast, ref)
+        csr = _sparse_matches(fa, fb, eps)
+        assert csr is not None
+        np.testing.assert_array_equal(_segment_scores(fa, fb, sa, sb, wa, wb, eps, f), ref)
+        np.testing.assert_array_equal(
+            _segment_scores_dense(fa, fb, sa, sb, wa, wb, eps, f), ref)
+        for s_a in sa:
+            for s_b in sb:
+                dist = similar_distance(fa[s_a:s_a + wa], fb[s_b:s_b + wb])
+                want = lcs_fuzzy_reference(dist < eps, fuzzy=f, cost=dist)
+                np.testing.assert_array_equal(
+                    _segment_chain(fa, fb, s_a, s_b, wa, wb, eps, f, csr), want)
+                np.testing.assert_array_equal(
+                    _segment_chain(fa, fb, s_a, s_b, wa, wb, eps, f, None), want)
+
+
+def test_dense_fallback_gives_the_same_matches(monkeypatch):
+    rng = np.random.default_rng(14)
+    fa = _smooth_signal(300, rng, harmonics=20)
+    fb = np.roll(fa[::-1], 71, axis=0) + rng.normal(0, 0.05, fa.shape)
+    kw = dict(eps=DEFAULT_EPS, window=80, stride=20)
+    sparse = match_features(fa, fb, **kw)
+    monkeypatch.setattr(match_module, "_DENSE_ABOVE", -1.0)
+    dense = match_features(fa, fb, **kw)
+    assert len(sparse) == len(dense) > 1
+    for x, y in zip(sparse, dense, strict=True):
+        np.testing.assert_array_equal(x.pairs, y.pairs)
+        assert (x.similarity, x.start_a, x.start_b, x.reversed) == (
+            y.similarity, y.start_a, y.start_b, y.reversed)
 
 
 # ------------------------------------------------------------------------------ match_features

@@ -419,7 +419,7 @@ def _segment_lcs(fa, fb, sa, sb, wa, wb, eps, f, buf):  # pragma: no cover - com
 
 
 @numba.njit(cache=True, parallel=True)
-def _segment_scores(fa, fb, starts_a, starts_b, wa, wb, eps, f):  # pragma: no cover
+def _segment_scores_dense(fa, fb, starts_a, starts_b, wa, wb, eps, f):  # pragma: no cover
     na = starts_a.shape[0]
     nb = starts_b.shape[0]
     out = np.zeros((na, nb), dtype=np.int64)
@@ -428,6 +428,211 @@ def _segment_scores(fa, fb, starts_a, starts_b, wa, wb, eps, f):  # pragma: no c
         for k in range(nb):
             out[q, k] = _segment_lcs(fa, fb, starts_a[q], starts_b[k], wa, wb, eps, f, buf)
     return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _match_counts(fa, fb, eps):  # pragma: no cover - compiled
+    counts = np.zeros(fa.shape[0], dtype=np.int64)
+    for i in numba.prange(fa.shape[0]):
+        a0 = fa[i, 0]
+        a1 = fa[i, 1]
+        c = 0
+        for j in range(fb.shape[0]):
+            d0 = a0 - fb[j, 0]
+            d1 = a1 - fb[j, 1]
+            if np.sqrt(d0 * d0 + d1 * d1) < eps:  # eq 14 below the threshold
+                c += 1
+        counts[i] = c
+    return counts
+
+
+@numba.njit(cache=True, parallel=True)
+def _match_columns(fa, fb, eps, indptr):  # pragma: no cover - compiled
+    cols = np.empty(indptr[-1], dtype=np.int32)
+    dists = np.empty(indptr[-1], dtype=np.float64)
+    for i in numba.prange(fa.shape[0]):
+        a0 = fa[i, 0]
+        a1 = fa[i, 1]
+        c = indptr[i]
+        for j in range(fb.shape[0]):
+            d0 = a0 - fb[j, 0]
+            d1 = a1 - fb[j, 1]
+            d = np.sqrt(d0 * d0 + d1 * d1)
+            if d < eps:
+                cols[c] = j
+                dists[c] = d
+                c += 1
+    return cols, dists
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_chain_sparse(indptr, cols, dists, sa, sb, wa, wb, f):  # pragma: no cover
+    """The chain of :func:`lcs_fuzzy` (cost = similar distance) of one segment pair, sparse.
+
+    Same recursion, scan order and tie-breaking as the dense kernel, visiting only the matched
+    cells of rows sa..sa+wa-1, columns sb..sb+wb-1.  Returns local (i, j) pairs.
+    """
+    p = f + 1
+    r = f + 2
+    bc = np.zeros((r, wb + p), dtype=np.int32)  # ring of C
+    bd = np.zeros((r, wb + p), dtype=np.float64)  # ring of the chain costs
+    bk = np.full((r, wb + p), -1, dtype=np.int64)  # ring of CSR cell ids
+    lo = np.zeros(r, dtype=np.int64)
+    hi = np.zeros(r, dtype=np.int64)
+    back = np.empty(cols.shape[0], dtype=np.int64)
+    row_of = np.empty(cols.shape[0], dtype=np.int32)
+    best = 0
+    best_d = 0.0
+    best_k = -1
+    for i in range(wa):
+        row = sa + i
+        cur = i % r
+        if i >= r:
+            for k in range(lo[cur], hi[cur]):
+                bc[cur, cols[k] - sb + p] = 0
+        seg = cols[indptr[row]:indptr[row + 1]]
+        k0 = indptr[row] + np.searchsorted(seg, sb)
+        k1 = indptr[row] + np.searchsorted(seg, sb + wb)
+        lo[cur] = k0
+        hi[cur] = k1
+        for k in range(k0, k1):
+            j = cols[k] - sb
+            prev = 0
+            prev_d = 0.0
+            pk = -1
+            for di in range(1, min(p, i) + 1):
+                rr = (i - di) % r
+                for dj in range(1, p + 1):
+                    v = bc[rr, j + p - dj]
+                    if v > 0:
+                        vd = bd[rr, j + p - dj]
+                        if v > prev or (v == prev and vd < prev_d):
+                            prev = v
+                            prev_d = vd
+                            pk = bk[rr, j + p - dj]
+            c = prev + 1
+            dd = prev_d + dists[k]
+            bc[cur, j + p] = c
+            bd[cur, j + p] = dd
+            bk[cur, j + p] = k
+            back[k] = pk
+            row_of[k] = i
+            if c > best or (c == best and dd < best_d):
+                best = c
+                best_d = dd
+                best_k = k
+    pairs = np.empty((best, 2), dtype=np.int64)
+    k = best_k
+    for t in range(best - 1, -1, -1):
+        pairs[t, 0] = row_of[k]
+        pairs[t, 1] = cols[k] - sb
+        k = back[k]
+    return pairs
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_lcs_sparse(indptr, cols, sa, sb, wa, wb, f, buf, lo, hi):  # pragma: no cover
+    """L of the fuzzy LCS of rows sa..sa+wa-1 x columns sb..sb+wb-1 of a sparse match matrix.
+
+    Only matched cells are visited: ``O(wa log + K (f + 1)^2)`` for K matched cells.
+    `buf` is a clean (f + 2, wb + f + 1) int32 ring of the last rows of C; it is left clean.
+    """
+    p = f + 1
+    r = f + 2
+    best = 0
+    for i in range(wa):
+        row = sa + i
+        cur = i % r
+        if i >= r:  # reuse the ring slot of row i - r: clear what it holds
+            for k in range(lo[cur], hi[cur]):
+                buf[cur, cols[k] - sb + p] = 0
+        seg = cols[indptr[row]:indptr[row + 1]]
+        k0 = indptr[row] + np.searchsorted(seg, sb)
+        k1 = indptr[row] + np.searchsorted(seg, sb + wb)
+        lo[cur] = k0
+        hi[cur] = k1
+        for k in range(k0, k1):
+            j = cols[k] - sb
+            prev = 0
+            for di in range(1, min(p, i) + 1):
+                rr = (i - di) % r
+                for dj in range(1, p + 1):
+                    v = buf[rr, j + p - dj]
+                    if v > prev:
+                        prev = v
+            buf[cur, j + p] = prev + 1
+            if prev + 1 > best:
+                best = prev + 1
+    for i in range(max(0, wa - r), wa):  # leave the ring clean for the next pair
+        cur = i % r
+        for k in range(lo[cur], hi[cur]):
+            buf[cur, cols[k] - sb + p] = 0
+    return best
+
+
+@numba.njit(cache=True, parallel=True)
+def _segment_scores_sparse(indptr, cols, starts_a, starts_b, wa, wb, f):  # pragma: no cover
+    na = starts_a.shape[0]
+    nb = starts_b.shape[0]
+    out = np.zeros((na, nb), dtype=np.int64)
+    for q in numba.prange(na):
+        buf = np.zeros((f + 2, wb + f + 1), dtype=np.int32)
+        lo = np.zeros(f + 2, dtype=np.int64)
+        hi = np.zeros(f + 2, dtype=np.int64)
+        for k in range(nb):
+            out[q, k] = _segment_lcs_sparse(indptr, cols, starts_a[q], starts_b[k], wa, wb, f,
+                                            buf, lo, hi)
+    return out
+
+
+#: Above this fraction of matched cells the dense kernel is used (the sparse one pays for
+#: its index lists without skipping much).
+_DENSE_ABOVE = 0.25
+
+
+def _sparse_matches(fa, fb, eps):
+    """The match matrix of eq 14 < eps as sparse rows ``(indptr, cols, dists)``; None if dense.
+
+    Rows sorted by column; ``dists`` are the similar distances of the matched cells.
+    """
+    fa = np.ascontiguousarray(fa)
+    fb = np.ascontiguousarray(fb)
+    counts = _match_counts(fa, fb, eps)
+    if counts.sum() > _DENSE_ABOVE * fa.shape[0] * fb.shape[0]:
+        return None
+    indptr = np.zeros(fa.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    cols, dists = _match_columns(fa, fb, eps, indptr)
+    return indptr, cols, dists
+
+
+def _segment_scores(fa, fb, starts_a, starts_b, wa, wb, eps, f, csr=None) -> np.ndarray:
+    """Fuzzy LCS length of every segment pair ``fa[s:s+wa]`` x ``fb[t:t+wb]``, compiled.
+
+    The match matrix of the rows and columns the segments cover is built once as sparse
+    rows (CSR, or pass `csr` from :func:`_sparse_matches`); the DP then visits only matched
+    cells.  The dense kernel runs when most cells match.
+    """
+    starts_a = np.ascontiguousarray(starts_a, dtype=np.int64)
+    starts_b = np.ascontiguousarray(starts_b, dtype=np.int64)
+    if len(starts_a) == 0 or len(starts_b) == 0:
+        return np.zeros((len(starts_a), len(starts_b)), dtype=np.int64)
+    if csr is None:
+        csr = _sparse_matches(fa[:int(starts_a.max()) + wa], fb[:int(starts_b.max()) + wb], eps)
+    if csr is None:
+        return _segment_scores_dense(np.ascontiguousarray(fa), np.ascontiguousarray(fb),
+                                     starts_a, starts_b, wa, wb, eps, f)
+    indptr, cols, _ = csr
+    return _segment_scores_sparse(indptr, cols, starts_a, starts_b, wa, wb, f)
+
+
+def _segment_chain(fa, fb, s_a, s_b, wa, wb, eps, f, csr) -> np.ndarray:
+    """Chain (local pairs) of one segment pair: sparse kernel, or dense :func:`lcs_fuzzy`."""
+    if csr is None:
+        dist = similar_distance(fa[s_a:s_a + wa], fb[s_b:s_b + wb])
+        return lcs_fuzzy(dist < eps, fuzzy=f, cost=dist)
+    indptr, cols, dists = csr
+    return _segment_chain_sparse(indptr, cols, dists, s_a, s_b, wa, wb, f)
 
 
 def _segment_scores_reference(fa, fb, starts_a, starts_b, wa, wb, eps, f) -> np.ndarray:
@@ -572,7 +777,7 @@ def match_features(
     *,
     closed_a: bool = True,
     closed_b: bool = True,
-    eps: float,
+    eps: float = DEFAULT_EPS,
     fuzzy: int = DEFAULT_FUZZY,
     window: int | None = None,
     stride: int | None = None,
@@ -668,10 +873,12 @@ def match_features(
 
     directions = [True, False] if reverse is None else [bool(reverse)]
     cands = []  # (xi, L, direction, start_a, start_b)
+    b2s, csrs = {}, {}
     for rev in directions:
         bs = np.ascontiguousarray(b[::-1]) if rev else b
-        b2 = _extend(bs, wb, closed_b)
-        scores = _segment_scores(a2, b2, sa, sb, wa, wb, e, f)
+        b2s[rev] = _extend(bs, wb, closed_b)
+        csrs[rev] = _sparse_matches(a2[:int(sa.max()) + wa], b2s[rev][:int(sb.max()) + wb], e)
+        scores = _segment_scores(a2, b2s[rev], sa, sb, wa, wb, e, f, csr=csrs[rev])
         for q, k in zip(*np.nonzero(scores), strict=True):
             cands.append((similarity(int(scores[q, k]), wa, wb), int(scores[q, k]), rev,
                           int(sa[q]), int(sb[k])))
@@ -683,10 +890,7 @@ def match_features(
     for xi, L, rev, s_a, s_b in cands:
         if len(out) >= top:
             break
-        bs = np.ascontiguousarray(b[::-1]) if rev else b
-        b2 = _extend(bs, wb, closed_b)
-        dist = similar_distance(a2[s_a:s_a + wa], b2[s_b:s_b + wb])
-        loc = lcs_fuzzy(dist < e, fuzzy=f, cost=dist)
+        loc = _segment_chain(a2, b2s[rev], s_a, s_b, wa, wb, e, f, csrs[rev])
         ia = (loc[:, 0] + s_a) % ma
         jb = (loc[:, 1] + s_b) % mb
         if rev:
