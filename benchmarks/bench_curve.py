@@ -1,0 +1,187 @@
+"""Curve stage accuracy and speed: ``python -m benchmarks curve [--quick]``.
+
+Analytic curves (circle, Viviani's curve, an open helix segment), evenly and unevenly sampled,
+with isotropic Gaussian noise of 0, 0.1, 0.3 and 1 times the mean point spacing ``h``
+(per-coordinate standard deviation). For each, median relative errors of curvature and torsion
+at the stations of
+
+* ``interp``: the paper's interpolating cubic B-spline (Hartley-Judd knots),
+  ``fit_curve(pts, smoothing=0)``;
+* ``default``: ``fit_curve(pts)`` with every default.
+
+Also: which interpolation parametrization (Hartley-Judd, chord, centripetal) gives the most
+accurate curvature on uneven clean samples, and the time to fit and resample a 10,000-point loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from benchmarks._record import markdown_table, record
+from refit3d.curve import curve_from_spline, fit_curve, interpolate_bspline
+
+NOISE = (0.0, 0.1, 0.3, 1.0)
+
+
+# ---- analytic curves: r(t), kappa(t), tau(t) ------------------------------------------------
+
+def circle(t: np.ndarray, r: float = 1.0):
+    p = np.column_stack([r * np.cos(t), r * np.sin(t), np.zeros_like(t)])
+    return p, np.full_like(t, 1.0 / r), np.zeros_like(t)
+
+
+def viviani(t: np.ndarray, a: float = 1.0):
+    p = a * np.column_stack([1 + np.cos(t), np.sin(t), 2 * np.sin(t / 2)])
+    kap = np.sqrt(13 + 3 * np.cos(t)) / (a * (3 + np.cos(t)) ** 1.5)
+    tau = 6 * np.cos(t / 2) / (a * (13 + 3 * np.cos(t)))
+    return p, kap, tau
+
+
+def helix(t: np.ndarray, a: float = 1.0, b: float = 0.5):
+    p = np.column_stack([a * np.cos(t), a * np.sin(t), b * t])
+    c = a * a + b * b
+    return p, np.full_like(t, a / c), np.full_like(t, b / c)
+
+
+#: name -> (function, closed, parameter range end, number of samples)
+CURVES = {
+    "circle": (circle, True, 2 * np.pi, 200),
+    "viviani": (viviani, True, 4 * np.pi, 400),
+    "helix": (helix, False, 4 * np.pi, 300),
+}
+
+
+def sample(name: str, *, uneven: bool, noise: float, rng, n: int | None = None):
+    """Points of curve `name` (in order), noise in units of the mean spacing; plus the truth."""
+    fn, closed, t_end, n0 = CURVES[name]
+    n = n or n0
+    theta = np.linspace(0, t_end, n, endpoint=not closed)
+    if uneven:
+        # Spacing varying smoothly by a factor 3 along the curve, plus 20 % random jitter.
+        w = 2 * np.pi / t_end
+        theta = theta + 0.5 / w * np.sin(w * theta)
+        d = t_end / n
+        jit = rng.uniform(-0.2, 0.2, n) * d
+        if not closed:
+            jit[[0, -1]] = 0.0
+        theta = np.sort(theta + jit)
+    pts, _, _ = fn(theta)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    h = (seg.sum() + (np.linalg.norm(pts[0] - pts[-1]) if closed else 0.0)) / (
+        n if closed else n - 1)
+    pts = pts + rng.normal(scale=noise * h, size=pts.shape)
+    tt = np.linspace(0, t_end, 200_000, endpoint=not closed)
+    truth = fn(tt)
+    return pts, closed, h, truth
+
+
+def errors(c, truth, *, closed: bool, trim: float = 0.0) -> tuple[float, float]:
+    """Median relative curvature error and median relative torsion error (see module doc)."""
+    p, kap, tau = truth
+    _, i = cKDTree(p).query(c.points)
+    sel = np.ones(len(i), bool)
+    if not closed and trim > 0:
+        sel = (c.s > trim) & (c.s < c.length - trim)
+    ek = np.abs(c.kappa - kap[i]) / kap[i]
+    if np.all(tau == 0):
+        et = np.abs(c.tau - tau[i]) / kap[i]  # relative to kappa when tau = 0 (circle)
+    else:
+        et = np.abs(c.tau - tau[i]) / np.abs(tau[i]).clip(1e-3 * np.abs(tau).max())
+    return float(np.median(ek[sel])), float(np.median(et[sel]))
+
+
+def accuracy_rows(reps: int, seed: int = 0) -> list[list[object]]:
+    rows = []
+    for name in CURVES:
+        for uneven in (False, True):
+            for nu in NOISE:
+                acc = {"interp": [], "default": []}
+                sm = []
+                for r in range(reps):
+                    rng = np.random.default_rng([seed, r, int(uneven), int(nu * 10)])
+                    pts, closed, h, truth = sample(name, uneven=uneven, noise=nu, rng=rng)
+                    try:
+                        ci = fit_curve(pts, closed=closed, smoothing=0)
+                        acc["interp"].append(errors(ci, truth, closed=closed, trim=0.1 * ci.length))
+                    except Exception:  # noqa: BLE001 - a failed interpolation is a result
+                        acc["interp"].append((np.nan, np.nan))
+                    cd = fit_curve(pts, closed=closed)
+                    acc["default"].append(errors(cd, truth, closed=closed,
+                                                 trim=0.1 * cd.length))
+                    sm.append(cd.smoothing / h)
+                ei = np.nanmedian(np.array(acc["interp"]), axis=0)
+                ed = np.median(np.array(acc["default"]), axis=0)
+                rows.append([name, "uneven" if uneven else "even", nu, f"{ei[0]:.3g}",
+                             f"{ei[1]:.3g}", f"{ed[0]:.4f}", f"{ed[1]:.4f}",
+                             f"{np.median(sm):.1f}"])
+    return rows
+
+
+def parametrization_rows(seed: int = 0) -> list[list[object]]:
+    rows = []
+    for name in ("circle", "viviani"):
+        rng = np.random.default_rng(seed)
+        pts, closed, h, truth = sample(name, uneven=True, noise=0.0, rng=rng, n=60)
+        row: list[object] = [name]
+        for param in ("hartley-judd", "chord", "centripetal"):
+            spl = interpolate_bspline(pts, closed=closed, param=param)
+            c = curve_from_spline(spl, u_start=0.0, step=h / 4)
+            row.append(f"{errors(c, truth, closed=closed)[0]:.2e}")
+        rows.append(row)
+    return rows
+
+
+def timing(n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0, 2 * np.pi, n))
+    pts = np.column_stack([np.cos(t) * (1 + 0.2 * np.cos(5 * t)),
+                           np.sin(t) * (1 + 0.2 * np.cos(5 * t)), 0.1 * np.sin(3 * t)])
+    h = 2 * np.pi / n
+    pts += rng.normal(scale=0.3 * h, size=pts.shape)
+    fit_curve(pts[:500])  # warm-up
+    best_d = best_i = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fit_curve(pts)
+        best_d = min(best_d, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fit_curve(pts, smoothing=0)
+        best_i = min(best_i, time.perf_counter() - t0)
+    return best_d, best_i
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks curve")
+    ap.add_argument("--reps", type=int, default=5, help="noise realisations per cell")
+    ap.add_argument("--no-record", action="store_true", help="print only")
+    a = ap.parse_args(argv)
+    rows = accuracy_rows(a.reps)
+    table = markdown_table(
+        ["curve", "sampling", "noise/h", "interp kappa", "interp tau", "default kappa",
+         "default tau", "default knot/h"], rows)
+    prow = parametrization_rows()
+    ptable = markdown_table(["curve (60 uneven pts)", "hartley-judd", "chord", "centripetal"],
+                            prow)
+    td, ti = timing()
+    body = (table + "\n\nInterpolation: median relative curvature error by parametrization "
+            "(clean, uneven samples)\n\n" + ptable
+            + f"\n\n10,000-point noisy loop: fit + resample {td:.3f} s (default smoothing), "
+            f"{ti:.3f} s (interpolation); best of 3.")
+    notes = (
+        "Median relative errors over the stations (open helix: the first and last 10 % of the "
+        "length excluded, both methods), median over "
+        f"{a.reps} noise realisations. Noise: isotropic Gaussian, per-coordinate standard "
+        "deviation = noise/h times the mean spacing h. Torsion error relative to |tau| "
+        "(circle: |tau| / kappa since tau = 0; Viviani: |tau| floored at 0.1 % of its maximum). "
+        "Uneven: spacing varies smoothly by 3x along the curve plus 20 % jitter. "
+        "Circle R=1, 200 points; Viviani a=1, 400 points; helix a=1, b=0.5, two turns, 300 "
+        "points. 'default knot/h' is the knot spacing the default chose."
+    )
+    if a.no_record:
+        print(body + "\n\n" + notes)
+    else:
+        record("Curve fitting: curvature and torsion accuracy (issue 4)", body, notes=notes)

@@ -1,0 +1,757 @@
+"""Contour curves: closed cubic B-spline / NURBS interpolation with Hartley-Judd knots
+(paper 2.1.2, eq 8-13), a noise-robust smoothing fit, and curvature / torsion / Frenet frames
+at uniform arc-length stations.
+
+Two ways to turn an ordered polyline into a smooth curve:
+
+* :func:`interpolate_bspline` -- the paper's construction: a cubic B-spline through every
+  point, knots by Hartley-Judd (eq 8-10), periodic control points ``d0 = dn, d1 = dn+1,
+  d2 = dn+2`` for a closed loop (eq 11-12), rational form with weights (eq 13). Exact on clean
+  data, useless for torsion on noisy data (a third derivative of noise).
+* :func:`fit_curve` -- the default for scanned boundaries: a least-squares (periodic) B-spline
+  with fewer control points, uniform knots in arc length, whose knot spacing is chosen from the
+  data (point spacing and an estimated noise level), followed by arc-length resampling and the
+  differential invariants ``kappa``, ``tau`` and the Frenet frame at every station.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.interpolate import BSpline
+
+from refit3d._validate import as_points
+from refit3d.errors import InputError
+
+__all__ = [
+    "Curve",
+    "NurbsCurve",
+    "curve_from_spline",
+    "estimate_noise",
+    "fit_curve",
+    "hartley_judd_knots",
+    "interpolate_bspline",
+    "polyline_spacing",
+]
+
+#: Parametrizations accepted by :func:`interpolate_bspline`.
+PARAMETRIZATIONS = ("hartley-judd", "chord", "centripetal")
+#: Smallest knot spacing of the smoothing fit, in multiples of the point spacing.
+MIN_KNOT_SPACING = 2.0
+#: Knot spacing of the smoothing fit per unit of (noise / spacing)^(2/5)... see _knot_spacing.
+_KAPPA_EPS = 1e-9
+
+
+# --------------------------------------------------------------------------------------------
+# Knots and the rational B-spline
+# --------------------------------------------------------------------------------------------
+
+
+def _sides(points: np.ndarray, closed: bool) -> np.ndarray:
+    nxt = np.roll(points, -1, axis=0) if closed else points[1:]
+    d = points if closed else points[:-1]
+    return np.linalg.norm(nxt - d, axis=1)
+
+
+def hartley_judd_knots(points: np.ndarray, *, closed: bool = True, degree: int = 3) -> np.ndarray:
+    """Hartley-Judd knot vector of an interpolating B-spline (paper eq 8-10, ref [14]).
+
+    The length of the knot interval of the span between data points ``P_m`` and ``P_m+1`` is
+    the sum of the ``k = degree`` polygon sides around it (eq 9: ``u_i - u_i-1`` is the sum of
+    the ``k`` sides ``l_i-k .. l_i-1`` over the sum of all such sums); the sides are those of
+    the data polygon, as the paper uses them for interpolation. For even ``k`` the window is
+    shifted by one side towards the end.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        Ordered points ``P_0 .. P_N-1``. For a closed loop the first point is not repeated
+        (``P_N = P_0`` is implied).
+    closed : bool
+        Closed loop (periodic knots) or open curve (clamped knots, eq 8 and 10).
+    degree : int
+        Spline degree ``k`` (3 in the paper).
+
+    Returns
+    -------
+    t : ndarray, float64
+        Closed: ``N + 2k + 1`` knots, ``t[k] = 0`` at ``P_0``, ``t[k + i]`` the parameter of
+        ``P_i`` and ``t[k + N] = 1`` at ``P_N = P_0``; the ``k`` knots at either end continue
+        the interval pattern periodically (eq 8 and 10 clamp the ends, which would break the
+        continuity of a closed loop at ``P_0``). Open: ``N + 2k`` knots ... see Notes.
+
+    Notes
+    -----
+    Open curves (N points, N - 1 spans) get ``k + 1`` knots at 0 and at 1 (eq 8, 10) and the
+    ``N - 2`` interior knots at the parameters of ``P_1 .. P_N-2``: ``N + k - 1`` control points,
+    ``N + 2k`` knots.
+    """
+    pts = as_points(points, name="points", min_points=3 if closed else 2)
+    k = int(degree)
+    if k < 1:
+        raise InputError(f"degree: expected an integer >= 1, got {degree!r}")
+    lj = _sides(pts, closed)
+    if np.any(lj <= 0):
+        raise InputError("points: consecutive points coincide (zero-length polygon side)")
+    lo = (k - 1) // 2  # sides before the span in the window of k sides
+    if closed:
+        n = len(lj)
+        idx = (np.arange(n)[:, None] + np.arange(-lo, k - lo)[None, :]) % n
+        du = lj[idx].sum(axis=1)  # eq 9 numerators, one per span
+        du = du / du.sum()  # eq 9 denominator
+        u = np.concatenate([[0.0], np.cumsum(du)])
+        u[-1] = 1.0
+        pre = u[n - k:n] - 1.0
+        post = u[1:k + 1] + 1.0
+        return np.concatenate([pre, u, post])
+    n = len(lj)
+    cs = np.concatenate([[0.0], np.cumsum(lj)])
+    a = np.clip(np.arange(n) - lo, 0, n)
+    b = np.clip(np.arange(n) - lo + k, 0, n)
+    du = cs[b] - cs[a]
+    du = du / du.sum()
+    u = np.concatenate([[0.0], np.cumsum(du)])
+    u[-1] = 1.0
+    return np.concatenate([np.zeros(k), u, np.ones(k)])
+
+
+def _parameters(pts: np.ndarray, closed: bool, param: str) -> np.ndarray:
+    """Knots for interpolation by the chosen parametrization (see hartley_judd_knots)."""
+    if param == "hartley-judd":
+        return hartley_judd_knots(pts, closed=closed, degree=3)
+    lj = _sides(pts, closed)
+    if np.any(lj <= 0):
+        raise InputError("points: consecutive points coincide (zero-length polygon side)")
+    du = lj if param == "chord" else np.sqrt(lj)
+    u = np.concatenate([[0.0], np.cumsum(du)]) / du.sum()
+    u[-1] = 1.0
+    k = 3
+    if closed:
+        n = len(lj)
+        return np.concatenate([u[n - k:n] - 1.0, u, u[1:k + 1] + 1.0])
+    return np.concatenate([np.zeros(k), u, np.ones(k)])
+
+
+@dataclass(frozen=True, eq=False)
+class NurbsCurve:
+    """A (rational) B-spline curve ``P(u) = sum w_j N_j,k(u) d_j / sum w_j N_j,k(u)`` (eq 13).
+
+    Attributes
+    ----------
+    t : ndarray of shape (m + k + 1,)
+        Knot vector.
+    c : ndarray of shape (m, 3)
+        Control points ``d_j`` (for a closed curve the last ``k`` repeat the first ``k``).
+    k : int
+        Degree.
+    weights : ndarray of shape (m,)
+        Weights ``omega_j``; all ones makes it the plain B-spline.
+    closed : bool
+        Periodic in ``u`` over ``[t[k], t[m]]``.
+    """
+
+    t: np.ndarray
+    c: np.ndarray
+    k: int
+    weights: np.ndarray
+    closed: bool
+
+    @property
+    def domain(self) -> tuple[float, float]:
+        """Parameter interval ``(u_start, u_end)``."""
+        m = len(self.c)
+        return float(self.t[self.k]), float(self.t[m])
+
+    def _splines(self) -> tuple[BSpline, BSpline]:
+        ext = "periodic" if self.closed else True
+        hom = BSpline(self.t, self.c * self.weights[:, None], self.k, extrapolate=ext)
+        wsp = BSpline(self.t, self.weights, self.k, extrapolate=ext)
+        return hom, wsp
+
+    def derivatives(self, u: np.ndarray, order: int = 3) -> list[np.ndarray]:
+        """``[P(u), P'(u), ..., P^(order)(u)]``, each of shape (len(u), 3) (quotient rule)."""
+        u = np.asarray(u, dtype=np.float64)
+        hom, wsp = self._splines()
+        a = [hom(u, nu=i) if i <= self.k else np.zeros((len(u), 3)) for i in range(order + 1)]
+        w = [wsp(u, nu=i) if i <= self.k else np.zeros(len(u)) for i in range(order + 1)]
+        out: list[np.ndarray] = []
+        from math import comb
+
+        for i in range(order + 1):
+            acc = a[i].copy()
+            for j in range(1, i + 1):
+                acc -= comb(i, j) * w[j][:, None] * out[i - j]
+            out.append(acc / w[0][:, None])
+        return out
+
+    def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
+        """Point (``nu = 0``) or ``nu``-th derivative at parameters `u`; shape (len(u), 3)."""
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        return self.derivatives(u, nu)[nu]
+
+
+def _fold_periodic(a: sp.csr_matrix, n_ctrl: int, k: int) -> sp.csr_matrix:
+    """Columns ``n_ctrl + j`` (j < k) added onto column ``j``: ``d_n+j = d_j`` (eq 11-12)."""
+    coo = a.tocoo()
+    col = coo.col % n_ctrl
+    return sp.csr_matrix((coo.data, (coo.row, col)), shape=(a.shape[0], n_ctrl))
+
+
+def _periodic_design(u: np.ndarray, t: np.ndarray, k: int, n_ctrl: int) -> sp.csr_matrix:
+    lo, hi = t[k], t[n_ctrl + k]
+    uu = lo + np.mod(u - lo, hi - lo)
+    dm = BSpline.design_matrix(uu, t, k, extrapolate=False)
+    return _fold_periodic(dm.tocsr(), n_ctrl, k)
+
+
+def interpolate_bspline(
+    points: np.ndarray,
+    *,
+    closed: bool = True,
+    param: str = "hartley-judd",
+    weights: np.ndarray | None = None,
+) -> NurbsCurve:
+    """Cubic B-spline / NURBS through every point (paper 2.1.2, eq 8-13).
+
+    Closed: the knots ``u_3 .. u_n+3`` sit at ``P_0 .. P_n`` (``P_n = P_0``), the control points
+    are periodic, ``d_0 = d_n, d_1 = d_n+1, d_2 = d_n+2`` (eq 11-12), which leaves ``n`` unknown
+    control points for the ``n`` equations ``P(u_i+3) = P_i`` (eq 12); the cyclic sparse system
+    is solved directly. Open: ``n + 1`` points, ``n + 3`` control points, natural end conditions
+    (``P'' = 0`` at both ends) close the system.
+
+    The control points are solved for the plain B-spline; `weights` then give the rational form
+    of eq 13 on those control points (with unit weights -- the default -- it *is* the cubic
+    B-spline and interpolates; non-unit weights change the curve, as in the paper).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        Ordered points; a closed loop without repeating the first point.
+    closed : bool
+    param : {"hartley-judd", "chord", "centripetal"}
+        Knot placement: Hartley-Judd (eq 8-10), chord length, or centripetal (square root).
+    weights : ndarray of shape (n_ctrl,), optional
+        NURBS weights ``omega_j`` (> 0) per distinct control point: ``N`` for a closed loop,
+        ``N + 2`` for an open curve. Default all ones.
+
+    Returns
+    -------
+    NurbsCurve
+        Parameter domain ``[0, 1]``, periodic if closed.
+
+    Raises
+    ------
+    InputError
+        Too few points, repeated consecutive points, unknown `param`, bad `weights`.
+    """
+    pts = as_points(points, name="points", min_points=3 if closed else 2)
+    if param not in PARAMETRIZATIONS:
+        raise InputError(f"param: expected one of {PARAMETRIZATIONS}, got {param!r}")
+    k = 3
+    t = _parameters(pts, closed, param)
+    if closed:
+        n = len(pts)
+        u = t[k:k + n]
+        a = _periodic_design(u, t, k, n)
+        d = _solve(a.tocsc(), pts)
+        c = np.vstack([d, d[:k]])
+        n_w = n
+    else:
+        n = len(pts)
+        u = t[k:k + n]
+        m = n + k - 1
+        a = BSpline.design_matrix(u, t, k).tocsr()
+        # Natural ends: second derivative 0 at u = 0 and u = 1 (only k + 1 basis functions
+        # are non-zero at either end of a clamped knot vector).
+        rows = np.zeros((2, m))
+        first = np.zeros((m, k + 1))
+        first[np.arange(k + 1), np.arange(k + 1)] = 1.0
+        rows[0, :k + 1] = BSpline(t, first, k)(0.0, nu=2)
+        rows[1, m - k - 1:] = BSpline(t, first[::-1, ::-1], k)(1.0, nu=2)
+        full = sp.vstack([a, sp.csr_matrix(rows)]).tocsc()
+        rhs = np.vstack([pts, np.zeros((2, 3))])
+        c = _solve(full, rhs)
+        n_w = m
+    if weights is None:
+        w = np.ones(n_w)
+    else:
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        if w.shape != (n_w,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise InputError(
+                f"weights: expected {n_w} finite positive values, got shape {np.shape(weights)}"
+            )
+    if closed:
+        w = np.concatenate([w, w[:k]])
+    return NurbsCurve(t=t, c=c, k=k, weights=w, closed=closed)
+
+
+def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
+    lu = spla.splu(a)
+    return np.column_stack([lu.solve(rhs[:, i]) for i in range(rhs.shape[1])])
+
+
+# --------------------------------------------------------------------------------------------
+# Least-squares smoothing B-spline, uniform knots in (approximate) arc length
+# --------------------------------------------------------------------------------------------
+
+
+def _uniform_knots(length: float, n_spans: int, k: int, closed: bool) -> np.ndarray:
+    du = length / n_spans
+    if closed:
+        return du * np.arange(-k, n_spans + k + 1, dtype=np.float64)
+    inner = du * np.arange(n_spans + 1, dtype=np.float64)
+    inner[-1] = length
+    return np.concatenate([np.zeros(k), inner, np.full(k, length)])
+
+
+def _lsq_spline(u: np.ndarray, pts: np.ndarray, length: float, n_spans: int, k: int,
+                closed: bool) -> NurbsCurve:
+    """Least-squares B-spline of degree k with n_spans uniform spans on [0, length]."""
+    t = _uniform_knots(length, n_spans, k, closed)
+    if closed:
+        m = n_spans
+        a = _periodic_design(u, t, k, m)
+    else:
+        m = n_spans + k
+        a = BSpline.design_matrix(np.clip(u, 0.0, length), t, k).tocsr()
+    ata = (a.T @ a).tocsc()
+    # A tiny ridge keeps spans without data (gaps) solvable; relative to the diagonal scale.
+    diag = ata.diagonal()
+    ata = ata + sp.identity(m, format="csc") * (1e-10 * float(diag.max()) + 1e-300)
+    d = _solve(ata, np.asarray(a.T @ pts))
+    c = np.vstack([d, d[:k]]) if closed else d
+    return NurbsCurve(t=t, c=c, k=k, weights=np.ones(len(c)), closed=closed)
+
+
+def _arc_table(crv: NurbsCurve, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cumulative arc length at `n_sub` + 1 uniform parameters (5-point Gauss per cell)."""
+    lo, hi = crv.domain
+    ub = np.linspace(lo, hi, n_sub + 1)
+    xg, wg = np.polynomial.legendre.leggauss(5)
+    mid = 0.5 * (ub[:-1] + ub[1:])
+    half = 0.5 * (ub[1:] - ub[:-1])
+    uq = (mid[:, None] + half[:, None] * xg[None, :]).ravel()
+    speed = np.linalg.norm(crv(uq, nu=1), axis=1).reshape(-1, 5)
+    seg = (speed * wg[None, :]).sum(axis=1) * half
+    return ub, np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def _project(crv: NurbsCurve, pts: np.ndarray, u: np.ndarray, *, iters: int = 4,
+             max_step: float) -> np.ndarray:
+    """Foot-point parameters by Newton's method on (r(u) - p) . r'(u) = 0, from `u`."""
+    lo, hi = crv.domain
+    for _ in range(iters):
+        r, r1, r2 = crv.derivatives(u, 2)
+        e = r - pts
+        g = np.einsum("ij,ij->i", e, r1)
+        hess = np.einsum("ij,ij->i", r1, r1) + np.einsum("ij,ij->i", e, r2)
+        hess = np.where(hess > 1e-12 * np.einsum("ij,ij->i", r1, r1), hess,
+                        np.einsum("ij,ij->i", r1, r1))
+        du = np.clip(-g / hess, -max_step, max_step)
+        u = u + du
+        u = lo + np.mod(u - lo, hi - lo) if crv.closed else np.clip(u, lo, hi)
+    return u
+
+
+def polyline_spacing(points: np.ndarray, *, closed: bool = True) -> float:
+    """Median distance between consecutive points of an ordered polyline (coordinate units)."""
+    pts = as_points(points, name="points", min_points=2)
+    lj = _sides(pts, closed)
+    lj = lj[lj > 0]
+    return float(np.median(lj)) if lj.size else 0.0
+
+
+def _moving_average(pts: np.ndarray, w: int, closed: bool) -> np.ndarray:
+    if w <= 0:
+        return pts.copy()
+    n = len(pts)
+    offs = np.arange(-w, w + 1)
+    if closed:
+        idx = (np.arange(n)[:, None] + offs[None, :]) % n
+        return pts[idx].mean(axis=1)
+    out = np.empty_like(pts)
+    cs = np.vstack([np.zeros((1, 3)), np.cumsum(pts, axis=0)])
+    i = np.arange(n)
+    half = np.minimum(np.minimum(i, n - 1 - i), w)  # symmetric window shrinks at the ends
+    a, b = i - half, i + half + 1
+    out[:] = (cs[b] - cs[a]) / (b - a)[:, None]
+    return out
+
+
+@dataclass(frozen=True)
+class _Fit:
+    spline: NurbsCurve
+    u: np.ndarray  # arc-length parameters of the input points on the spline
+    length: float
+    rss: float
+    n_ctrl: int
+
+
+def _fit_once(pts: np.ndarray, u: np.ndarray, length: float, knot: float, k: int,
+              closed: bool) -> _Fit:
+    """Least-squares fit at knot spacing `knot`, then re-parametrize the points by arc length."""
+    n = len(pts)
+    if closed:
+        n_spans = int(np.clip(round(length / knot), k + 1, max(k + 1, n // 2)))
+    else:
+        n_spans = int(np.clip(round(length / knot), 1, max(1, n - k - 1)))
+    crv = _lsq_spline(u, pts, length, n_spans, k, closed)
+    u = _project(crv, pts, u, max_step=0.5 * length / n_spans)
+    # Arc-length re-parametrization: the spline parameter is only approximately arc length.
+    ub, sb = _arc_table(crv, 8 * n_spans)
+    new_len = float(sb[-1])
+    s_pts = np.interp(u, ub, sb)
+    resid = crv(u) - pts
+    rss = float(np.einsum("ij,ij->", resid, resid))
+    n_ctrl = n_spans if closed else n_spans + k
+    return _Fit(spline=crv, u=s_pts, length=new_len, rss=rss, n_ctrl=n_ctrl)
+
+
+def estimate_noise(points: np.ndarray, *, closed: bool = True, h: float | None = None) -> float:
+    """Noise level of an ordered polyline: per-coordinate standard deviation, coordinate units.
+
+    A quintic least-squares spline with knots every ``4 h`` (``h`` the spacing of consecutive
+    points) is fitted; its residuals normal to the curve carry two of the three noise components,
+    so ``sigma^2 = RSS / (2 N - 3 m)`` with ``m`` control points (a degrees-of-freedom
+    correction for the fitted coefficients).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+    closed : bool
+    h : float, optional
+        Point spacing; default :func:`polyline_spacing`.
+
+    Returns
+    -------
+    sigma : float
+    """
+    pts = _clean(as_points(points, name="points", min_points=6), closed)[0]
+    hh = float(h) if h is not None else polyline_spacing(pts, closed=closed)
+    fit = _pilot(pts, closed, hh, 5)
+    return _sigma_from_fit(fit, len(pts))
+
+
+def _sigma_from_fit(fit: _Fit, n: int) -> float:
+    dof = max(2.0 * n - 3.0 * fit.n_ctrl, 0.25 * n)
+    return float(np.sqrt(fit.rss / dof))
+
+
+def _clean(pts: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Drop points that repeat their predecessor; returns (points, kept indices). Keeps 0."""
+    d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    keep = np.concatenate([[True], d > 0])
+    if closed and keep.sum() > 1:
+        last = np.flatnonzero(keep)[-1]
+        if np.array_equal(pts[last], pts[0]) and last != 0:
+            keep[last] = False
+    idx = np.flatnonzero(keep)
+    return pts[idx], idx
+
+
+def _pilot(pts: np.ndarray, closed: bool, h: float, k: int) -> _Fit:
+    """A first fit: chord-length parameters of a lightly averaged polyline, knots every 4 h."""
+    avg = _moving_average(pts, 2, closed)
+    lj = _sides(avg, closed)
+    u = np.concatenate([[0.0], np.cumsum(lj)])
+    length = float(u[-1])
+    u = u[:-1] if closed else u
+    fit = _fit_once(pts, u, length, 4.0 * h, k, closed)
+    return _fit_once(pts, fit.u, fit.length, 4.0 * h, k, closed)
+
+
+#: Ratio between successive knot spacings tried by :func:`select_knot_spacing`.
+KNOT_GRID_RATIO = 1.15
+
+
+def select_knot_spacing(pts: np.ndarray, pilot: _Fit, sigma: float, *, k: int, closed: bool,
+                        h: float) -> float:
+    """Knot spacing of the smoothing fit by Mallows' Cp on a geometric grid.
+
+    For knot spacing ``D`` (``m`` control points) the expected residual is
+    ``E RSS = bias^2(D) + sigma^2 (2 N - 3 m)`` (two normal noise components per point, three
+    coordinates per control point), so ``Cp(D) = RSS(D) + 6 m sigma^2`` estimates the mean
+    squared position error up to a constant. Its minimiser balances bias against noise: large
+    where the curve is simple (a circle gets the largest spacing tried), small where it bends
+    quickly. For a degree-k least-squares spline the curvature- and torsion-optimal spacings
+    grow with ``sigma`` at the same rate (``sigma^(2/13)`` for ``k = 5``) as the position-optimal
+    one, so no rescaling is applied (measured in ``benchmarks/bench_curve.py``: the Cp choice is
+    within one grid step of the torsion-optimal spacing on Viviani's curve and the helix).
+
+    The grid runs from ``MIN_KNOT_SPACING h`` by factors KNOT_GRID_RATIO up to a sixth of the
+    length (closed) or a third (open).
+    """
+    d_max = pilot.length / (6.0 if closed else 3.0)
+    d = MIN_KNOT_SPACING * h
+    best = (np.inf, d)
+    while d <= d_max * (1 + 1e-9):
+        f = _fit_once(pts, pilot.u, pilot.length, d, k, closed)
+        cp = f.rss + 6.0 * f.n_ctrl * sigma**2
+        if cp < best[0]:
+            best = (cp, d)
+        d *= KNOT_GRID_RATIO
+    return float(best[1])
+
+
+# --------------------------------------------------------------------------------------------
+# Arc-length stations, curvature, torsion, Frenet frame
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Curve:
+    """A fitted contour curve sampled at uniform arc-length stations.
+
+    Attributes
+    ----------
+    s : ndarray of shape (M,), float64
+        Arc length of each station; ``s = 0`` at (the foot point of) the first input point,
+        growing in input order. Closed: stations cover ``[0, length)``; open: ``[0, length]``.
+    points : ndarray of shape (M, 3)
+        Curve points at the stations.
+    kappa : ndarray of shape (M,)
+        Curvature ``|r' x r''| / |r'|^3`` (1 / coordinate unit), >= 0.
+    tau : ndarray of shape (M,)
+        Torsion ``(r' x r'') . r''' / |r' x r''|^2`` (1 / coordinate unit); 0 where ``kappa``
+        is below a floor (straight pieces have no osculating plane).
+    tangent, normal, binormal : ndarray of shape (M, 3)
+        Unit Frenet frame ``T = r'/|r'|``, ``B = r' x r'' / |r' x r''|``, ``N = B x T``. Where
+        ``kappa`` is below the floor ``N`` is a unit vector normal to ``T``, carried over from
+        the nearest station that has one.
+    length : float
+        Curve length.
+    closed : bool
+    step : float
+        Station spacing (closed: ``length / M`` exactly).
+    smoothing : float
+        Knot spacing of the least-squares fit in coordinate units (0 = interpolation).
+    spacing : float
+        Point spacing ``h`` used for the defaults.
+    noise : float
+        Noise level used (per-coordinate standard deviation; estimated unless given).
+    degree : int
+        Spline degree.
+    spline : NurbsCurve
+        The fitted curve, parametrized (approximately) by arc length.
+    """
+
+    s: np.ndarray
+    points: np.ndarray
+    kappa: np.ndarray
+    tau: np.ndarray
+    tangent: np.ndarray
+    normal: np.ndarray
+    binormal: np.ndarray
+    length: float
+    closed: bool
+    step: float
+    smoothing: float
+    spacing: float = 0.0
+    noise: float = 0.0
+    degree: int = 3
+    spline: NurbsCurve | None = None
+
+
+def frenet(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray, *, kappa_floor: float) -> tuple:
+    """kappa, tau, T, N, B from the first three derivatives (any regular parametrization)."""
+    sp1 = np.linalg.norm(d1, axis=1)
+    cr = np.cross(d1, d2)
+    crn = np.linalg.norm(cr, axis=1)
+    kappa = crn / sp1**3
+    ok = kappa > kappa_floor
+    tau = np.zeros_like(kappa)
+    tau[ok] = np.einsum("ij,ij->i", cr[ok], d3[ok]) / crn[ok] ** 2
+    tangent = d1 / sp1[:, None]
+    binormal = np.zeros_like(d1)
+    binormal[ok] = cr[ok] / crn[ok, None]
+    if not ok.all():
+        m = len(kappa)
+        if ok.any():
+            good = np.flatnonzero(ok)
+            pos = np.searchsorted(good, np.arange(m)).clip(0, len(good) - 1)
+            prev = good[(pos - 1).clip(0)]
+            near = np.where(np.abs(good[pos] - np.arange(m)) <= np.abs(prev - np.arange(m)),
+                            good[pos], prev)
+            ref = binormal[near]
+        else:
+            ref = np.zeros_like(d1)
+            ref[:, np.argmin(np.abs(tangent).sum(axis=0))] = 1.0
+        bad = ~ok
+        b = ref[bad] - np.einsum("ij,ij->i", ref[bad], tangent[bad])[:, None] * tangent[bad]
+        nb = np.linalg.norm(b, axis=1)
+        fix = nb < 1e-12
+        if fix.any():
+            alt = np.zeros((int(fix.sum()), 3))
+            alt[np.arange(len(alt)), np.argmin(np.abs(tangent[bad][fix]), axis=1)] = 1.0
+            b[fix] = np.cross(tangent[bad][fix], alt)
+            nb[fix] = np.linalg.norm(b[fix], axis=1)
+        binormal[bad] = b / nb[:, None]
+    normal = np.cross(binormal, tangent)
+    return kappa, tau, tangent, normal, binormal
+
+
+def curve_from_spline(
+    spline: NurbsCurve,
+    *,
+    u_start: float | None = None,
+    u_end: float | None = None,
+    step: float,
+    smoothing: float = 0.0,
+    spacing: float = 0.0,
+    noise: float = 0.0,
+) -> Curve:
+    """Resample a spline at uniform arc-length stations and compute kappa, tau, Frenet frames.
+
+    Parameters
+    ----------
+    spline : NurbsCurve
+    u_start : float, optional
+        Parameter of station 0 (``s = 0``); default the start of the domain.
+    u_end : float, optional
+        Open curves: parameter of the last station; default the end of the domain.
+    step : float
+        Wanted station spacing (coordinate units); closed curves round it so that it divides
+        the length exactly, open curves so that it divides ``[0, length]``.
+
+    Returns
+    -------
+    Curve
+    """
+    lo, hi = spline.domain
+    n_sub = max(64, 8 * (len(spline.t) - 2 * spline.k))
+    ub, sb = _arc_table(spline, n_sub)
+    u0 = lo if u_start is None else float(u_start)
+    if spline.closed:
+        u0 = lo + np.mod(u0 - lo, hi - lo)
+        total = float(sb[-1])
+        s0 = float(np.interp(u0, ub, sb))
+        m = max(4, int(round(total / step)))
+        st = total / m
+        s = st * np.arange(m)
+        s_abs = np.mod(s0 + s, total)
+        length = total
+    else:
+        u1 = hi if u_end is None else float(u_end)
+        s0, s1 = np.interp([u0, u1], ub, sb)
+        length = float(s1 - s0)
+        m = max(2, int(round(length / step)) + 1)
+        st = length / (m - 1)
+        s = st * np.arange(m)
+        s_abs = s0 + s
+    # Invert s(u) on the table, then one Newton step on the exact speed.
+    u = np.interp(s_abs, sb, ub)
+    d = spline.derivatives(u, 3)
+    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
+    return Curve(
+        s=s, points=d[0], kappa=kappa, tau=tau, tangent=tng, normal=nrm, binormal=bnm,
+        length=float(length), closed=bool(spline.closed), step=float(st),
+        smoothing=float(smoothing), spacing=float(spacing), noise=float(noise),
+        degree=int(spline.k), spline=spline,
+    )
+
+
+def _typical_kappa(fit: _Fit, h: float) -> float:
+    ub, sb = _arc_table(fit.spline, max(64, 4 * len(fit.spline.c)))
+    uu = np.interp(np.linspace(0, sb[-1], max(64, int(sb[-1] / h)), endpoint=False), sb, ub)
+    d = fit.spline.derivatives(uu, 2)
+    kap = np.linalg.norm(np.cross(d[1], d[2]), axis=1) / np.linalg.norm(d[1], axis=1) ** 3
+    return float(max(np.percentile(kap, 75), 1.0 / max(sb[-1], 1e-300)))
+
+
+def fit_curve(
+    points: np.ndarray,
+    *,
+    closed: bool = True,
+    step: float | None = None,
+    smoothing: float | None = None,
+    h: float | None = None,
+    noise: float | None = None,
+    degree: int | None = None,
+) -> Curve:
+    """Smooth curve through noisy ordered points, sampled by arc length (paper 2.1.2).
+
+    The default is a least-squares B-spline of degree 5 (continuous third derivative, so
+    torsion is continuous) with uniform knots in arc length; ``smoothing = 0`` gives the
+    paper's interpolating cubic B-spline with Hartley-Judd knots instead
+    (:func:`interpolate_bspline`). Steps:
+
+    1. pilot fit (knots every ``4 h``) on chord-length parameters of a lightly averaged
+       polyline; the noise ``sigma`` from its residual (:func:`estimate_noise`);
+    2. the knot spacing from ``h``, ``sigma`` and the pilot's typical curvature
+       (:func:`_knot_spacing`), refitted twice with the points re-projected onto the curve and
+       re-parametrized by its arc length;
+    3. stations every `step` from the foot point of the first input point, in input order;
+       ``kappa``, ``tau`` and the Frenet frame at each (:func:`curve_from_spline`).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        Ordered points (a closed loop without repeating the first point). N >= 6.
+    closed : bool
+    step : float, optional
+        Station spacing; default ``h``.
+    smoothing : float, optional
+        Knot spacing of the least-squares fit (coordinate units); 0 interpolates every point.
+        Default from the data (see above).
+    h : float, optional
+        Point spacing; default the median distance between consecutive points, corrected by
+        the pilot fit's length per point (noise inflates raw segment lengths).
+    noise : float, optional
+        Per-coordinate noise standard deviation; default estimated.
+    degree : int, optional
+        3 or 5; default 5 for the smoothing fit, 3 for interpolation.
+
+    Returns
+    -------
+    Curve
+
+    Raises
+    ------
+    InputError
+        Fewer than 6 distinct points, non-finite values, or bad options.
+    """
+    pts0 = as_points(points, name="points", min_points=6)
+    pts, _ = _clean(pts0, closed)
+    if len(pts) < 6:
+        raise InputError(f"points: {len(pts)} distinct points, at least 6 are needed")
+    for name, val in (("step", step), ("h", h), ("noise", noise), ("smoothing", smoothing)):
+        if val is not None and (not np.isfinite(val) or val < 0 or (val == 0 and name in
+                                                                      ("step", "h"))):
+            raise InputError(f"{name}: expected a finite positive number, got {val!r}")
+    if degree is not None and degree not in (3, 5):
+        raise InputError(f"degree: expected 3 or 5, got {degree!r}")
+
+    if smoothing == 0:
+        k = 3 if degree is None else int(degree)
+        if k != 3:
+            raise InputError("degree: interpolation (smoothing=0) is cubic, got degree=5")
+        spl = interpolate_bspline(pts, closed=closed)
+        hh = float(h) if h is not None else polyline_spacing(pts, closed=closed)
+        # Re-parametrize is not needed: kappa and tau are invariant; s comes from the table.
+        return curve_from_spline(spl, u_start=0.0, step=float(step) if step else hh,
+                                 smoothing=0.0, spacing=hh, noise=float(noise or 0.0))
+
+    k = 5 if degree is None else int(degree)
+    h_poly = polyline_spacing(pts, closed=closed)
+    pilot = _pilot(pts, closed, h_poly, k)
+    n_seg = len(pts) if closed else len(pts) - 1
+    h_fit = pilot.length / n_seg  # spacing along the smooth curve, unbiased by noise
+    hh = float(h) if h is not None else h_fit
+    sigma = float(noise) if noise is not None else _sigma_from_fit(pilot, len(pts))
+    fit = pilot
+    if smoothing is None:
+        knot = select_knot_spacing(pts, pilot, sigma, k=k, closed=closed, h=h_fit)
+        fit = _fit_once(pts, pilot.u, pilot.length, knot, k, closed)
+        fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
+        fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
+    else:
+        knot = float(smoothing)
+        for _ in range(3):
+            fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
+    return curve_from_spline(
+        fit.spline, u_start=fit.u[0], u_end=None if closed else fit.u[-1],
+        step=float(step) if step else hh, smoothing=knot, spacing=hh, noise=sigma,
+    )
