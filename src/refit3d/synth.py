@@ -37,6 +37,7 @@ from scipy.interpolate import PchipInterpolator
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial.distance import pdist, squareform
 
 from refit3d.errors import InputError
 from refit3d.neighbors import knn, point_spacing
@@ -75,13 +76,13 @@ _PROFILES: dict[str, list[tuple[float, float]]] = {
     "plate": [(0, 0), (40, 0), (70, 0), (85, 1.2), (97, 4.0), (106, 7.0), (112, 8.6)],
 }
 
-_N_U = 220  # profile stations of the triangulation
+_N_U = 400  # profile stations of the triangulation
 _N_THETA = 288  # angular stations
 _LOBES, _LOBE_AMP, _LOBE_TWIST = 4, 0.12, 0.9  # lobed shape: count, relative depth, twist (rad)
 _MIN_PIECE_FRACTION = 0.3  # smallest piece, as a fraction of the average piece
 _OCTAVES = 4  # wavelengths L/2, L/4, L/8, L/16 of the border perturbation
 _WAVES = 8  # random Fourier waves per octave
-_WIGGLE = 0.12  # amplitude of an octave / its wavelength
+_WIGGLE = 0.16  # amplitude of an octave / its wavelength
 _GRAPH_K = 8  # neighbours of the kNN graph used for geodesics and connectivity
 _SAMPLES_PER_PIECE = 200  # points per piece stored in the ground truth for scoring
 
@@ -134,18 +135,22 @@ def _surface(shape: str, u_idx_r: np.ndarray, z: np.ndarray, theta: np.ndarray) 
     return np.stack([r * np.cos(theta), r * np.sin(theta), z + 0.0 * theta], axis=-1)
 
 
-def _mesh(shape: str) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulated grid of the shape: vertices (V, 3) and faces (F, 3)."""
-    r, z = _profile_curve(shape, _N_U)
-    theta = np.linspace(0.0, 2.0 * np.pi, _N_THETA, endpoint=False)
+def _mesh(shape: str, n_u: int = _N_U, n_theta: int = _N_THETA) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulated grid of the shape: vertices (V, 3) and faces (F, 3).
+
+    Faces are ordered row by row (profile station, then angle, then the two triangles of
+    a cell), so consecutive faces are neighbours on the surface (used by the stratified
+    sampling of :func:`sample_vessel`).
+    """
+    r, z = _profile_curve(shape, n_u)
+    theta = np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False)
     verts = _surface(shape, r[:, None], z[:, None], theta[None, :]).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(_N_U - 1), np.arange(_N_THETA), indexing="ij")
-    j1 = (j + 1) % _N_THETA
-    a, b = i * _N_THETA + j, i * _N_THETA + j1
-    c, d = (i + 1) * _N_THETA + j, (i + 1) * _N_THETA + j1
-    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
-                            np.stack([a, d, c], -1).reshape(-1, 3)])
-    return verts, faces
+    i, j = np.meshgrid(np.arange(n_u - 1), np.arange(n_theta), indexing="ij")
+    j1 = (j + 1) % n_theta
+    a, b = i * n_theta + j, i * n_theta + j1
+    c, d = (i + 1) * n_theta + j, (i + 1) * n_theta + j1
+    faces = np.stack([np.stack([a, b, d], -1), np.stack([a, d, c], -1)], axis=2)
+    return verts, faces.reshape(-1, 3)
 
 
 def _rim_curve(shape: str, n: int = 8192) -> np.ndarray:
@@ -155,8 +160,19 @@ def _rim_curve(shape: str, n: int = 8192) -> np.ndarray:
     return _surface(shape, np.full(n, r[-1]), np.full(n, z[-1]), theta)
 
 
+def _triangle_areas(tri: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
 def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, float]:
-    """Points uniform over the area of a vessel surface.
+    """Points uniform over the area of a vessel surface (stratified, like a scanner's).
+
+    The surface is triangulated finely (cells under ``s/2``, ``s = sqrt(area/points)``),
+    the faces are grouped into bands about ``s`` wide across the profile and ordered
+    along each band; this sequence is cut into `points` strata of equal area and one
+    point is drawn uniformly (by area) in each stratum. Every point is uniform over the
+    area; jointly they form a jittered grid without the clumps and holes of independent
+    (Poisson) sampling, which a boundary detector would mistake for edges.
 
     Parameters
     ----------
@@ -175,12 +191,25 @@ def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, flo
     """
     rng = np.random.default_rng(rng)
     verts, faces = _mesh(shape)
+    area0 = float(_triangle_areas(verts[faces]).sum())
+    r, z = _profile_curve(shape, _N_U)
+    length = float(np.hypot(np.diff(r), np.diff(z)).sum())
+    spacing = np.sqrt(area0 / points)
+    rmax = float(np.max(np.linalg.norm(verts[:, :2], axis=1)))
+    n_u = int(np.clip(np.ceil(2.0 * length / spacing) + 1, _N_U, 4000))
+    n_theta = int(np.clip(np.ceil(4.0 * np.pi * rmax / spacing), _N_THETA, 8000))
+    verts, faces = _mesh(shape, n_u, n_theta)
+    # strata follow bands about one spacing wide: order the faces by (band, angle, row)
+    row, col, half = np.unravel_index(np.arange(len(faces)), (n_u - 1, n_theta, 2))
+    band = np.floor((row + 0.5) * (length / (n_u - 1)) / spacing).astype(np.int64)
+    order = np.lexsort((half, row, col, band))
+    faces = faces[order]
     tri = verts[faces]
-    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    cdf = np.cumsum(areas)
+    cdf = np.cumsum(_triangle_areas(tri))
     area = float(cdf[-1])
-    pick = np.searchsorted(cdf, rng.random(points) * area, side="right")
-    pick = np.minimum(pick, len(faces) - 1)
+    # one point per stratum [k, k+1) * area / points of the cumulative area
+    x = (np.arange(points) + rng.random(points)) * (area / points)
+    pick = np.minimum(np.searchsorted(cdf, x, side="right"), len(faces) - 1)
     u, v = rng.random(points), rng.random(points)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
@@ -194,7 +223,7 @@ def _diameter(points: np.ndarray) -> float:
     refined by alternating farthest-point steps over all hull vertices."""
     hv = points[ConvexHull(points).vertices]
     sub = hv[np.linspace(0, len(hv) - 1, min(len(hv), 2000)).astype(np.int64)]
-    d = np.sqrt(((sub[:, None, :] - sub[None, :, :]) ** 2).sum(-1))
+    d = squareform(pdist(sub))
     i, j = np.unravel_index(int(np.argmax(d)), d.shape)
     a, b = sub[i], sub[j]
     best = float(d[i, j])

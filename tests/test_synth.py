@@ -1,0 +1,280 @@
+"""Tests of the synthetic broken-vessel generator (refit3d.synth)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from refit3d import io, synth
+from refit3d.cli import main
+from refit3d.errors import InputError
+from refit3d.neighbors import knn
+
+N = 6000  # points per test vessel: small, fast
+
+
+@pytest.fixture(scope="module", params=synth.SHAPES)
+def vessel(request):
+    return synth.make_broken_vessel(shape=request.param, pieces=6, points=N, seed=3)
+
+
+def _to_object(gt_piece: dict, pts: np.ndarray) -> np.ndarray:
+    pose = np.asarray(gt_piece["pose"])
+    return pts @ pose[:3, :3].T + pose[:3, 3]
+
+
+def _connected(points: np.ndarray, k: int = 8) -> bool:
+    _, idx = knn(points, k)
+    n = len(points)
+    g = coo_matrix((np.ones(idx.size), (np.repeat(np.arange(n), idx.shape[1]), idx.ravel())),
+                   shape=(n, n))
+    return connected_components(g, directed=False)[0] == 1
+
+
+# ---------------------------------------------------------------------------- structure
+
+
+def test_counts_sizes_and_names(vessel):
+    gt = vessel.ground_truth
+    n = [len(p) for _, p in vessel.pieces]
+    assert sum(n) == N == gt["points"]
+    assert [p["n_points"] for p in gt["pieces"]] == n
+    assert min(n) >= 0.3 * N / 6
+    assert [name for name, _ in vessel.pieces] == [f"piece_{k:02d}" for k in range(6)]
+    assert 100.0 <= gt["diameter"] <= 250.0
+    json.dumps(gt)  # JSON-ready
+
+
+def test_pieces_are_connected(vessel):
+    for rec, (_, pts) in zip(vessel.ground_truth["pieces"], vessel.pieces, strict=True):
+        assert _connected(_to_object(rec, pts)), rec["name"]
+
+
+def test_poses_invert_the_applied_motion(vessel):
+    for rec in vessel.ground_truth["pieces"]:
+        r, t, pose = (np.asarray(rec[k]) for k in ("rotation", "translation", "pose"))
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = r, t
+        np.testing.assert_allclose(pose @ m, np.eye(4), atol=1e-9)
+
+
+def test_poses_reproduce_the_object_noise_free(vessel):
+    gt = vessel.ground_truth
+    back = np.concatenate([_to_object(r, p) for r, (_, p) in zip(gt["pieces"], vessel.pieces,
+                                                                   strict=True)])
+    d, idx = cKDTree(vessel.object_points).query(back)
+    assert d.max() < 1e-9
+    assert len(np.unique(idx)) == len(back)  # a bijection: every object point exactly once
+
+
+def test_points_lie_on_the_potters_profile():
+    for shape in ("bowl", "jar", "vase", "plate", "lobed"):
+        pts, _ = synth.sample_vessel(shape, 4000, rng=1)
+        r, z = synth._profile_curve(shape, 20000)
+        rho = np.hypot(pts[:, 0], pts[:, 1])
+        if shape == "lobed":  # undo the angular modulation of the radius
+            theta = np.arctan2(pts[:, 1], pts[:, 0])
+            zmax = synth._PROFILES["lobed"][-1][1]
+            rho = rho / (1.0 + synth._LOBE_AMP * np.cos(
+                synth._LOBES * (theta - synth._LOBE_TWIST * pts[:, 2] / zmax)))
+        d, _ = cKDTree(np.c_[r, z]).query(np.c_[rho, pts[:, 2]])
+        assert d.max() < 0.1, shape  # mm; grid chordal error + profile sampling
+
+
+def test_samples_are_uniform_over_area():
+    # bowl: the fraction of points below height z equals the area fraction below z
+    pts, area = synth.sample_vessel("bowl", 20000, rng=4)
+    verts, faces = synth._mesh("bowl", 600, 720)
+    tri = verts[faces]
+    a = synth._triangle_areas(tri)
+    assert a.sum() == pytest.approx(area, rel=2e-3)
+    zc = tri[:, :, 2].mean(axis=1)
+    for z in (5.0, 20.0, 40.0, 60.0):
+        assert np.mean(pts[:, 2] < z) == pytest.approx(a[zc < z].sum() / a.sum(), abs=0.01)
+    # angular uniformity
+    hist = np.histogram(np.arctan2(pts[:, 1], pts[:, 0]), bins=8)[0]
+    assert hist.min() > 0.9 * hist.mean()
+
+
+def test_lobed_is_not_a_surface_of_revolution():
+    pts, _ = synth.sample_vessel("lobed", 8000, rng=0)
+    band = np.abs(pts[:, 2] - 60.0) < 3.0
+    rho = np.hypot(pts[band, 0], pts[band, 1])
+    assert rho.max() / rho.min() > 1.15
+    pts, _ = synth.sample_vessel("jar", 8000, rng=0)
+    band = np.abs(pts[:, 2] - 60.0) < 3.0
+    rho = np.hypot(pts[band, 0], pts[band, 1])
+    assert rho.max() / rho.min() < 1.02
+
+
+def test_plate_is_nearly_flat():
+    pts, _ = synth.sample_vessel("plate", 4000, rng=0)
+    ext = np.ptp(pts, axis=0)
+    assert ext[2] < 0.05 * min(ext[0], ext[1])
+
+
+# ---------------------------------------------------------------------------- boundary
+
+
+def test_boundary_indices_refer_to_the_shuffled_order(vessel):
+    """Recompute the band by brute force in the object frame, via the file order."""
+    gt = vessel.ground_truth
+    h = gt["h"]
+    back = [_to_object(r, p) for r, (_, p) in zip(gt["pieces"], vessel.pieces, strict=True)]
+    rim = synth._rim_curve(gt["shape"])
+    for k, rec in enumerate(gt["pieces"]):
+        others = np.concatenate([b for j, b in enumerate(back) if j != k])
+        d_other = cKDTree(others).query(back[k])[0]
+        d_rim = cKDTree(rim).query(back[k])[0]
+        want = np.flatnonzero((d_other <= h * (1 + 1e-9)) | (d_rim <= 0.5 * h))
+        got = np.asarray(rec["boundary_indices"])
+        # allow the few points that sit exactly at the threshold (round-off)
+        assert len(np.setxor1d(want, got)) <= 2, rec["name"]
+        assert np.all(np.diff(got) > 0)
+        rim_idx = np.asarray(rec["rim_indices"], dtype=np.int64)
+        assert np.isin(rim_idx, got).all()
+        np.testing.assert_array_less(d_rim[rim_idx], 0.5 * h + 1e-9)
+
+
+def test_rim_points_are_on_the_top_edge():
+    v = synth.make_broken_vessel(shape="jar", pieces=5, points=N, seed=1)
+    ztop = synth._PROFILES["jar"][-1][1]
+    n_rim = 0
+    for rec, (_, pts) in zip(v.ground_truth["pieces"], v.pieces, strict=True):
+        q = _to_object(rec, pts)[rec["rim_indices"]]
+        n_rim += len(q)
+        if len(q):
+            assert np.all(q[:, 2] > ztop - 2.0)
+    # the rim circle (~290 mm) at about one point per spacing
+    assert n_rim > 0.5 * 2 * np.pi * 46 / v.ground_truth["h"]
+
+
+def test_adjacency_symmetric_connected_and_touching(vessel):
+    gt = vessel.ground_truth
+    h = gt["h"]
+    pairs = [(i, j) for i, j, _ in gt["adjacency"]]
+    assert all(i < j for i, j in pairs) and len(set(pairs)) == len(pairs)
+    assert all(s > 0 for *_, s in gt["adjacency"])
+    n = len(gt["pieces"])
+    a = np.zeros((n, n), dtype=bool)
+    for i, j in pairs:
+        a[i, j] = a[j, i] = True
+    assert connected_components(a.astype(int), directed=False)[0] == 1
+    bnd = [_to_object(r, p)[r["boundary_indices"]]
+           for r, (_, p) in zip(gt["pieces"], vessel.pieces, strict=True)]
+    for i, j in pairs:
+        d, _ = cKDTree(bnd[j]).query(bnd[i])
+        assert d.min() < h
+        # a seam is long: many boundary points of i face j
+        assert np.count_nonzero(d < h) >= 5
+
+
+def test_fracture_is_not_a_straight_cut():
+    """On the (nearly flat) plate, seams deviate from their best-fit straight line."""
+    v = synth.make_broken_vessel(shape="plate", pieces=6, points=20000, seed=2)
+    p, lab, h = v.object_points, v.labels, v.ground_truth["h"]
+    ratios = []
+    for i, j, _ in v.ground_truth["adjacency"]:
+        a, b = p[lab == i], p[lab == j]
+        d, k = cKDTree(b).query(a, distance_upper_bound=h)
+        m = np.isfinite(d)
+        mid = (a[m] + b[k[m]])[:, :2] / 2
+        x = mid - mid.mean(axis=0)
+        _, _, vt = np.linalg.svd(x, full_matrices=False)
+        ratios.append(np.abs(x @ vt[1]).max() / np.ptp(x @ vt[0]))
+    # a straight cut (or a Voronoi edge on a flat plate) would give ~ h / length ~ 0.02
+    assert np.median(ratios) > 0.05
+
+
+def test_noise_level():
+    v = synth.make_broken_vessel(shape="bowl", pieces=3, points=N, seed=5, noise=0.004)
+    v0 = synth.make_broken_vessel(shape="bowl", pieces=3, points=N, seed=5, noise=0.0)
+    d = v.ground_truth["diameter"]
+    res = np.concatenate([_to_object(r, p) - _to_object(r, p0) for r, (_, p), (_, p0)
+                          in zip(v.ground_truth["pieces"], v.pieces, v0.pieces, strict=True)])
+    assert np.std(res) == pytest.approx(0.004 * d, rel=0.05)
+
+
+# ---------------------------------------------------------------------------- determinism, I/O
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("fmt", ["ply", "npy", "xyz"])
+def test_same_seed_byte_identical(tmp_path, fmt):
+    kw = dict(shape="vase", pieces=4, noise=0.001, points=3000, seed=11, fmt=fmt)
+    s1 = synth.write_broken_vessel(tmp_path / "a", **kw)
+    s2 = synth.write_broken_vessel(tmp_path / "b", **kw)
+    assert s1.replace("/a/", "/b/").startswith(s2.split("->")[0])
+    fa, fb = _files(tmp_path / "a"), _files(tmp_path / "b")
+    assert sorted(fa) == ["ground_truth.json"] + [f"piece_{k:02d}.{fmt}" for k in range(4)]
+    assert fa == fb
+    # a different seed changes the output
+    synth.write_broken_vessel(tmp_path / "c", **{**kw, "seed": 12})
+    assert _files(tmp_path / "c")["piece_00." + fmt] != fa["piece_00." + fmt]
+    # the files read back to the generator's points, in order
+    v = synth.make_broken_vessel(shape="vase", pieces=4, noise=0.001, points=3000, seed=11)
+    gt = json.loads(fa["ground_truth.json"])
+    for rec, (_, pts) in zip(gt["pieces"], v.pieces, strict=True):
+        frag = io.read_fragment(tmp_path / "a" / rec["file"])
+        np.testing.assert_array_equal(frag.points, pts)
+        np.testing.assert_array_equal(np.asarray(rec["sample_points"]), pts[:200])
+
+
+def test_cli_synth(tmp_path, capsys):
+    assert main(["synth", str(tmp_path / "o"), "--shape", "plate", "--pieces", "3",
+                 "--points", "2000", "--seed", "1", "--format", "npy"]) == 0
+    assert "plate: 3 piece(s), 2000 points" in capsys.readouterr().out
+    assert len(io.read_folder(tmp_path / "o")) == 3
+
+
+def test_refuses_folder_with_other_fragments(tmp_path, capsys):
+    (tmp_path / "scan.ply").write_bytes(b"")
+    with pytest.raises(InputError, match=r"already holds other fragment files \(scan.ply\)"):
+        synth.write_broken_vessel(tmp_path, pieces=2, points=2000)
+    assert main(["synth", str(tmp_path), "--points", "2000"]) == 2
+    assert "scan.ply" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("kw", "msg"), [
+    ({"shape": "teapot"}, r"shape: unknown shape 'teapot' \(expected one of bowl, jar"),
+    ({"pieces": 0}, r"pieces: expected an integer from 1 to 20"),
+    ({"pieces": 21}, r"pieces: expected an integer from 1 to 20"),
+    ({"points": 10}, r"points: expected an integer >= 1000, got 10"),
+    ({"noise": -0.1}, r"noise: expected a fraction of the diameter in \[0, 0.05\]"),
+    ({"noise": float("nan")}, r"noise: expected a fraction"),
+])
+def test_bad_arguments(kw, msg):
+    with pytest.raises(InputError, match=msg):
+        synth.make_broken_vessel(**{"points": 6000, **kw})
+
+
+def test_bad_format(tmp_path):
+    with pytest.raises(InputError, match="fmt: unknown format 'obj'"):
+        synth.write_broken_vessel(tmp_path, points=2000, fmt="obj")
+
+
+def test_single_piece_has_only_the_rim_as_boundary():
+    v = synth.make_broken_vessel(shape="bowl", pieces=1, points=3000, seed=0)
+    rec = v.ground_truth["pieces"][0]
+    assert rec["boundary_indices"] == rec["rim_indices"] and rec["rim_indices"]
+    assert v.ground_truth["adjacency"] == []
+
+
+def test_random_rotation_is_uniform():
+    rs = np.stack([synth.random_rotation(np.random.default_rng(i)) for i in range(2000)])
+    np.testing.assert_allclose(rs @ rs.transpose(0, 2, 1), np.broadcast_to(np.eye(3), rs.shape),
+                               atol=1e-12)
+    # Haar measure: E[R] = 0 and the angle has density (1 - cos a) / pi, mean pi/2 + 2/pi
+    assert np.abs(rs.mean(axis=0)).max() < 0.05
+    ang = np.arccos(np.clip((np.trace(rs, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    assert ang.mean() == pytest.approx(np.pi / 2 + 2 / np.pi, abs=0.03)
