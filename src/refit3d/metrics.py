@@ -232,21 +232,26 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
         return pts @ m[:3, :3].T + m[:3, 3]
 
     truth = [apply(G[i], samples[i]) for i in range(n)]
-    best = None  # (n_correct, -total_rms, -index) maximised
-    best_rms = None
-    anchor = None
+    candidates = []  # (n_correct, total RMS, anchor index, rms per fragment)
     for a in np.flatnonzero(placed_arr):
         try:
             s_a = G[a] @ np.linalg.inv(T[a])
         except np.linalg.LinAlgError:
             continue
-        rms = np.full(n, np.nan)
+        rms_a = np.full(n, np.nan)
         for i in np.flatnonzero(placed_arr):
             d = apply(s_a @ T[i], samples[i]) - truth[i]
-            rms[i] = math.sqrt(float(np.mean(np.sum(d * d, axis=1))))
-        key = (int(np.count_nonzero(rms < tol)), -float(np.nansum(rms)), -int(a))
-        if best is None or key > best:
-            best, best_rms, anchor = key, rms, int(a)
+            rms_a[i] = math.sqrt(float(np.mean(np.sum(d * d, axis=1))))
+        candidates.append((int(np.count_nonzero(rms_a < tol)), float(np.nansum(rms_a)),
+                           int(a), rms_a))
+    anchor, best_rms = None, None
+    if candidates:
+        most = max(c[0] for c in candidates)
+        top = [c for c in candidates if c[0] == most]
+        least = min(c[1] for c in top)
+        # totals within round-off (1e-9 D per fragment) tie: the first in ground-truth order
+        _, _, anchor, best_rms = min((c for c in top if c[1] <= least + 1e-9 * diameter * n),
+                                     key=lambda c: c[2])
 
     rot = np.full(n, np.nan)
     trans = np.full(n, np.nan)
@@ -321,8 +326,9 @@ def boundary_prf(predicted_indices: object, true_indices: object, points: np.nda
         return 1.0, 1.0, 1.0
     if not len(pi) or not len(ti):
         return 0.0, 0.0, 0.0
-    d_pred = cKDTree(pts[ti]).query(pts[pi], distance_upper_bound=tol, workers=-1)[0]
-    d_true = cKDTree(pts[pi]).query(pts[ti], distance_upper_bound=tol, workers=-1)[0]
+    bound = np.nextafter(tol, np.inf)  # the kd-tree bound is strict; tol itself counts
+    d_pred = cKDTree(pts[ti]).query(pts[pi], distance_upper_bound=bound, workers=-1)[0]
+    d_true = cKDTree(pts[pi]).query(pts[ti], distance_upper_bound=bound, workers=-1)[0]
     precision = float(np.mean(d_pred <= tol))
     recall = float(np.mean(d_true <= tol))
     f1 = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
