@@ -15,6 +15,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 from dataclasses import replace
 
 import numpy as np
@@ -317,20 +318,67 @@ def test_failed_write_keeps_previous_files(tmp_path, case, monkeypatch):
 
 _CHROMIUM_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--no-first-run", "--disable-component-update", "--disable-sync",
-                  "--disable-dev-shm-usage", "--window-size=1280,1400")
+                  "--disable-dev-shm-usage", "--hide-scrollbars", "--window-size=1280,1400")
+
+
+def _chromium() -> str:
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("headless Chromium not installed (Debian: apt-get install -y chromium)")
+    return chromium
+
+
+def _run_chromium(tmp_path, url: str, *args: str) -> subprocess.CompletedProcess:
+    profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
+    cmd = [_chromium(), *_CHROMIUM_ARGS, f"--user-data-dir={profile}", "--enable-logging=stderr",
+           "--v=0", "--virtual-time-budget=5000", *args, url]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+
+
+def test_report_in_headless_chromium_command_line(out, tmp_path):
+    """Chromium alone (no WebDriver): console errors, the DOM after scripts ran, a screenshot."""
+    url = (out / "report.html").resolve().as_uri()
+    dom = _run_chromium(tmp_path, url, "--dump-dom")
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    console = [ln for ln in dom.stderr.splitlines() if ":CONSOLE" in ln]
+    assert not console, console  # the page logs nothing: no uncaught error, no warning
+    body = re.search(r"<body[^>]*>", dom.stdout)
+    assert body and 'data-viewer-ready="2"' in body.group(0), body  # both views drew
+    for el in ('<canvas id="view-scanned"', '<canvas id="view-assembled"',
+               '<table id="joins-table"', '<table id="rejected-table"'):
+        assert el in dom.stdout
+    assert dom.stdout.count("<label>") >= 4 + 2  # the legend the script built + 2 toggles
+    # the harness itself: a throwing script shows up in the console log
+    broken = tmp_path / "broken.html"
+    broken.write_text((out / "report.html").read_text(encoding="utf-8").replace(
+        '"use strict";', '"use strict"; null.refit3dBroken();', 1), encoding="utf-8")
+    bad = _run_chromium(tmp_path, broken.as_uri(), "--dump-dom")
+    assert any("refit3dBroken" in ln for ln in bad.stderr.splitlines() if ":CONSOLE" in ln)
+    assert "data-viewer-ready" not in re.search(r"<body[^>]*>", bad.stdout).group(0)
+    # screenshots (a tall window holds the views): the drawn views add many coloured
+    # pixels to what the same page shows with its viewer script broken (no points drawn)
+    coloured = {}
+    for name, page in (("good", url), ("broken", broken.as_uri())):
+        shot = tmp_path / f"{name}.png"
+        res = _run_chromium(tmp_path, page, f"--screenshot={shot}", "--window-size=1280,2400")
+        assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
+        px = _pixels(shot.read_bytes()).reshape(-1, 3).astype(int)
+        coloured[name] = np.mean(px.max(axis=1) - px.min(axis=1) > 60)
+        if name == "good":
+            assert len(np.unique(px, axis=0)) > 200
+    # about 1 % of this window against 0.25 % (legend swatches, profile curves) when broken
+    assert coloured["good"] - coloured["broken"] > 0.004, coloured
+    assert coloured["good"] > 2 * coloured["broken"], coloured
 
 
 def _browser(tmp_path):
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    chromium = _chromium()
     driver = shutil.which("chromedriver")
-    if chromium is None or driver is None:
-        pytest.skip("headless Chromium not installed "
-                    "(Debian: apt-get install -y chromium chromium-driver)")
-    try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        pytest.skip("selenium not installed (pip install selenium)")
+    if driver is None:
+        pytest.skip("chromedriver not installed (Debian: apt-get install -y chromium-driver)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
     opts = webdriver.ChromeOptions()
     opts.binary_location = chromium
     for a in _CHROMIUM_ARGS:
@@ -348,6 +396,9 @@ def _pixels(png: bytes) -> np.ndarray:
 
 
 def test_report_in_headless_chromium(out, case, tmp_path):
+    """Through WebDriver: the browser log, elements, element screenshots, a mouse drag."""
+    _chromium()
+    pytest.importorskip("selenium", reason="selenium not installed (pip install selenium)")
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
@@ -389,5 +440,16 @@ def test_report_in_headless_chromium(out, case, tmp_path):
         drv.save_screenshot(str(tmp_path / "page.png"))
         if os.environ.get("REFIT3D_KEEP_SCREENSHOT"):
             shutil.copy(tmp_path / "page.png", os.environ["REFIT3D_KEEP_SCREENSHOT"])
+        # the harness itself: a page whose script throws is caught by the log check
+        broken = tmp_path / "broken.html"
+        broken.write_text((out / "report.html").read_text(encoding="utf-8").replace(
+            '"use strict";', '"use strict"; null.refit3dBroken();', 1), encoding="utf-8")
+        drv.get(broken.as_uri())
+        WebDriverWait(drv, 30).until(lambda d: d.execute_script(
+            "return document.readyState") == "complete")
+        logs = [e for e in drv.get_log("browser") if e["level"] == "SEVERE"]
+        assert any("refit3dBroken" in e["message"] for e in logs), logs
+        assert drv.execute_script(
+            "return document.body.getAttribute('data-viewer-ready')") is None
     finally:
         drv.quit()
