@@ -10,6 +10,7 @@ import json
 import os
 import re
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,19 @@ def _write(path: Path, data: bytes | str) -> Path:
 
 def _names(path: Path) -> str:
     return re.escape(str(path))
+
+
+def _canonical_triangles(faces) -> np.ndarray:
+    """Triangles as a sorted set, each rotated to start at its smallest index (orientation
+    kept): mesh readers may order triangles and choose the start vertex as they like."""
+    f = np.asarray(faces, dtype=np.int64)
+    f = np.array([np.roll(t, -int(np.argmin(t))) for t in f]).reshape(-1, 3)
+    return f[np.lexsort(f.T[::-1])]
+
+
+def _assert_same_triangles(got, want) -> None:
+    assert got is not None and np.asarray(got).dtype == np.int64
+    np.testing.assert_array_equal(_canonical_triangles(got), _canonical_triangles(want))
 
 
 # ---------------------------------------------------------------------------- PLY
@@ -271,8 +285,48 @@ def test_obj_file_order_with_texture_normals_and_negative_indices(tmp_path):
     lines += ["f -1 -2 -3", "l 1 2"]  # point 12 is never referenced by a face
     frag = io.read_fragment(_write(tmp_path / "m.obj", "\n".join(lines) + "\n"))
     np.testing.assert_array_equal(frag.points, pts)  # not split by vt, not reordered
-    np.testing.assert_array_equal(
-        frag.faces, [[0, 1, 2], [0, 2, 3], [3, 4, 5], [3, 5, 1], [11, 10, 9]])
+    _assert_same_triangles(frag.faces, [[0, 1, 2], [0, 2, 3], [3, 4, 5], [3, 5, 1], [11, 10, 9]])
+
+
+def test_obj_with_several_materials_and_objects(tmp_path):
+    """trimesh gives one part per material, each with the whole vertex list: no duplicates."""
+    pts = _cloud(12, seed=51)
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in pts.tolist()]
+    lines += ["o a", "usemtl red", "f 1 2 3", "f 3 4 5", "o b", "usemtl blue", "f 6 7 8 9",
+              "usemtl red", "f 10 11 12"]
+    frag = io.read_fragment(_write(tmp_path / "mm.obj", "\n".join(lines) + "\n"))
+    np.testing.assert_array_equal(frag.points, pts)
+    _assert_same_triangles(frag.faces, [[0, 1, 2], [2, 3, 4], [5, 6, 7], [5, 7, 8], [9, 10, 11]])
+
+
+def test_obj_mtllib_is_not_needed(tmp_path):
+    """A missing or broken material library does not stop the geometry from being read."""
+    pts = _cloud(10, seed=52)
+    _write(tmp_path / "broken.mtl", _GARBAGE)
+    text = "mtllib broken.mtl\nmtllib missing.mtl\nusemtl x\n"
+    text += "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in pts.tolist()) + "f 1 2 3\n"
+    frag = io.read_fragment(_write(tmp_path / "t.obj", text))
+    np.testing.assert_array_equal(frag.points, pts)
+    np.testing.assert_array_equal(frag.faces, [[0, 1, 2]])
+
+
+@pytest.mark.xfail(strict=True, reason="trimesh resolves a negative OBJ index from the end of "
+                   "the file, not from the latest vertex")
+def test_obj_relative_indices_before_more_vertices(tmp_path):
+    pts = _cloud(12, seed=53)
+    v = [f"v {x!r} {y!r} {z!r}" for x, y, z in pts.tolist()]
+    text = "\n".join([*v[:3], "f -3 -2 -1", *v[3:]]) + "\n"
+    frag = io.read_fragment(_write(tmp_path / "r.obj", text))
+    np.testing.assert_array_equal(frag.faces, [[0, 1, 2]])
+
+
+@pytest.mark.xfail(strict=True, reason="trimesh (maintain_order) drops the vertices after the "
+                   "last one a face uses when faces have texture coordinates")
+def test_obj_textured_with_trailing_unused_vertices(tmp_path):
+    pts = _cloud(12, seed=54)
+    text = "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in pts.tolist())
+    text += "vt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n"
+    np.testing.assert_array_equal(io.read_fragment(_write(tmp_path / "u.obj", text)).points, pts)
 
 
 def test_obj_without_faces_gives_its_vertices(tmp_path):
@@ -319,7 +373,7 @@ def test_off_with_comments_colours_and_polygons(tmp_path):
     lines += ["3 0 1 2", "4 3 4 5 6 0 255 0", "3 9 8 7  # last"]
     frag = io.read_fragment(_write(tmp_path / "m.off", "\n".join(lines) + "\n"))
     np.testing.assert_array_equal(frag.points, pts)
-    np.testing.assert_array_equal(frag.faces, [[0, 1, 2], [3, 4, 5], [3, 5, 6], [9, 8, 7]])
+    _assert_same_triangles(frag.faces, [[0, 1, 2], [3, 4, 5], [3, 5, 6], [9, 8, 7]])
 
 
 def test_off_counts_on_the_first_line(tmp_path):
@@ -450,14 +504,27 @@ def test_folder_given_as_file(tmp_path):
 
 
 _GARBAGE = bytes(range(256)) * 4  # has NUL bytes, is not text
+# trimesh, given bytes that are not UTF-8, imports the optional charset_normalizer
+_NOT_TEXT = ("unreadable mesh \\((.*; )?not UTF-8 text \\(binary or corrupt data\\?\\) and "
+             "trimesh needs the optional module 'charset_normalizer', which is not installed, to "
+             "try other encodings\\)$")
 
 
+@pytest.fixture
+def without_charset_normalizer(monkeypatch):
+    """Make the optional module missing whether or not it is installed here."""
+    monkeypatch.setitem(sys.modules, "charset_normalizer", None)
+
+
+@pytest.mark.usefixtures("without_charset_normalizer")
 @pytest.mark.parametrize(("ext", "message"), [
     (".ply", "not a valid PLY file"),
     (".pcd", "PCD header"),
-    (".obj", "not an OBJ file"),
-    (".stl", "truncated or not an STL file"),
-    (".off", "not an ASCII OFF file"),
+    (".obj", _NOT_TEXT),
+    (".stl", "unreadable mesh \\(Binary STL has incorrect length in header: "  # 84-byte header
+             f"{len(_GARBAGE) - 84} vs {50 * struct.unpack('<I', _GARBAGE[80:84])[0]}; "
+             + _NOT_TEXT[len("unreadable mesh \\((.*; )?"):]),
+    (".off", _NOT_TEXT),
     (".npy", "not a .npy file \\(no NUMPY magic"),
     (".xyz", "not a text file of x y z lines \\(binary data\\)"),
     (".csv", "not a text file of x y z lines \\(binary data\\)"),
@@ -497,11 +564,16 @@ def test_ply_without_xyz_and_bad_face_index(tmp_path):
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("v 1 2\n", "line 1: vertex needs x y z"),
-    ("v 1 2 3\nv 1 2 x\n", "line 2: expected numbers, got '1 2 x'"),
-    ("v 1 2 3\nf 1 2 x\n", "line 2: bad face 'f 1 2 x'"),
-    ("v 1 2 3\nv 1 2 4\nv 1 2 5\nf 1 2 4\n",
-     "a face refers to vertex index 3 \\(0-based\\) but the file has 3 vertices"),
+    # trimesh reports neither line numbers nor the offending text
+    ("v 1 2\n", "unreadable mesh \\(trimesh read vertices of 2 coordinates, expected x y z\\)"),
+    ("v 1 2\nv 1 2 3\n" * 6,
+     "unreadable mesh \\(trimesh read vertices of 2 coordinates, expected x y z\\)"),
+    ("v 1 2 3\nv 1 2 x\n", "unreadable mesh \\(ValueError: .+\\)"),
+    ("v 1 2 3\nf 1 2 x\n", "unreadable mesh \\(ValueError: .+\\)"),
+    ("v 1 2 3\nv 1 2 4\nv 1 2 5\nf 1 2 4\n", "unreadable mesh \\(IndexError: index 3 is out of "
+     "bounds .+\\)"),
+    ("# no vertices\nhello\n",
+     "unreadable mesh \\(trimesh found no vertices: empty, or not a .obj file\\)"),
 ])
 def test_bad_obj(tmp_path, text, message):
     f = _write(tmp_path / "bad.obj", text)
@@ -558,12 +630,61 @@ def test_truncated_stl_and_off(tmp_path):
     for t in tris:
         raw += struct.pack("<12f", 0, 0, 1, *v[t].ravel()) + b"\0\0"
     f = _write(tmp_path / "cut.stl", raw[:-30])
-    with pytest.raises(InputError, match=f"^{_names(f)}: truncated or not an STL file \\(binary "
-                                         "header declares 6 triangles = 384 bytes, the file has "
-                                         "354\\)"):
-        io.read_fragment(f)
+    # trimesh says the binary size is wrong (270 data bytes, 6 x 50 declared), then fails to
+    # read the bytes as ASCII STL
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(sys.modules, "charset_normalizer", None)
+        with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(Binary STL has "
+                                             "incorrect length in header: 270 vs 300; not UTF-8"):
+            io.read_fragment(f)
     f = _write(tmp_path / "cut.off", "OFF\n12 0 0\n" + "1 2 3\n" * 11)
-    with pytest.raises(InputError, match=f"^{_names(f)}: truncated OFF file"):
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(ValueError: cannot "
+                                         "reshape array of size 33 into shape \\(12,\\s*3\\)\\)$"):
+        io.read_fragment(f)
+
+
+def test_bad_off_and_stl(tmp_path):
+    f = _write(tmp_path / "i.off", "OFF\n12 1 0\n" + "1 2 3\n" * 12 + "3 0 1 12\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(ValueError: OFF file "
+                                         "has a face index outside the range of its vertices\\)$"):
+        io.read_fragment(f)
+    f = _write(tmp_path / "h.off", "1 2 3\n" * 12)  # no OFF header
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(ValueError: "):
+        io.read_fragment(f)
+    f = _write(tmp_path / "t.stl", "solid s\n facet normal 0 0 1\n  outer loop\n"
+               "   vertex 1 2 3\n   vertex 4 5 6\n  endloop\n endfacet\nendsolid s\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(ValueError: .+\\)$"):
+        io.read_fragment(f)
+    f = _write(tmp_path / "e.stl", b"\0" * 80 + struct.pack("<I", 0))  # valid, no triangles
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(trimesh found no "
+                                         "vertices: empty, or not a .stl file\\)$"):
+        io.read_fragment(f)
+
+
+def test_any_trimesh_failure_becomes_input_error(tmp_path, monkeypatch):
+    import trimesh
+
+    def broken(*args, **kwargs):
+        raise AssertionError("internal check failed")
+
+    monkeypatch.setattr(trimesh, "load_scene", broken)
+    f = _write(tmp_path / "a.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(AssertionError: "
+                                         "internal check failed\\)$"):
+        io.read_fragment(f)
+
+
+def test_missing_optional_module_other_than_charset(tmp_path, monkeypatch):
+    import trimesh
+
+    def needs_module(*args, **kwargs):
+        import refit3d_no_such_module  # noqa: F401
+
+    monkeypatch.setattr(trimesh, "load_scene", needs_module)
+    f = _write(tmp_path / "a.stl", "solid x\nendsolid x\n")
+    with pytest.raises(InputError, match=f"^{_names(f)}: unreadable mesh \\(trimesh needs the "
+                                         "optional module 'refit3d_no_such_module', which is not "
+                                         "installed\\)$"):
         io.read_fragment(f)
 
 
@@ -761,6 +882,24 @@ def test_outputs_get_umask_permissions(tmp_path):
         os.umask(old)
     assert (tmp_path / "t.json").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "a.ply").stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="umask read from /proc")
+@pytest.mark.parametrize(("umask", "want"), [(0o077, 0o600), (0o027, 0o640), (0o002, 0o664)])
+def test_outputs_follow_other_umasks_without_changing_it(tmp_path, monkeypatch, umask, want):
+    """The umask is read, never set: os.umask is process-wide, so setting it (even briefly, to
+    read it) races with other threads that create files."""
+    old = os.umask(umask)
+    try:
+        def no_umask(mask):
+            raise AssertionError("os.umask called")
+
+        monkeypatch.setattr(os, "umask", no_umask)
+        io.write_json(tmp_path / "t.json", [])
+        monkeypatch.undo()
+    finally:
+        assert os.umask(old) == umask  # unchanged
+    assert (tmp_path / "t.json").stat().st_mode & 0o777 == want
 
 
 def test_failed_json_write_keeps_previous_file(tmp_path, monkeypatch):

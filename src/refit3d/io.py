@@ -373,137 +373,95 @@ def _read_pcd(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _read_mesh(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """Vertices in file order and triangles (polygons fan-triangulated) of an OBJ/OFF/STL.
+    """Vertices and triangles of an OBJ/OFF/STL file, read by trimesh.
 
-    Small dedicated parsers rather than trimesh: trimesh drops the vertices of an OBJ without
-    faces, splits OBJ vertices by texture coordinate and repeats every STL vertex per facet.
+    OBJ and OFF vertices come in file order (OBJ vertices referenced by no face included,
+    except as noted below for textured OBJ);
+    STL, which repeats every vertex in each facet, has equal vertices merged in order of first
+    appearance. Polygons are triangulated by trimesh (``(a, b, c), (c, d, a)`` for a quad).
     """
     ext = p.suffix.lower()
-    if ext == ".obj":
-        return _read_obj(p)
-    if ext == ".off":
-        return _read_off(p)
-    return _read_stl(p)
-
-
-def _floats(p: Path, toks: list[str], lineno: int) -> list[float]:
     try:
-        return [float(t) for t in toks]
-    except ValueError:
-        got = " ".join(toks)[:60]
-        raise InputError(f"{p}: line {lineno}: expected numbers, got {got!r}") from None
+        import trimesh
+    except ImportError:
+        raise InputError(f"{p}: reading {ext} meshes needs trimesh (pip install trimesh)") from None
+    # OBJ: maintain_order keeps the file's vertex list instead of dropping the vertices no face
+    # uses and splitting those with several texture coordinates; materials (other files) are
+    # not needed. Known trimesh limits: relative (negative) face indices count back from the end
+    # of the file, not from the latest vertex; with texture coordinates, vertices after the
+    # last one a face uses are dropped.
+    kw = {"maintain_order": True, "skip_materials": True} if ext == ".obj" else {}
+    try:
+        scene = trimesh.load_scene(str(p), file_type=ext[1:], process=False, **kw)
+    except MemoryError:
+        raise
+    except Exception as exc:  # trimesh's loaders raise any type (NameError, IndexError, ...)
+        raise InputError(f"{p}: unreadable mesh ({_trimesh_failure(exc)})") from None
+    parts = [g for g in scene.geometry.values() if len(g.vertices)]
+    if not parts:
+        raise InputError(f"{p}: unreadable mesh (trimesh found no vertices: empty, or not "
+                         f"a {ext} file)")
+    verts: list[np.ndarray] = []
+    tris: list[np.ndarray] = []
+    offset = 0
+    for g in parts:  # Trimesh, or PointCloud for an OBJ without faces
+        v = np.asarray(g.vertices, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise InputError(f"{p}: unreadable mesh (trimesh read vertices of {v.shape[-1]} "
+                             "coordinates, expected x y z)")
+        f = getattr(g, "faces", None)
+        if f is not None and len(f):
+            tris.append(np.asarray(f, dtype=np.int64).reshape(-1, 3) + offset)
+        verts.append(v)
+        offset += len(v)
+    pts = np.vstack(verts)
+    faces = np.vstack(tris) if tris else None
+    if faces is not None and (faces.min() < 0 or faces.max() >= len(pts)):
+        raise InputError(f"{p}: unreadable mesh (a face refers to a vertex that does not exist)")
+    # STL repeats each vertex per facet; an OBJ with several materials comes as one part per
+    # material, each holding the file's whole vertex list: merge equal vertices back (which
+    # also merges any vertex such a file repeats).
+    if ext == ".stl" or len(parts) > 1:
+        pts, faces = _merge_equal_vertices(pts, faces)
+    return pts, faces
 
 
-def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    verts: list[list[float]] = []
-    polys: list[list[int]] = []
-    with open(p, encoding="utf-8-sig", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            toks = line.split()
-            if not toks:
-                continue
-            if toks[0] == "v":
-                if len(toks) < 4:
-                    raise InputError(f"{p}: line {lineno}: vertex needs x y z")
-                verts.append(_floats(p, toks[1:4], lineno))
-            elif toks[0] == "f":
-                try:
-                    idx = [int(t.split("/")[0]) for t in toks[1:]]
-                except ValueError:
-                    bad = line.strip()[:60]
-                    raise InputError(f"{p}: line {lineno}: bad face {bad!r}") from None
-                # 1-based; negative indices count back from the latest vertex
-                polys.append([i - 1 if i > 0 else len(verts) + i for i in idx])
-    if not verts and p.stat().st_size and not _is_text(p):
-        raise InputError(f"{p}: not an OBJ file (binary data)")
-    pts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-    return pts, _triangulate(p, polys, len(pts))
+def _trimesh_failure(exc: Exception) -> str:
+    """Why trimesh failed, including what it was handling then (STL: the binary attempt)."""
+    chain: list[BaseException] = []
+    e: BaseException | None = exc
+    while e is not None and len(chain) < 4:
+        chain.append(e)
+        e = e.__context__
+    if not isinstance(exc, ImportError):
+        return f"{type(exc).__name__}: {exc}"
+    # a garbage file makes trimesh import an optional module to guess a text encoding
+    why = f"trimesh needs the optional module {exc.name!r}, which is not installed"
+    if any(isinstance(c, UnicodeDecodeError) for c in chain):
+        why = f"not UTF-8 text (binary or corrupt data?) and {why}, to try other encodings"
+    earlier = [str(c) for c in chain[1:] if not isinstance(c, (UnicodeDecodeError, ImportError))]
+    return "; ".join([*earlier[::-1], why])
+
+
+def _merge_equal_vertices(
+    pts: np.ndarray, faces: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Merge exactly equal vertices, keeping the order of first appearance; faces re-indexed.
+
+    (trimesh's ``merge_vertices`` merges to a rounding tolerance, not exactly.)
+    """
+    _, first, inverse = np.unique(pts, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # unique rows sorted by first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    new_index = rank[inverse.ravel()].astype(np.int64)
+    return pts[first[order]], None if faces is None else new_index[faces]
 
 
 def _is_text(p: Path) -> bool:
     with open(p, "rb") as fh:
         head = fh.read(4096)
     return b"\0" not in head
-
-
-def _read_off(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    raw = p.read_bytes()
-    if b"\0" in raw[:4096]:
-        raise InputError(f"{p}: not an ASCII OFF file (binary OFF is not supported)")
-    lines = [ln.split("#", 1)[0].split() for ln in raw.decode("utf-8-sig", errors="replace")
-             .splitlines()]
-    lines = [t for t in lines if t]
-    if not lines or not lines[0][0].upper().endswith("OFF"):
-        raise InputError(f"{p}: not an OFF file (first line must be OFF)")
-    head = lines[0][1:]
-    rest = lines[1:]
-    if not head:
-        if not rest:
-            raise InputError(f"{p}: OFF file has no vertex/face counts")
-        head, rest = rest[0], rest[1:]
-    try:
-        nv, nf = int(head[0]), int(head[1])
-    except (ValueError, IndexError):
-        raise InputError(f"{p}: OFF counts line must be 'n_vertices n_faces n_edges'") from None
-    if len(rest) < nv + nf:
-        raise InputError(
-            f"{p}: truncated OFF file (declares {nv} vertices and {nf} faces, "
-            f"has {len(rest)} data lines)"
-        )
-    verts = [_floats(p, r[:3], i) for i, r in enumerate(rest[:nv])]
-    if any(len(v) < 3 for v in verts):
-        raise InputError(f"{p}: an OFF vertex line has fewer than 3 coordinates")
-    polys = []
-    for r in rest[nv:nv + nf]:
-        try:
-            k = int(r[0])
-            polys.append([int(t) for t in r[1:1 + k]])
-        except (ValueError, IndexError):
-            raise InputError(f"{p}: bad OFF face line {' '.join(r)[:60]!r}") from None
-    pts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-    return pts, _triangulate(p, polys, len(pts))
-
-
-_STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-
-
-def _read_stl(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    raw = p.read_bytes()
-    if len(raw) >= 84:
-        n = int(np.frombuffer(raw, dtype="<u4", count=1, offset=80)[0])
-        if len(raw) == 84 + 50 * n:  # binary (its header may also start with "solid")
-            tri = np.frombuffer(raw, dtype=_STL_DTYPE, count=n, offset=84)["v"]
-            return _merge_stl(tri.astype(np.float64))
-    if raw.lstrip()[:5].lower() == b"solid" and b"\0" not in raw[:4096]:
-        text = raw.decode("ascii", errors="replace")
-        vals = re.findall(r"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.M | re.I)
-        if len(vals) % 3:
-            raise InputError(
-                f"{p}: truncated ASCII STL ({len(vals)} vertices, not whole triangles)"
-            )
-        try:
-            tri = np.asarray(vals, dtype=np.float64).reshape(-1, 3, 3)
-        except ValueError:
-            raise InputError(f"{p}: ASCII STL has a non-numeric vertex") from None
-        return _merge_stl(tri)
-    if len(raw) < 84:
-        raise InputError(f"{p}: not an STL file (too short for binary, no 'solid' header)")
-    raise InputError(
-        f"{p}: truncated or not an STL file (binary header declares {n} triangles = "
-        f"{84 + 50 * n} bytes, the file has {len(raw)})"
-    )
-
-
-def _merge_stl(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """STL repeats each vertex per facet: merge equal ones, keeping first-appearance order."""
-    flat = tri.reshape(-1, 3)
-    if not len(flat):
-        return flat, None
-    _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)  # unique rows sorted by first appearance
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return flat[first[order]], rank[inverse.ravel()].reshape(-1, 3).astype(np.int64)
 
 
 def _read_npy(p: Path) -> np.ndarray:
@@ -606,9 +564,11 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
     try:
         # mkstemp makes the file private (0600); give it the usual umask permissions
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        mode_bits = 0o666 & ~_umask()
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, mode_bits)
+        else:
+            os.chmod(tmp, mode_bits)
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
             yield fh
             fh.flush()
@@ -618,6 +578,23 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    """The process umask, read without changing it.
+
+    ``os.umask`` can only be read by setting it, and the umask is process-wide: another thread
+    creating a file in between would get the temporary value. Linux shows it in
+    /proc/self/status (since 4.7); elsewhere the usual 0o022 is assumed.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
 
 
 def write_json(path: str | os.PathLike, obj: object) -> None:
