@@ -742,11 +742,14 @@ assembled.ply (placed points, coloured as here), before.png, after.png.</p>
 # ---------------------------------------------------------------------------- PNG
 
 
-def _write_png(path: Path, scene: dict, colors: np.ndarray, title: str) -> None:
+def _write_png(path: Path, scene: dict, colors: np.ndarray, names: Sequence[str], title: str,
+               *, elev: float) -> None:
+    """A matplotlib (Agg) 3-D scatter of a scene, coloured by fragment, seams in black."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    fig = Figure(figsize=(7.0, 6.0), dpi=110)
+    fig = Figure(figsize=(8.0, 6.0), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     P, ids, S = scene["points"], scene["ids"], scene["seams"]
@@ -756,22 +759,30 @@ def _write_png(path: Path, scene: dict, colors: np.ndarray, title: str) -> None:
         ax.scatter(P[:, 0], P[:, 1], P[:, 2], c=colors[ids] / 255.0, s=1.5, depthshade=True,
                    linewidths=0)
     if len(S):
-        ax.scatter(S[:, 0], S[:, 1], S[:, 2], c=[np.array(_SEAM_RGB) / 255.0], s=3,
-                   linewidths=0)
+        ax.scatter(S[:, 0], S[:, 1], S[:, 2], c=[np.array(_SEAM_RGB) / 255.0], s=4,
+                   linewidths=0, depthshade=False)
     allp = np.vstack([P, S]) if len(S) else P
     if len(allp):
         lo, hi = allp.min(axis=0), allp.max(axis=0)
-        c, r = 0.5 * (lo + hi), 0.5 * max(float((hi - lo).max()), 1e-12)
-        ax.set_xlim(c[0] - r, c[0] + r)
-        ax.set_ylim(c[1] - r, c[1] + r)
-        ax.set_zlim(c[2] - r, c[2] + r)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=25, azim=-60)
+        ext = np.maximum(hi - lo, 0.05 * float((hi - lo).max()) + 1e-12)
+        c = 0.5 * (lo + hi)
+        ax.set_xlim(c[0] - ext[0] / 2, c[0] + ext[0] / 2)
+        ax.set_ylim(c[1] - ext[1] / 2, c[1] + ext[1] / 2)
+        ax.set_zlim(c[2] - ext[2] / 2, c[2] + ext[2] / 2)
+        ax.set_box_aspect(tuple(ext / ext.max()), zoom=1.05)  # equal scale on every axis
+    ax.view_init(elev=elev, azim=-60)
     ax.set_axis_off()
     ax.set_title(title)
+    if 0 < len(names) <= 24:
+        handles = [Line2D([], [], ls="", marker="o", ms=5, color=colors[i] / 255.0,
+                          label=names[i]) for i in range(len(names))]
+        if len(S):
+            handles.append(Line2D([], [], ls="", marker="o", ms=3, color="k", label="seams"))
+        ax.legend(handles=handles, loc="upper left", fontsize=7, frameon=False,
+                  ncols=1 + len(handles) // 13)
     fig.subplots_adjust(0, 0, 1, 0.95)
     with atomic_output(path, "wb") as fh:
-        fig.savefig(fh, format="png")
+        fig.savefig(fh, format="png", bbox_inches="tight", pad_inches=0.1)
 
 
 # ---------------------------------------------------------------------------- PLY
@@ -851,5 +862,6 @@ def write_outputs(out_dir: str | os.PathLike, fragments: Sequence, result, *, sc
     with atomic_output(out / "report.html", "wb") as fh:
         fh.write(page.encode("utf-8"))
 
-    _write_png(out / "before.png", before, colors, "as scanned")
-    _write_png(out / "after.png", after, colors, "reassembled")
+    names = [f.name for f in fragments]
+    _write_png(out / "before.png", before, colors, names, "as scanned (laid apart)", elev=55)
+    _write_png(out / "after.png", after, colors, names, "reassembled", elev=25)
