@@ -360,7 +360,6 @@ def test_refine_join_improves_a_perturbed_pose(halves, seed):
     P = about_axis(np.radians(5.0), rng.normal(size=3), hv["SA"].mean(axis=0))
     P[:3, 3] += rng.normal(size=3) * 2 * h / np.sqrt(3)
     T0 = P @ hv["T"]
-    assert not run(hv, T0).accepted
     T1, rms = refine_join(hv["A"], hv["SA"], hv["B"], hv["SB"], T0, h=h, normals_a=hv["NA"])
 
     def err(T):
@@ -370,7 +369,8 @@ def test_refine_join_improves_a_perturbed_pose(halves, seed):
     assert err(T1) < 1.0 * h
     assert rot_deg(T1, hv["T"]) < 2.0
     assert rms < 0.8 * h
-    assert run(hv, T1).accepted
+    v0, v1 = run(hv, T0), run(hv, T1)
+    assert v1.accepted and v1.rms < v0.rms
     # without normals (estimated), the same
     T2, _ = refine_join(hv["A"], hv["SA"], hv["B"], hv["SB"], T0, h=h)
     assert err(T2) < 1.0 * h

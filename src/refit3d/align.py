@@ -554,6 +554,8 @@ class VerifyThresholds:
     max_rms : float
         Largest RMS residual over the seam stations, in h (1.25: measured 0.5-0.85 h on true
         joins of noise-free halves with stations taken from the points themselves).
+    rms_quantile : float
+        The residual is the RMS over this fraction of the seam stations, the closest (0.8).
     min_seam : float
         Shortest seam in h (8: shorter coincidences happen by chance between any outlines).
     min_seam_fraction : float
@@ -569,23 +571,32 @@ class VerifyThresholds:
         Largest fraction of away-from-seam points of either fragment that overlap (0.03).
     local_radius : float
         Radius in h of the neighbourhoods at each seam station for normals and sides (4).
-    min_normal_agreement : float
-        Smallest median ``|n_a . n_b|`` at the seam (0.9, about 25 degrees): unoriented
-        normals, so the sign is ignored.
+    max_normal_angle : float
+        Largest median angle, degrees, between A's and B's (unoriented) mean normals in the
+        discs at the seam stations, beyond ``bend_allowance`` times the bend the surfaces
+        show on their own side over the same distance (25).
+    bend_allowance : float
+        Factor on that expected bend (1.5): a crease of the object (the foot ring of a vase,
+        a carination) bends the surface within a few h; a hinged wrong join on a smooth
+        surface does not.
     min_side_fraction : float
         Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
-        sides of the seam (in-plane directions with cosine below -0.5) (0.7).
+        sides of the station (in-plane offsets with a negative cosine) (0.7). True joins:
+        cosines near -1 except near the seam's ends, where a third piece comes in; a mate
+        folded onto A's side: near +1.
     """
 
     seam_tol: float = 2.5
     max_rms: float = 1.25
+    rms_quantile: float = 0.8
     min_seam: float = 8.0
     min_seam_fraction: float = 0.15
     away: float = 4.0
     overlap_dist: float = 2.0
     max_overlap: float = 0.03
     local_radius: float = 4.0
-    min_normal_agreement: float = 0.9
+    max_normal_angle: float = 25.0
+    bend_allowance: float = 1.5
     min_side_fraction: float = 0.7
 
 
@@ -599,7 +610,8 @@ class Verification:
     reason : str
         Human-readable: the first failed test, or a summary of an accepted join.
     rms : float
-        RMS distance of a's seam stations to b's contour, over the seam (coordinate units).
+        RMS distance of a's seam stations to b's contour, over the closest ``rms_quantile``
+        of the seam stations (coordinate units).
     seam_length : float
         Length of the stretch of a's contour along which b's contour lies within
         ``seam_tol * h`` (coordinate units).
@@ -621,16 +633,16 @@ class Verification:
     evidence: dict = field(default_factory=dict)
 
 
-def _local_frames(stations: np.ndarray, sel: np.ndarray, pts: np.ndarray, nrm: np.ndarray,
-                  tree: cKDTree, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per selected station: principal normal of `nrm` within `r`, point centroid, count."""
-    lists = tree.query_ball_point(stations[sel], r=r, workers=-1)
+def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: cKDTree,
+                  r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per center: principal direction of `nrm` within `r` (unoriented mean normal), the
+    centroid of those points, and their count."""
+    lists = tree.query_ball_point(centers, r=r, workers=-1)
     cnt = np.array([len(x) for x in lists], dtype=np.int64)
-    m = len(sel)
-    normal = np.zeros((m, 3))
+    m = len(centers)
     cen = np.zeros((m, 3))
     if cnt.sum() == 0:
-        return normal, cen, cnt
+        return np.zeros((m, 3)), cen, cnt
     flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
     owner = np.repeat(np.arange(m), cnt)
     S = np.zeros((m, 3, 3))
@@ -638,8 +650,12 @@ def _local_frames(stations: np.ndarray, sel: np.ndarray, pts: np.ndarray, nrm: n
     np.add.at(cen, owner, pts[flat])
     cen /= np.maximum(cnt, 1)[:, None]
     _, vec = np.linalg.eigh(S)
-    normal = vec[:, :, -1]  # sign-invariant mean direction of the normals
-    return normal, cen, cnt
+    return vec[:, :, -1], cen, cnt
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Angle in degrees between unoriented unit directions, row by row (0..90)."""
+    return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", u, v)), 0.0, 1.0)))
 
 
 def verify_join(
@@ -666,9 +682,11 @@ def verify_join(
     2. *No overlap*: of the points of each fragment farther than ``away h`` from the seam,
        at most ``max_overlap`` lie within ``overlap_dist h`` of the other fragment's points.
     3. *Continuity*: at each seam station, the principal directions of A's and B's normals
-       within ``local_radius h`` agree (median ``|n_a . n_b| >= min_normal_agreement``), and
-       the centroids of A's and B's local points lie on opposite sides of the seam (their
-       offsets from the station, with the seam tangent removed, have cosine < -0.5) at a
+       within ``local_radius h`` agree: their median angle, less ``bend_allowance`` times
+       the bend each surface shows on its own side over the same distance, is at most
+       ``max_normal_angle`` degrees (``normal_agreement`` reports the median cosine); and
+       the centroids of A's and B's local points lie on opposite sides of the station
+       (their offsets from it, projected on A's tangent plane, have a negative cosine) at a
        fraction ``>= min_side_fraction`` of the stations.
 
     The tests are applied in that order (the seam length before its residual); the first
@@ -732,7 +750,13 @@ def verify_join(
     d_ba, _ = cKDTree(SA).query(SB, k=1, workers=-1)
     on_b = d_ba <= th.seam_tol * h
     n_seam = int(on_a.sum())
-    rms = float(np.sqrt(np.mean(d_ab[on_a] ** 2))) if n_seam else float("inf")
+    # Residual over the closest `rms_quantile` of the seam stations: where b's contour
+    # leaves a's, the last stations within the gate add distances up to seam_tol h.
+    if n_seam:
+        d_on = np.sort(d_ab[on_a])[: max(1, int(np.ceil(th.rms_quantile * n_seam)))]
+        rms = float(np.sqrt(np.mean(d_on**2)))
+    else:
+        rms = float("inf")
     seam_length = _curve_length(SA[on_a], h=h, max_gap=max(3.0 * h, th.seam_tol * h))
     extent = min(_extent(A), _extent(B0))
     min_len = max(th.min_seam * h, th.min_seam_fraction * extent)
@@ -761,32 +785,47 @@ def verify_join(
     sel = np.flatnonzero(on_a)
     normal_agreement = 0.0
     side_fraction = 0.0
+    bend = {"normal_angle_deg": 90.0, "expected_bend_deg": 0.0, "bend_excess_deg": 90.0}
+    n_valid = 0
     if sel.size:
         r = th.local_radius * h
-        na, ca, cnta = _local_frames(SA, sel, A, NA, tree_a, r)
-        nb, cb, cntb = _local_frames(SA, sel, B, NB, tree_b, r)
-        # Seam tangent at each station: principal direction of nearby seam stations.
-        k = int(min(7, len(SA)))
-        _, nbi = cKDTree(SA).query(SA[sel], k=k, workers=-1)
-        nbp = SA[nbi] - SA[nbi].mean(axis=1, keepdims=True)
-        _, vec = np.linalg.eigh(np.einsum("mki,mkj->mij", nbp, nbp))
-        tan = vec[:, :, -1]
+        st = SA[sel]
+        na, ca, cnta = _local_frames(st, A, NA, tree_a, r)
+        nb, cb, cntb = _local_frames(st, B, NB, tree_b, r)
         valid = (cnta >= 3) & (cntb >= 3)
-        if valid.any():
-            dots = np.abs(np.einsum("ij,ij->i", na[valid], nb[valid]))
-            normal_agreement = float(np.median(dots))
-            oa = ca[valid] - SA[sel][valid]
-            ob = cb[valid] - SA[sel][valid]
-            t = tan[valid]
-            oa -= np.einsum("ij,ij->i", oa, t)[:, None] * t
-            ob -= np.einsum("ij,ij->i", ob, t)[:, None] * t
+        n_valid = int(valid.sum())
+        if n_valid:
+            st = st[valid]
+            na, nb, ca, cb = na[valid], nb[valid], ca[valid], cb[valid]
+            ang = _angle(na, nb)
+            normal_agreement = float(np.median(np.cos(np.radians(ang))))
+            # How fast each surface bends on its own side: the same disc moved one offset
+            # further in. The bend expected across the seam is that rate times the distance
+            # between the two discs (a crease of the object is not a wrong join).
+            oa, ob = ca - st, cb - st
+            na2, ca2, c2a = _local_frames(st + 2 * oa, A, NA, tree_a, r)
+            nb2, cb2, c2b = _local_frames(st + 2 * ob, B, NB, tree_b, r)
+            da = np.linalg.norm(ca2 - ca, axis=1)
+            db = np.linalg.norm(cb2 - cb, axis=1)
+            ok2 = (c2a >= 3) & (c2b >= 3) & (da > 0) & (db > 0)
+            rate = np.zeros(n_valid)
+            rate[ok2] = 0.5 * (_angle(na, na2)[ok2] / da[ok2] + _angle(nb, nb2)[ok2] / db[ok2])
+            expected = rate * np.linalg.norm(ca - cb, axis=1)
+            excess = ang - th.bend_allowance * expected
+            bend = {"normal_angle_deg": float(np.median(ang)),
+                    "expected_bend_deg": float(np.median(expected)),
+                    "bend_excess_deg": float(np.median(excess))}
+            # Sides: the offsets of the two disc centroids from the station, in A's tangent
+            # plane. Together A's and B's parts of a disc make a whole disc centred on the
+            # station, so for a true join the offsets point opposite ways however the seam
+            # wiggles; a mate folded onto A's side gives offsets pointing the same way.
+            oa -= np.einsum("ij,ij->i", oa, na)[:, None] * na
+            ob -= np.einsum("ij,ij->i", ob, na)[:, None] * na
             den = np.linalg.norm(oa, axis=1) * np.linalg.norm(ob, axis=1)
             cos = np.einsum("ij,ij->i", oa, ob) / np.where(den > 0, den, 1.0)
-            side_fraction = float(np.mean((cos < -0.5) & (den > 0)))
-        ev["continuity_stations"] = int(valid.sum())
-    else:
-        ev["continuity_stations"] = 0
-    ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction})
+            side_fraction = float(np.mean((cos < 0.0) & (den > 0)))
+    ev["continuity_stations"] = n_valid
+    ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
     # verdict -------------------------------------------------------------------------------
     if n_seam == 0:
@@ -802,9 +841,10 @@ def verify_join(
                   f"away from the seam")
     elif ev["continuity_stations"] == 0:
         reason = "no surface points near the seam to check continuity"
-    elif normal_agreement < th.min_normal_agreement:
-        ang = np.degrees(np.arccos(np.clip(normal_agreement, -1, 1)))
-        reason = f"surfaces do not continue: normals differ by {ang:.0f} deg at the seam"
+    elif bend["bend_excess_deg"] > th.max_normal_angle:
+        reason = (f"surfaces do not continue: normals differ by "
+                  f"{bend['normal_angle_deg']:.0f} deg at the seam (the surfaces' own bend "
+                  f"accounts for {bend['expected_bend_deg']:.0f})")
     elif side_fraction < th.min_side_fraction:
         reason = (f"B on the same side of the seam as A at {100 * (1 - side_fraction):.0f}% "
                   "of the seam")
