@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 from refit3d import io, synth
 from refit3d.cli import main
 from refit3d.errors import InputError
-from refit3d.neighbors import knn
+from refit3d.neighbors import knn, point_spacing
 
 N = 6000  # points per test vessel: small, fast
 
@@ -278,3 +278,24 @@ def test_random_rotation_is_uniform():
     assert np.abs(rs.mean(axis=0)).max() < 0.05
     ang = np.arccos(np.clip((np.trace(rs, axis1=1, axis2=2) - 1) / 2, -1, 1))
     assert ang.mean() == pytest.approx(np.pi / 2 + 2 / np.pi, abs=0.03)
+
+
+def test_pieces_are_discs(vessel):
+    """No piece encloses another or wraps around the vessel (every rest component
+    reaches the rim)."""
+    p, lab, h = vessel.object_points, vessel.labels, vessel.ground_truth["h"]
+    _, nbr = knn(p, synth._GRAPH_K)
+    rim = cKDTree(synth._rim_curve(vessel.ground_truth["shape"])).query(p)[0] <= 1.5 * h
+    assert synth._count_holes(lab, nbr, 6, rim) == 0
+
+
+def test_count_holes_detects_an_annulus():
+    p, _ = synth.sample_vessel("plate", 4000, rng=0)
+    h = point_spacing(p)
+    _, nbr = knn(p, synth._GRAPH_K)
+    rim = cKDTree(synth._rim_curve("plate")).query(p)[0] <= 1.5 * h
+    rho, theta = np.hypot(p[:, 0], p[:, 1]), np.arctan2(p[:, 1], p[:, 0])
+    rings = np.digitize(rho, [40.0, 60.0])  # centre disc, annulus, outer ring
+    assert synth._count_holes(rings, nbr, 3, rim) == 2  # both rings enclose the centre
+    wedges = (theta > 0).astype(np.int64)
+    assert synth._count_holes(wedges, nbr, 2, rim) == 0

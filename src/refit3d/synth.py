@@ -167,7 +167,7 @@ def _triangle_areas(tri: np.ndarray) -> np.ndarray:
 def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, float]:
     """Points uniform over the area of a vessel surface (stratified, like a scanner's).
 
-    The surface is triangulated finely (cells under ``s/2``, ``s = sqrt(area/points)``),
+    The surface is triangulated finely (cells under ``2s/3``, ``s = sqrt(area/points)``),
     the faces are grouped into bands about ``s`` wide across the profile and ordered
     along each band; this sequence is cut into `points` strata of equal area and one
     point is drawn uniformly (by area) in each stratum. Every point is uniform over the
@@ -197,15 +197,14 @@ def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, flo
     spacing = np.sqrt(area0 / points)
     rmax = float(np.max(np.linalg.norm(verts[:, :2], axis=1)))
     n_u = int(np.clip(np.ceil(2.0 * length / spacing) + 1, _N_U, 4000))
-    n_theta = int(np.clip(np.ceil(4.0 * np.pi * rmax / spacing), _N_THETA, 8000))
+    n_theta = int(np.clip(np.ceil(3.0 * np.pi * rmax / spacing), _N_THETA, 8000))
     verts, faces = _mesh(shape, n_u, n_theta)
     # strata follow bands about one spacing wide: order the faces by (band, angle, row)
     row, col, half = np.unravel_index(np.arange(len(faces)), (n_u - 1, n_theta, 2))
     band = np.floor((row + 0.5) * (length / (n_u - 1)) / spacing).astype(np.int64)
     order = np.lexsort((half, row, col, band))
     faces = faces[order]
-    tri = verts[faces]
-    cdf = np.cumsum(_triangle_areas(tri))
+    cdf = np.cumsum(_triangle_areas(verts[faces]))
     area = float(cdf[-1])
     # one point per stratum [k, k+1) * area / points of the cumulative area
     x = (np.arange(points) + rng.random(points)) * (area / points)
@@ -213,7 +212,7 @@ def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, flo
     u, v = rng.random(points), rng.random(points)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri[pick]
+    t = verts[faces[pick]]
     pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
     return pts, area
 
@@ -316,15 +315,44 @@ def _connect_labels(labels: np.ndarray, nbr: np.ndarray, n_labels: int) -> np.nd
     return labels
 
 
-def _fracture(points: np.ndarray, pieces: int, area: float, h: float, rng):
-    """Labels (N,) of a jagged, connected partition into `pieces` pieces."""
+def _count_holes(labels: np.ndarray, nbr: np.ndarray, n_labels: int,
+                 on_rim: np.ndarray) -> int:
+    """Pieces that are not topological discs: some component of the rest of the surface
+    does not reach the rim (the piece encloses it, or wraps around the vessel)."""
+    n = len(labels)
+    rows = np.repeat(np.arange(n), nbr.shape[1])
+    cols = nbr.ravel()
+    bad = 0
+    for k in range(n_labels):
+        rest = labels != k
+        e = rest[rows] & rest[cols]
+        g = coo_matrix((np.ones(e.sum()), (rows[e], cols[e])), shape=(n, n))
+        _, comp = connected_components(g, directed=False)
+        reach = np.zeros(n, dtype=bool)
+        reach[comp[rest & on_rim]] = True
+        if np.any(rest & ~reach[comp]):
+            bad += 1
+    return bad
+
+
+def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np.ndarray,
+              rng) -> tuple[np.ndarray, int]:
+    """Labels (N,) of a jagged, connected partition into `pieces` pieces.
+
+    Up to 8 attempts are drawn; the first whose pieces are all discs (no holes, no ring
+    round the vessel) and at least ``_MIN_PIECE_FRACTION`` of the average size is taken,
+    else the best one (fewest non-disc pieces, then the largest smallest piece).
+    Returns the labels and the number of attempts used.
+    """
     graph, nbr = _knn_graph(points, _GRAPH_K)
     n = len(points)
     size = np.sqrt(area / pieces)
     wavelengths = size / 2.0 ** np.arange(1, _OCTAVES + 1)
     wavelengths = np.maximum(wavelengths, 6.0 * h)
-    best_labels, best_min = None, -1
-    for _attempt in range(12):
+    best_labels, best_key = None, None
+    n_attempts = 0
+    for attempt in range(1, 9):
+        n_attempts = attempt
         # geodesic farthest-point seeds (randomised among the far points)
         seeds = [int(rng.integers(n))]
         dist = [dijkstra(graph, directed=False, indices=seeds[0])]
@@ -341,12 +369,13 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, rng):
             cost[:, k] += _smooth_field(points, wavelengths, rng)
         labels = np.argmin(cost, axis=1).astype(np.int64)
         labels = _connect_labels(labels, nbr, pieces)
-        counts = np.bincount(labels, minlength=pieces)
-        if counts.min() > best_min:
-            best_min, best_labels = int(counts.min()), labels
-        if counts.min() >= _MIN_PIECE_FRACTION * n / pieces:
+        smallest = int(np.bincount(labels, minlength=pieces).min())
+        key = (-_count_holes(labels, nbr, pieces, on_rim), smallest)
+        if best_key is None or key > best_key:
+            best_key, best_labels = key, labels
+        if key[0] == 0 and smallest >= _MIN_PIECE_FRACTION * n / pieces:
             break
-    return best_labels
+    return best_labels, n_attempts
 
 
 # ---------------------------------------------------------------------------- the vessel
@@ -413,7 +442,12 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     obj, area = sample_vessel(shape, points, rng=rng)
     h = point_spacing(obj)
     diameter = _diameter(obj)
-    labels = _fracture(obj, pieces, area, h, rng) if pieces > 1 else np.zeros(points, np.int64)
+    rim_d = cKDTree(_rim_curve(shape)).query(obj, distance_upper_bound=2 * h, workers=-1)[0]
+    on_rim = rim_d <= 0.5 * h
+    if pieces > 1:
+        labels, _ = _fracture(obj, pieces, area, h, rim_d <= 1.5 * h, rng)
+    else:
+        labels = np.zeros(points, dtype=np.int64)
 
     # distances from every point to every label (up to w) and to the rim
     w = 2.0 * h
@@ -422,8 +456,6 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         tree = cKDTree(obj[labels == k])
         to_label[:, k] = tree.query(obj, distance_upper_bound=w, workers=-1)[0]
     to_label[np.arange(points), labels] = np.inf
-    rim_d = cKDTree(_rim_curve(shape)).query(obj, distance_upper_bound=h, workers=-1)[0]
-    on_rim = rim_d <= 0.5 * h
     on_border = to_label.min(axis=1) <= h
     area_per_point = area / points
 
