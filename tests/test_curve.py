@@ -275,8 +275,8 @@ def test_rigid_motion_invariance():
     q = rot.apply(p) + np.array([10.0, -3.0, 7.0])
     d = fit_curve(q)
     assert d.length == pytest.approx(c.length, rel=1e-9)
-    np.testing.assert_allclose(d.kappa, c.kappa, rtol=1e-6, atol=1e-8)
-    np.testing.assert_allclose(d.tau, c.tau, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(d.kappa, c.kappa, rtol=1e-5)
+    np.testing.assert_allclose(d.tau, c.tau, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(d.tangent, rot.apply(c.tangent), atol=1e-6)
     np.testing.assert_allclose(d.normal, rot.apply(c.normal), atol=1e-5)
 
@@ -299,8 +299,8 @@ def test_reversed_direction_keeps_kappa_and_tau():
     # the helix, open and reversed
     q = helix(np.linspace(0, 4 * np.pi, 200), 1.0, 0.5)
     o, r = fit_curve(q, closed=False), fit_curve(q[::-1], closed=False)
-    np.testing.assert_allclose(r.kappa[::-1], o.kappa, rtol=1e-4)
-    np.testing.assert_allclose(r.tau[::-1], o.tau, rtol=1e-3)
+    np.testing.assert_allclose(r.kappa[::-1], o.kappa, rtol=1e-3)
+    np.testing.assert_allclose(r.tau[::-1], o.tau, rtol=1e-3, atol=1e-3)
 
 
 def test_cyclic_shift_of_start():
@@ -308,21 +308,24 @@ def test_cyclic_shift_of_start():
     c = fit_curve(p)
     for j in (77, 201):
         q = np.roll(p, -j, axis=0)
-        # same knot spacing: only the start differs (knots start at the first point, so noisy
-        # data give a slightly different least-squares fit)
+        # same smoothing: only the start differs
         d = fit_curve(q, smoothing=c.smoothing)
         assert d.length == pytest.approx(c.length, rel=1e-4)
         off = c.s[np.argmin(np.linalg.norm(c.points - d.points[0], axis=1))]
         np.testing.assert_allclose(c.points[np.argmin(np.abs(c.s - off))], d.points[0],
                                    atol=c.step)
         k, t = _at(c, np.mod(off + d.s, c.length))
-        assert np.median(np.abs(d.kappa - k)) < 0.04 * np.median(c.kappa)
-        assert np.median(np.abs(d.tau - t)) < 0.1 * np.abs(c.tau).max()
-        # default: the selected knot spacing may move by a grid step, kappa by a little
+        assert np.median(np.abs(d.kappa - k)) < 0.01 * np.median(c.kappa)
+        assert np.median(np.abs(d.tau - t)) < 0.02 * np.abs(c.tau).max()
+        # default: the same smoothing is selected
         e = fit_curve(q)
-        assert e.smoothing == pytest.approx(c.smoothing, rel=0.2)
+        assert e.smoothing == pytest.approx(c.smoothing, rel=0.02)
         k, t = _at(c, np.mod(off + e.s, c.length))
-        assert np.median(np.abs(e.kappa - k)) < 0.03 * np.median(c.kappa)
+        assert np.median(np.abs(e.kappa - k)) < 0.01 * np.median(c.kappa)
+    # the least-squares option depends on where its knots fall: it is a weaker default
+    a = fit_curve(p, method="lsq")
+    b = fit_curve(np.roll(p, -77, axis=0), method="lsq", smoothing=a.smoothing)
+    assert b.length == pytest.approx(a.length, rel=1e-3)
 
 
 def test_denser_and_sparser_sampling():

@@ -35,14 +35,11 @@ __all__ = [
     "hartley_judd_knots",
     "interpolate_bspline",
     "polyline_spacing",
+    "select_smoothing",
 ]
 
 #: Parametrizations accepted by :func:`interpolate_bspline`.
 PARAMETRIZATIONS = ("hartley-judd", "chord", "centripetal")
-#: Smallest knot spacing of the smoothing fit, in multiples of the point spacing.
-MIN_KNOT_SPACING = 2.0
-#: Knot spacing of the smoothing fit per unit of (noise / spacing)^(2/5)... see _knot_spacing.
-_KAPPA_EPS = 1e-9
 
 
 # --------------------------------------------------------------------------------------------
@@ -294,36 +291,147 @@ def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# Least-squares smoothing B-spline, uniform knots in (approximate) arc length
+# Smoothing fits: penalized (smoothing-spline) and least-squares B-splines in arc length
 # --------------------------------------------------------------------------------------------
 
+#: Smoothing methods of :func:`fit_curve`.
+METHODS = ("penalized", "lsq")
+#: Gram matrix of uniform quadratic B-splines (unit knot spacing): entries at offsets 0, 1, 2.
+_GRAM2 = (11.0 / 20.0, 13.0 / 60.0, 1.0 / 120.0)
 
-def _uniform_knots(length: float, n_spans: int, k: int, closed: bool) -> np.ndarray:
+
+def _uniform_knots(length: float, n_spans: int, k: int, clamped: bool) -> np.ndarray:
     du = length / n_spans
-    if closed:
+    if not clamped:
         return du * np.arange(-k, n_spans + k + 1, dtype=np.float64)
     inner = du * np.arange(n_spans + 1, dtype=np.float64)
     inner[-1] = length
     return np.concatenate([np.zeros(k), inner, np.full(k, length)])
 
 
-def _lsq_spline(u: np.ndarray, pts: np.ndarray, length: float, n_spans: int, k: int,
-                closed: bool) -> NurbsCurve:
-    """Least-squares B-spline of degree k with n_spans uniform spans on [0, length]."""
-    t = _uniform_knots(length, n_spans, k, closed)
+def _point_weights(u: np.ndarray, length: float, closed: bool) -> np.ndarray:
+    """Arc length each point stands for, over the mean: makes the fit density-independent."""
     if closed:
-        m = n_spans
-        a = _periodic_design(u, t, k, m)
+        gap = np.mod(np.diff(np.concatenate([u, u[:1] + length])), length)
+        w = 0.5 * (gap + np.roll(gap, 1))
     else:
-        m = n_spans + k
-        a = BSpline.design_matrix(np.clip(u, 0.0, length), t, k).tocsr()
+        ext = np.concatenate([[u[0]], u, [u[-1]]])
+        w = 0.5 * (ext[2:] - ext[:-2])
+        w[[0, -1]] *= 2.0
+    w = np.clip(w, 1e-3 * np.mean(w), 10.0 * np.median(w))
+    return w / w.mean()
+
+
+def _third_difference_penalty(m: int, delta: float, closed: bool) -> sp.csc_matrix:
+    """``P`` with ``c^T P c = integral |r^(3)(s)|^2 ds`` for uniform knots ``delta`` apart.
+
+    For uniform knots the third derivative of a degree-k spline is the degree-(k-3) spline with
+    coefficients ``Delta^3 c / delta^3``; its squared integral is ``(Delta^3 c)^T G (Delta^3 c)
+    / delta^5`` with ``G`` the Gram matrix of the unit-spacing quadratic B-splines (k = 5).
+    Closed curves: circular differences, exact. Open curves: the integral runs over the
+    support of the quadratic basis, slightly beyond the ends.
+    """
+    offs = [0, 1, 2, 3]
+    coef = [-1.0, 3.0, -3.0, 1.0]
+    if closed:
+        rows = np.repeat(np.arange(m), 4)
+        cols = (np.arange(m)[:, None] + np.array(offs)[None, :]).ravel() % m
+        d3 = sp.csr_matrix((np.tile(coef, m), (rows, cols)), shape=(m, m))
+        gi = np.concatenate([np.arange(m)] * 5)
+        gj = np.concatenate([(np.arange(m) + o) % m for o in (0, 1, -1, 2, -2)])
+        gv = np.concatenate([np.full(m, _GRAM2[abs(o)]) for o in (0, 1, -1, 2, -2)])
+        g = sp.csr_matrix((gv, (gi, gj)), shape=(m, m))
+    else:
+        r = m - 3
+        rows = np.repeat(np.arange(r), 4)
+        cols = (np.arange(r)[:, None] + np.array(offs)[None, :]).ravel()
+        d3 = sp.csr_matrix((np.tile(coef, r), (rows, cols)), shape=(r, m))
+        g = sp.diags([np.full(r - abs(o), _GRAM2[abs(o)]) for o in (-2, -1, 0, 1, 2)],
+                     [-2, -1, 0, 1, 2], shape=(r, r), format="csr")
+    return (d3.T @ g @ d3 / delta**5).tocsc()
+
+
+def _design(u: np.ndarray, t: np.ndarray, k: int, m: int, closed: bool) -> sp.csr_matrix:
+    if closed:
+        return _periodic_design(u, t, k, m)
+    lo, hi = t[k], t[m]
+    return BSpline.design_matrix(np.clip(u, lo, hi), t, k).tocsr()
+
+
+#: Apply twicing in the penalized fit (see _spline_penalized).
+TWICING = True
+
+
+def _effective_dof(n: int, length: float, lam: float, closed: bool) -> float:
+    """Trace of the smoother per coordinate, from its Fourier response ``1 / (1 + lam w^6)``.
+
+    Exact for a periodic smoothing spline on evenly spaced data; an approximation otherwise
+    (used only to choose the smoothing and to estimate the noise).
+    """
+    if closed:
+        j = np.arange(-(n // 2), (n + 1) // 2, dtype=np.float64)
+        w = 2.0 * np.pi * j / length
+    else:
+        w = np.pi * np.arange(n, dtype=np.float64) / length
+    resp = 1.0 / (1.0 + lam * w**6)
+    if TWICING:
+        resp = 1.0 - (1.0 - resp) ** 2
+    return float(np.sum(resp))
+
+
+def _spline_penalized(u, pts, length, scale, k, closed, h):
+    """Quintic smoothing spline: min sum w_i |p_i - r(u_i)|^2 + (scale^6 / h) int |r^(3)|^2 ds.
+
+    ``scale`` (coordinate units) is the smoothing length: the fit passes a wave of length
+    ``lambda`` with gain ``1 / (1 + (2 pi scale / lambda)^6)``, so features shorter than about
+    ``2 pi scale`` are smoothed out and longer ones kept. Knots every ``max(h, scale / 6)``.
+    """
+    n = len(pts)
+    n_max = n if closed else max(n - 1, 1)
+    n_spans = int(np.clip(round(length / max(h, scale / 6.0)), k + 1 if closed else 1, n_max))
+    delta = length / n_spans
+    t = _uniform_knots(length, n_spans, k, clamped=False)
+    m = n_spans if closed else n_spans + k
+    a = _design(u, t, k, m, closed)
+    w = _point_weights(u, length, closed)
+    aw = a.multiply(w[:, None]).tocsr()
+    lam = scale**6
+    lhs = (a.T @ aw).tocsc() + (lam / h) * _third_difference_penalty(m, delta, closed)
+    lhs = lhs + sp.identity(m, format="csc") * (1e-12 * float(lhs.diagonal().max()))
+    lu = spla.splu(lhs.tocsc())
+    d = _lu_solve(lu, np.asarray(aw.T @ pts))
+    if TWICING:
+        # Twicing (Tukey): smooth the residual once more and add it back. The response
+        # becomes 1 - (1 - H)^2: the shrinkage bias of long waves (a circle's radius) is
+        # squared, the cutoff sharper, at the same cost (one more solve, same factor).
+        d = d + _lu_solve(lu, np.asarray(aw.T @ (pts - a @ d)))
+    c = np.vstack([d, d[:k]]) if closed else d
+    crv = NurbsCurve(t=t, c=c, k=k, weights=np.ones(len(c)), closed=closed)
+    return crv, min(_effective_dof(n, length, lam, closed), float(m)), n_spans
+
+
+def _lu_solve(lu, rhs: np.ndarray) -> np.ndarray:
+    return np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, i])) for i in range(rhs.shape[1])])
+
+
+def _spline_lsq(u, pts, length, scale, k, closed, h):
+    """Least-squares B-spline with uniform knots ``scale`` apart (fewer control points)."""
+    del h
+    n = len(pts)
+    if closed:
+        n_spans = int(np.clip(round(length / scale), k + 1, max(k + 1, n // 2)))
+    else:
+        n_spans = int(np.clip(round(length / scale), 1, max(1, n - k - 1)))
+    t = _uniform_knots(length, n_spans, k, clamped=not closed)
+    m = n_spans if closed else n_spans + k
+    a = _design(u, t, k, m, closed)
     ata = (a.T @ a).tocsc()
     # A tiny ridge keeps spans without data (gaps) solvable; relative to the diagonal scale.
-    diag = ata.diagonal()
-    ata = ata + sp.identity(m, format="csc") * (1e-10 * float(diag.max()) + 1e-300)
+    ata = ata + sp.identity(m, format="csc") * (1e-10 * float(ata.diagonal().max()) + 1e-300)
     d = _solve(ata, np.asarray(a.T @ pts))
     c = np.vstack([d, d[:k]]) if closed else d
-    return NurbsCurve(t=t, c=c, k=k, weights=np.ones(len(c)), closed=closed)
+    crv = NurbsCurve(t=t, c=c, k=k, weights=np.ones(len(c)), closed=closed)
+    return crv, float(m), n_spans
 
 
 def _arc_table(crv: NurbsCurve, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
@@ -347,9 +455,9 @@ def _project(crv: NurbsCurve, pts: np.ndarray, u: np.ndarray, *, iters: int = 4,
         r, r1, r2 = crv.derivatives(u, 2)
         e = r - pts
         g = np.einsum("ij,ij->i", e, r1)
-        hess = np.einsum("ij,ij->i", r1, r1) + np.einsum("ij,ij->i", e, r2)
-        hess = np.where(hess > 1e-12 * np.einsum("ij,ij->i", r1, r1), hess,
-                        np.einsum("ij,ij->i", r1, r1))
+        sq = np.einsum("ij,ij->i", r1, r1)
+        hess = sq + np.einsum("ij,ij->i", e, r2)
+        hess = np.where(hess > 0.1 * sq, hess, sq)  # Gauss-Newton where Newton is not convex
         du = np.clip(-g / hess, -max_step, max_step)
         u = u + du
         u = lo + np.mod(u - lo, hi - lo) if crv.closed else np.clip(u, lo, hi)
@@ -372,72 +480,81 @@ def _moving_average(pts: np.ndarray, w: int, closed: bool) -> np.ndarray:
     if closed:
         idx = (np.arange(n)[:, None] + offs[None, :]) % n
         return pts[idx].mean(axis=1)
-    out = np.empty_like(pts)
     cs = np.vstack([np.zeros((1, 3)), np.cumsum(pts, axis=0)])
     i = np.arange(n)
     half = np.minimum(np.minimum(i, n - 1 - i), w)  # symmetric window shrinks at the ends
     a, b = i - half, i + half + 1
-    out[:] = (cs[b] - cs[a]) / (b - a)[:, None]
-    return out
+    return (cs[b] - cs[a]) / (b - a)[:, None]
 
 
 @dataclass(frozen=True)
 class _Fit:
     spline: NurbsCurve
-    u: np.ndarray  # arc-length parameters of the input points on the spline
+    u: np.ndarray  # arc-length parameters of the input points (foot points) on the spline
     length: float
-    rss: float
-    n_ctrl: int
+    rss: float  # sum of squared distances from the points to their foot points
+    dof: float  # effective number of parameters per coordinate
 
 
-def _fit_once(pts: np.ndarray, u: np.ndarray, length: float, knot: float, k: int,
-              closed: bool) -> _Fit:
-    """Least-squares fit at knot spacing `knot`, then re-parametrize the points by arc length."""
-    n = len(pts)
-    if closed:
-        n_spans = int(np.clip(round(length / knot), k + 1, max(k + 1, n // 2)))
-    else:
-        n_spans = int(np.clip(round(length / knot), 1, max(1, n - k - 1)))
-    crv = _lsq_spline(u, pts, length, n_spans, k, closed)
+def _fit_once(pts: np.ndarray, u: np.ndarray, length: float, scale: float, k: int,
+              closed: bool, method: str, h: float) -> _Fit:
+    """One smoothing fit, then foot points and arc-length re-parametrization of the points."""
+    make = _spline_penalized if method == "penalized" else _spline_lsq
+    crv, dof, n_spans = make(u, pts, length, scale, k, closed, h)
     u = _project(crv, pts, u, max_step=0.5 * length / n_spans)
     # Arc-length re-parametrization: the spline parameter is only approximately arc length.
-    ub, sb = _arc_table(crv, 8 * n_spans)
-    new_len = float(sb[-1])
+    ub, sb = _arc_table(crv, 4 * n_spans)
     s_pts = np.interp(u, ub, sb)
     resid = crv(u) - pts
     rss = float(np.einsum("ij,ij->", resid, resid))
-    n_ctrl = n_spans if closed else n_spans + k
-    return _Fit(spline=crv, u=s_pts, length=new_len, rss=rss, n_ctrl=n_ctrl)
+    return _Fit(spline=crv, u=s_pts, length=float(sb[-1]), rss=rss, dof=dof)
 
 
-def estimate_noise(points: np.ndarray, *, closed: bool = True, h: float | None = None) -> float:
+def _sigma_from_fit(fit: _Fit, n: int) -> float:
+    # Residuals are normal to the curve: two noise components per point; the fit's normal
+    # displacement takes ``2 dof`` of them (its tangential freedom only re-parametrizes).
+    return float(np.sqrt(fit.rss / max(2.0 * (n - fit.dof), 0.25 * n)))
+
+
+#: Smoothing length of the pilot fit used for the noise estimate, in multiples of h.
+PILOT_SCALE = 2.0
+
+
+def _pilot(pts: np.ndarray, closed: bool, h: float, k: int) -> _Fit:
+    """A first fit: chord-length parameters of a lightly averaged polyline, light smoothing."""
+    avg = _moving_average(pts, 2, closed)
+    lj = _sides(avg, closed)
+    u = np.concatenate([[0.0], np.cumsum(lj)])
+    length = float(u[-1])
+    u = u[:-1] if closed else u
+    fit = _fit_once(pts, u, length, PILOT_SCALE * h, k, closed, "penalized", h)
+    h = fit.length / (len(pts) if closed else len(pts) - 1)
+    return _fit_once(pts, fit.u, fit.length, PILOT_SCALE * h, k, closed, "penalized", h)
+
+
+def estimate_noise(points: np.ndarray, *, closed: bool = True) -> float:
     """Noise level of an ordered polyline: per-coordinate standard deviation, coordinate units.
 
-    A quintic least-squares spline with knots every ``4 h`` (``h`` the spacing of consecutive
-    points) is fitted; its residuals normal to the curve carry two of the three noise components,
-    so ``sigma^2 = RSS / (2 N - 3 m)`` with ``m`` control points (a degrees-of-freedom
-    correction for the fitted coefficients).
+    A lightly smoothing quintic spline (smoothing length PILOT_SCALE times the spacing) is
+    fitted; its residuals normal to the curve carry two of the three noise components, so
+    ``sigma^2 = RSS / (2 (N - dof))`` with ``dof`` the smoother's effective number of parameters
+    per coordinate (see ``_effective_dof``).
 
     Parameters
     ----------
     points : ndarray of shape (N, 3)
+        Ordered points, N >= 6.
     closed : bool
-    h : float, optional
-        Point spacing; default :func:`polyline_spacing`.
 
     Returns
     -------
     sigma : float
     """
     pts = _clean(as_points(points, name="points", min_points=6), closed)[0]
-    hh = float(h) if h is not None else polyline_spacing(pts, closed=closed)
-    fit = _pilot(pts, closed, hh, 5)
-    return _sigma_from_fit(fit, len(pts))
-
-
-def _sigma_from_fit(fit: _Fit, n: int) -> float:
-    dof = max(2.0 * n - 3.0 * fit.n_ctrl, 0.25 * n)
-    return float(np.sqrt(fit.rss / dof))
+    if len(pts) < 6:
+        raise InputError(f"points: {len(pts)} distinct points, at least 6 are needed")
+    h = polyline_spacing(pts, closed=closed)
+    return _sigma_from_fit(_pilot(pts, closed, h, 5), len(pts))
 
 
 def _clean(pts: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -452,48 +569,56 @@ def _clean(pts: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
     return pts[idx], idx
 
 
-def _pilot(pts: np.ndarray, closed: bool, h: float, k: int) -> _Fit:
-    """A first fit: chord-length parameters of a lightly averaged polyline, knots every 4 h."""
-    avg = _moving_average(pts, 2, closed)
-    lj = _sides(avg, closed)
-    u = np.concatenate([[0.0], np.cumsum(lj)])
-    length = float(u[-1])
-    u = u[:-1] if closed else u
-    fit = _fit_once(pts, u, length, 4.0 * h, k, closed)
-    return _fit_once(pts, fit.u, fit.length, 4.0 * h, k, closed)
+#: Factor from the position-optimal (Cp) smoothing scale to the one used, per method. The
+#: asymptotic ratio of the MSE-optimal scales of the j-th derivative and of the position for a
+#: sixth-order smoother is about (2 j + 1)^(1/13): 1.13 for curvature, 1.16 for torsion; the
+#: torsion-optimal scale measured on a circle, Viviani's curve and a helix at noise 0.1-1 h is
+#: 1.2-1.5 times Cp's (benchmarks/bench_curve.py). 1.3 for the penalized fit; the lsq knot
+#: spacing chosen by Cp was measured to be torsion-optimal already.
+DERIVATIVE_SCALE = {"penalized": 1.3, "lsq": 1.0}
+#: Ratio between successive smoothing scales tried by :func:`select_smoothing`.
+SCALE_GRID_RATIO = 1.2
+#: Smallest smoothing scale tried, in multiples of the spacing h (per method).
+MIN_SCALE = {"penalized": 0.5, "lsq": 2.0}
 
 
-#: Ratio between successive knot spacings tried by :func:`select_knot_spacing`.
-KNOT_GRID_RATIO = 1.15
+def select_smoothing(pts: np.ndarray, pilot: _Fit, sigma: float, *, k: int, closed: bool,
+                     h: float, method: str = "penalized") -> float:
+    """Smoothing scale by Mallows' Cp on a geometric grid, refined by a parabola in log scale.
 
+    For scale ``l`` with ``dof`` effective parameters per coordinate the expected residual is
+    ``E RSS = bias^2(l) + 2 sigma^2 (N - dof)`` (two normal noise components per point), so
+    ``Cp(l) = RSS(l) + 4 dof sigma^2`` estimates the mean squared position error up to a
+    constant. Its minimiser balances bias against noise: large where the curve is simple (a
+    circle gets the largest scale tried), small where it bends quickly. The curvature- and
+    torsion-optimal scales of a quintic smoother grow with ``sigma`` at the same rate
+    (``sigma^(2/13)``) as the position-optimal one, larger by a constant factor:
+    DERIVATIVE_SCALE.
 
-def select_knot_spacing(pts: np.ndarray, pilot: _Fit, sigma: float, *, k: int, closed: bool,
-                        h: float) -> float:
-    """Knot spacing of the smoothing fit by Mallows' Cp on a geometric grid.
-
-    For knot spacing ``D`` (``m`` control points) the expected residual is
-    ``E RSS = bias^2(D) + sigma^2 (2 N - 3 m)`` (two normal noise components per point, three
-    coordinates per control point), so ``Cp(D) = RSS(D) + 6 m sigma^2`` estimates the mean
-    squared position error up to a constant. Its minimiser balances bias against noise: large
-    where the curve is simple (a circle gets the largest spacing tried), small where it bends
-    quickly. For a degree-k least-squares spline the curvature- and torsion-optimal spacings
-    grow with ``sigma`` at the same rate (``sigma^(2/13)`` for ``k = 5``) as the position-optimal
-    one, so no rescaling is applied (measured in ``benchmarks/bench_curve.py``: the Cp choice is
-    within one grid step of the torsion-optimal spacing on Viviani's curve and the helix).
-
-    The grid runs from ``MIN_KNOT_SPACING h`` by factors KNOT_GRID_RATIO up to a sixth of the
-    length (closed) or a third (open).
+    The grid runs from ``MIN_SCALE h`` by factors SCALE_GRID_RATIO up to the length over
+    ``4 pi`` (penalized; over 6 for lsq knot spacings) closed, or twice that open.
     """
-    d_max = pilot.length / (6.0 if closed else 3.0)
-    d = MIN_KNOT_SPACING * h
-    best = (np.inf, d)
-    while d <= d_max * (1 + 1e-9):
-        f = _fit_once(pts, pilot.u, pilot.length, d, k, closed)
-        cp = f.rss + 6.0 * f.n_ctrl * sigma**2
-        if cp < best[0]:
-            best = (cp, d)
-        d *= KNOT_GRID_RATIO
-    return float(best[1])
+    if sigma <= 0:
+        return MIN_SCALE[method] * h
+    top = pilot.length / (4 * np.pi if method == "penalized" else 6.0)
+    top = top if closed else 2 * top
+    grid = [MIN_SCALE[method] * h]
+    while grid[-1] * SCALE_GRID_RATIO <= top:
+        grid.append(grid[-1] * SCALE_GRID_RATIO)
+    cps = []
+    for d in grid:
+        f = _fit_once(pts, pilot.u, pilot.length, d, k, closed, method, h)
+        cps.append(f.rss + 4.0 * f.dof * sigma**2)
+    cps_a = np.array(cps)
+    i = int(np.argmin(cps_a))
+    if method == "penalized" and 0 < i < len(grid) - 1:
+        y0, y1, y2 = cps_a[i - 1:i + 2]
+        den = y0 - 2 * y1 + y2
+        if den > 0:  # vertex of the parabola through the three points around the minimum
+            off = 0.5 * (y0 - y2) / den
+            return float(DERIVATIVE_SCALE[method] * grid[i]
+                         * SCALE_GRID_RATIO ** np.clip(off, -0.5, 0.5))
+    return float(DERIVATIVE_SCALE[method] * grid[i])
 
 
 # --------------------------------------------------------------------------------------------
@@ -527,7 +652,8 @@ class Curve:
     step : float
         Station spacing (closed: ``length / M`` exactly).
     smoothing : float
-        Knot spacing of the least-squares fit in coordinate units (0 = interpolation).
+        The smoothing scale used, coordinate units: smoothing length (penalized), knot
+        spacing (lsq), 0 for interpolation.
     spacing : float
         Point spacing ``h`` used for the defaults.
     noise : float
@@ -593,6 +719,19 @@ def frenet(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray, *, kappa_floor: float
     return kappa, tau, tangent, normal, binormal
 
 
+def _newton_arc(spline: NurbsCurve, ub: np.ndarray, sb: np.ndarray, u: np.ndarray,
+                s_want: np.ndarray) -> np.ndarray:
+    """One Newton step on ``S(u) = s_want``, ``S`` by Gauss quadrature from the table node."""
+    j = np.clip(np.searchsorted(ub, u, side="right") - 1, 0, len(ub) - 2)
+    xg, wg = np.polynomial.legendre.leggauss(5)
+    half = 0.5 * (u - ub[j])
+    uq = (ub[j] + half)[:, None] + half[:, None] * xg[None, :]
+    speed = np.linalg.norm(spline(uq.ravel(), nu=1), axis=1).reshape(uq.shape)
+    s_u = sb[j] + (speed * wg[None, :]).sum(axis=1) * half
+    sp1 = np.linalg.norm(spline(u, nu=1), axis=1)
+    return u - (s_u - s_want) / sp1
+
+
 def curve_from_spline(
     spline: NurbsCurve,
     *,
@@ -641,8 +780,9 @@ def curve_from_spline(
         st = length / (m - 1)
         s = st * np.arange(m)
         s_abs = s0 + s
-    # Invert s(u) on the table, then one Newton step on the exact speed.
+    # Invert s(u) on the table, then one Newton step on the exact arc length.
     u = np.interp(s_abs, sb, ub)
+    u = _newton_arc(spline, ub, sb, u, s_abs)
     d = spline.derivatives(u, 3)
     kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
     return Curve(
@@ -651,14 +791,6 @@ def curve_from_spline(
         smoothing=float(smoothing), spacing=float(spacing), noise=float(noise),
         degree=int(spline.k), spline=spline,
     )
-
-
-def _typical_kappa(fit: _Fit, h: float) -> float:
-    ub, sb = _arc_table(fit.spline, max(64, 4 * len(fit.spline.c)))
-    uu = np.interp(np.linspace(0, sb[-1], max(64, int(sb[-1] / h)), endpoint=False), sb, ub)
-    d = fit.spline.derivatives(uu, 2)
-    kap = np.linalg.norm(np.cross(d[1], d[2]), axis=1) / np.linalg.norm(d[1], axis=1) ** 3
-    return float(max(np.percentile(kap, 75), 1.0 / max(sb[-1], 1e-300)))
 
 
 def fit_curve(
@@ -670,19 +802,21 @@ def fit_curve(
     h: float | None = None,
     noise: float | None = None,
     degree: int | None = None,
+    method: str = "penalized",
 ) -> Curve:
     """Smooth curve through noisy ordered points, sampled by arc length (paper 2.1.2).
 
-    The default is a least-squares B-spline of degree 5 (continuous third derivative, so
-    torsion is continuous) with uniform knots in arc length; ``smoothing = 0`` gives the
-    paper's interpolating cubic B-spline with Hartley-Judd knots instead
-    (:func:`interpolate_bspline`). Steps:
+    The default is a quintic smoothing spline in arc length (penalty on the squared third
+    derivative, so the third derivative and the torsion are continuous), weighted by the arc
+    length each point stands for, with the smoothing length chosen from the data;
+    ``smoothing = 0`` gives the paper's interpolating cubic B-spline with Hartley-Judd knots
+    instead (:func:`interpolate_bspline`). Steps:
 
-    1. pilot fit (knots every ``4 h``) on chord-length parameters of a lightly averaged
-       polyline; the noise ``sigma`` from its residual (:func:`estimate_noise`);
-    2. the knot spacing from ``h``, ``sigma`` and the pilot's typical curvature
-       (:func:`_knot_spacing`), refitted twice with the points re-projected onto the curve and
-       re-parametrized by its arc length;
+    1. pilot fit (smoothing length ``h``) on chord-length parameters of a lightly averaged
+       polyline; the noise ``sigma`` from its residual (:func:`estimate_noise`) and the spacing
+       ``h`` from its length per point;
+    2. the smoothing length by Mallows' Cp (:func:`select_smoothing`), three refits with the
+       points re-projected onto the curve (foot points) and re-parametrized by its arc length;
     3. stations every `step` from the foot point of the first input point, in input order;
        ``kappa``, ``tau`` and the Frenet frame at each (:func:`curve_from_spline`).
 
@@ -694,15 +828,21 @@ def fit_curve(
     step : float, optional
         Station spacing; default ``h``.
     smoothing : float, optional
-        Knot spacing of the least-squares fit (coordinate units); 0 interpolates every point.
-        Default from the data (see above).
+        Smoothing length (``method="penalized"``) or knot spacing (``"lsq"``), coordinate
+        units; 0 interpolates every point. Default from the data (see above).
     h : float, optional
         Point spacing; default the median distance between consecutive points, corrected by
         the pilot fit's length per point (noise inflates raw segment lengths).
     noise : float, optional
         Per-coordinate noise standard deviation; default estimated.
     degree : int, optional
-        3 or 5; default 5 for the smoothing fit, 3 for interpolation.
+        3 or 5; default 5 for the smoothing fit, 3 for interpolation. A cubic smoothing fit has
+        a piecewise constant third derivative: torsion jumps at the knots.
+    method : {"penalized", "lsq"}
+        ``"penalized"``: smoothing spline, `smoothing` is its smoothing length (features
+        shorter than about ``2 pi smoothing`` are smoothed out). ``"lsq"``: least-squares
+        spline with fewer control points, `smoothing` is the knot spacing (its result depends
+        on where the knots fall relative to the features, i.e. on the start point).
 
     Returns
     -------
@@ -721,6 +861,8 @@ def fit_curve(
         if val is not None and (not np.isfinite(val) or val < 0 or (val == 0 and name in
                                                                       ("step", "h"))):
             raise InputError(f"{name}: expected a finite positive number, got {val!r}")
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {METHODS}, got {method!r}")
     if degree is not None and degree not in (3, 5):
         raise InputError(f"degree: expected 3 or 5, got {degree!r}")
 
@@ -736,22 +878,19 @@ def fit_curve(
 
     k = 5 if degree is None else int(degree)
     h_poly = polyline_spacing(pts, closed=closed)
-    pilot = _pilot(pts, closed, h_poly, k)
+    pilot = _pilot(pts, closed, h_poly, 5)
     n_seg = len(pts) if closed else len(pts) - 1
     h_fit = pilot.length / n_seg  # spacing along the smooth curve, unbiased by noise
     hh = float(h) if h is not None else h_fit
     sigma = float(noise) if noise is not None else _sigma_from_fit(pilot, len(pts))
-    fit = pilot
     if smoothing is None:
-        knot = select_knot_spacing(pts, pilot, sigma, k=k, closed=closed, h=h_fit)
-        fit = _fit_once(pts, pilot.u, pilot.length, knot, k, closed)
-        fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
-        fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
+        scale = select_smoothing(pts, pilot, sigma, k=k, closed=closed, h=h_fit, method=method)
     else:
-        knot = float(smoothing)
-        for _ in range(3):
-            fit = _fit_once(pts, fit.u, fit.length, knot, k, closed)
+        scale = float(smoothing)
+    fit = pilot
+    for _ in range(3):
+        fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
     return curve_from_spline(
         fit.spline, u_start=fit.u[0], u_end=None if closed else fit.u[-1],
-        step=float(step) if step else hh, smoothing=knot, spacing=hh, noise=sigma,
+        step=float(step) if step else hh, smoothing=scale, spacing=hh, noise=sigma,
     )
