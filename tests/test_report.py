@@ -265,11 +265,29 @@ def test_embedded_views_match_the_poses_and_seams(out, case):
                 assert np.median(gap) < 2 * h  # the two sides of a seam meet
             else:
                 assert np.median(gap) > 5 * h  # laid apart as scanned
-        if assembled:  # placed fragments' samples lie on their posed points
-            for i in np.flatnonzero(r.placed):
-                tree = cKDTree(_apply(r.poses[i], frags[i].points))
-                d = tree.query(pts[ids == i])[0]
-                assert d.max() < 1e-3 * np.linalg.norm(v["ext"])
+        # every fragment is drawn rigidly: its own (scanned) or posed (assembled) points,
+        # subsampled and moved by one translation, shared by a whole assembly component
+        tol = 2e-5 * np.linalg.norm(v["ext"])  # 16-bit quantization
+        shift = {}
+        for i, f in enumerate(frags):
+            mine = pts[ids == i]
+            src = f.points[report._even_indices(len(f.points), len(mine))]
+            if assembled and r.placed[i]:
+                src = _apply(r.poses[i], src)
+            off = mine - src
+            np.testing.assert_allclose(off, np.broadcast_to(off[0], off.shape), atol=tol)
+            shift[i] = off[0]
+        if assembled:
+            np.testing.assert_allclose(shift[1], shift[0], atol=tol)
+            np.testing.assert_allclose(shift[2], shift[0], atol=tol)
+        lo = [pts[ids == i].min(axis=0) for i in range(len(frags))]
+        hi = [pts[ids == i].max(axis=0) for i in range(len(frags))]
+        units = [[0, 1, 2], [3]] if assembled else [[0], [1], [2], [3]]
+        for x in range(len(units)):  # laid apart: bounding boxes of the units are disjoint
+            for y in range(x + 1, len(units)):
+                lx, hx = np.min([lo[i] for i in units[x]], 0), np.max([hi[i] for i in units[x]], 0)
+                ly, hy = np.min([lo[i] for i in units[y]], 0), np.max([hi[i] for i in units[y]], 0)
+                assert np.any((hx < ly) | (hy < lx)), (key, units[x], units[y])
 
 
 # ---------------------------------------------------------------------------- re-running

@@ -96,55 +96,63 @@ def _curve(feats: list, frag: int, idx: int):
     return curves[idx] if 0 <= idx < len(curves) else None
 
 
-def _grid_offsets(fragments: Sequence, poses: Sequence[np.ndarray] | None = None,
-                  *, origin: np.ndarray | None = None, cell: float | None = None
-                  ) -> tuple[list[np.ndarray], float]:
-    """Translations that lay fragments out side by side on a grid (rotation untouched)."""
-    boxes = []
-    for i, f in enumerate(fragments):
-        p = f.points if poses is None else _apply(poses[i], f.points)
-        boxes.append((p.min(axis=0), p.max(axis=0)))
+def _grid_offsets(units: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Translations that lay point sets side by side on a square-ish grid (x right, y down).
+
+    Parameters
+    ----------
+    units : list of ndarray of shape (N_i, 3)
+
+    Returns
+    -------
+    offsets : list of ndarray of shape (3,)
+        Adding ``offsets[i]`` centres unit i's bounding box on its grid cell; cells are
+        1.15 times the largest bounding-box diagonal apart.
+    """
+    boxes = [(u.min(axis=0), u.max(axis=0)) for u in units]
     diam = max((float(np.linalg.norm(hi - lo)) for lo, hi in boxes), default=1.0) or 1.0
-    cell = cell or 1.15 * diam
-    cols = max(1, math.ceil(math.sqrt(len(fragments))))
-    base = np.zeros(3) if origin is None else origin
+    cell = 1.15 * diam
+    cols = max(1, math.ceil(math.sqrt(len(units))))
     offs = []
     for i, (lo, hi) in enumerate(boxes):
         r, c = divmod(i, cols)
-        centre = base + np.array([c * cell, -r * cell, 0.0])
-        offs.append(centre - 0.5 * (lo + hi))
-    return offs, cell
+        offs.append(np.array([c * cell, -r * cell, 0.0]) - 0.5 * (lo + hi))
+    return offs
 
 
 def _scene(fragments: Sequence, result, budget: int, *, assembled: bool) -> dict:
-    """Subsampled, coloured points of one view plus its seam points, in one frame.
+    """Subsampled points of one view, their fragment ids and the seam points, in one frame.
 
-    The scanned view lays every fragment out on a grid in its own frame (translated only);
-    the assembled view applies the poses, and puts unplaced fragments in a row beside it.
+    The scanned view lays every fragment out on a grid in its own frame (translated only).
+    The assembled view applies the poses; when there is more than one assembly component
+    or an unplaced fragment, each component (and each unplaced fragment, in its own frame)
+    is moved as a whole onto a grid so that they do not overlap.
+
+    Returns
+    -------
+    dict with ``points`` (P, 3), ``ids`` (P,) fragment index of each point, ``seams``
+    (S, 3): for each accepted join with both sides drawn, the L stations of curve a then
+    the L stations of curve b (pairs order), ``frames`` (F, 4, 4) the display transform
+    of each fragment, ``units`` the number of separately laid-out groups.
     """
     F = len(fragments)
     counts = _subsample_counts([len(f.points) for f in fragments], budget)
-    placed = np.asarray(result.placed, dtype=bool) if assembled else np.zeros(F, bool)
-    poses = np.asarray(result.poses, dtype=float)
-    frames: list[np.ndarray] = [np.eye(4) for _ in range(F)]
+    placed = np.asarray(result.placed, dtype=bool)
+    comp = np.asarray(result.component)
+    frames = np.tile(np.eye(4), (F, 1, 1))
     if assembled:
-        for i in np.flatnonzero(placed):
-            frames[i] = poses[i]
-        loose = [i for i in range(F) if not placed[i]]
-        if loose:
-            placed_pts = [_apply(poses[i], fragments[i].points) for i in np.flatnonzero(placed)]
-            allp = np.vstack(placed_pts) if placed_pts else np.zeros((1, 3))
-            lo, hi = allp.min(axis=0), allp.max(axis=0)
-            offs, cell = _grid_offsets([fragments[i] for i in loose])
-            shift = np.array([hi[0] + 0.6 * cell, 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])])
-            for k, i in enumerate(loose):
-                T = np.eye(4)
-                T[:3, 3] = offs[k] + shift
-                frames[i] = T
+        frames[placed] = np.asarray(result.poses, dtype=float)[placed]
+        comps = sorted(set(comp[placed].tolist()),
+                       key=lambda c: -sum(len(fragments[i].points)
+                                          for i in np.flatnonzero(placed & (comp == c))))
+        groups = [np.flatnonzero(placed & (comp == c)) for c in comps]
+        groups += [np.array([i]) for i in np.flatnonzero(~placed)]
     else:
-        offs, _ = _grid_offsets(fragments)
-        for i in range(F):
-            frames[i][:3, 3] = offs[i]
+        groups = [np.array([i]) for i in range(F)]
+    if len(groups) > 1:
+        units = [np.vstack([_apply(frames[i], fragments[i].points) for i in g]) for g in groups]
+        for g, off in zip(groups, _grid_offsets(units), strict=True):
+            frames[g, :3, 3] += off
     pts, ids = [], []
     for i, f in enumerate(fragments):
         sel = _even_indices(len(f.points), counts[i])
@@ -158,7 +166,7 @@ def _scene(fragments: Sequence, result, budget: int, *, assembled: bool) -> dict
     P = np.vstack(pts) if pts else np.zeros((0, 3))
     S = np.vstack(seam_pts) if seam_pts else np.zeros((0, 3))
     return {"points": P, "ids": np.concatenate(ids) if ids else np.zeros(0, np.int32),
-            "seams": S, "frames": frames}
+            "seams": S, "frames": frames, "units": len(groups)}
 
 
 # ---------------------------------------------------------------------------- JSON helpers
@@ -551,7 +559,8 @@ function Viewer(canvas, scene) {
   canvas.addEventListener("dblclick", function () { self.reset(); self.changed(); });
 }
 Viewer.prototype.reset = function () {
-  this.yaw = 0.6; this.pitch = -0.5; this.zoom = 1; this.px = 0; this.py = 0;
+  this.yaw = 0.6; this.pitch = Number(this.c.getAttribute("data-pitch") || -0.5);
+  this.zoom = 1; this.px = 0; this.py = 0;
 };
 Viewer.prototype.scale = function () {
   return 0.46 * Math.min(this.c.width, this.c.height) * this.zoom;
@@ -651,12 +660,13 @@ document.body.setAttribute("data-viewer-ready", String(viewers.length));
 _HOW_TO_READ = """
 <p>Each fragment has one colour throughout this report (views, tables, profiles and the
 PNGs). <b>As scanned</b> shows every fragment in its own coordinate frame, only moved apart
-onto a grid; <b>Reassembled</b> applies the poses of <code>transforms.json</code>
+onto a grid (seen from above); <b>Reassembled</b> applies the poses of <code>transforms.json</code>
 (<code>p_assembled = T @ [p, 1]</code>); fragments that could not be joined are drawn to the
-side and marked &ldquo;not placed&rdquo;. Black dots are the <b>seams</b>: the boundary
-stations that the longest common subsequence (LCS) matched between two contours. Drag to
-rotate, shift- or right-drag to pan, scroll to zoom, double-click to reset; the legend
-toggles fragments.</p>
+side and marked &ldquo;not placed&rdquo;, and separate assembly components are moved
+apart as a whole (each is rigid in itself; how they relate is unknown). Black dots are
+the <b>seams</b>: the boundary stations that the longest common subsequence (LCS) matched
+between two contours. Drag to rotate, shift- or right-drag to pan, scroll to zoom,
+double-click to reset; the legend toggles fragments.</p>
 <p>The <b>joins table</b> follows the paper's Table 1: contour <i>C<sub>ij</sub></i> is
 contour <i>j</i> of fragment <i>i</i>; <i>feature points</i> are the arc-length stations of
 each compared segment (m, n); the <i>LCS length</i> L counts stations whose curvature
@@ -689,6 +699,12 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
     if timings:
         tot = sum(float(v) for v in timings.values() if isinstance(v, (int, float, np.number)))
         timings = {**timings, "total": tot}
+    n_loose = F - placed
+    title_after = "reassembled"
+    if result.n_components > 1 or n_loose:
+        bits = [f"{result.n_components} components"] if result.n_components > 1 else []
+        bits += [f"{n_loose} not placed"] if n_loose else []
+        title_after += f" ({', '.join(bits)}; laid apart)"
     rejected = sorted(result.rejected, key=lambda j: -float(j.score)
                       if math.isfinite(float(j.score)) else math.inf)
     params = getattr(result, "params", {}) or {}
@@ -713,9 +729,10 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
 <p><label><input type="checkbox" id="show-seams" checked> show seams</label>
 &nbsp; <label><input type="checkbox" id="link-views"> link rotation of the two views</label></p>
 <div class="views" id="views3d">
-<div class="view"><canvas id="view-scanned" data-title="as scanned (own frames, laid apart)"
+<div class="view"><canvas id="view-scanned" data-pitch="-1.1"
+ data-title="as scanned (own frames, laid apart)"
  aria-label="3-D view of the fragments as scanned"></canvas></div>
-<div class="view"><canvas id="view-assembled" data-title="reassembled"
+<div class="view"><canvas id="view-assembled" data-pitch="-0.5" data-title="{_e(title_after)}"
  aria-label="3-D view of the reassembled fragments"></canvas></div>
 </div>
 <h2 id="joins">Joins (accepted)</h2>
