@@ -354,10 +354,24 @@ def _run_chromium(tmp_path, url: str, *args: str) -> subprocess.CompletedProcess
 
 
 def test_report_in_headless_chromium_command_line(out, tmp_path):
-    """Chromium alone (no WebDriver): console errors, the DOM after scripts ran, a screenshot."""
-    url = (out / "report.html").resolve().as_uri()
-    dom = _run_chromium(tmp_path, url, "--dump-dom")
-    assert dom.returncode == 0, dom.stderr[-2000:]
+    """Chromium alone (no WebDriver): console errors, the DOM after scripts ran, a screenshot.
+
+    The same page with a throwing script is the control: its error must show in the log,
+    and its views stay empty, so its screenshot has far fewer coloured pixels.
+    """
+    broken = tmp_path / "broken.html"
+    broken.write_text((out / "report.html").read_text(encoding="utf-8").replace(
+        '"use strict";', '"use strict"; null.refit3dBroken();', 1), encoding="utf-8")
+    runs, coloured = {}, {}
+    for name, page in (("good", (out / "report.html").resolve()), ("broken", broken)):
+        shot = tmp_path / f"{name}.png"  # a tall window holds the two views
+        res = _run_chromium(tmp_path, page.as_uri(), "--dump-dom", f"--screenshot={shot}",
+                            "--window-size=1280,2400")
+        assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
+        px = _pixels(shot.read_bytes()).reshape(-1, 3).astype(int)
+        coloured[name] = np.mean(px.max(axis=1) - px.min(axis=1) > 60)
+        runs[name] = (res, px)
+    dom, px = runs["good"]
     console = [ln for ln in dom.stderr.splitlines() if ":CONSOLE" in ln]
     assert not console, console  # the page logs nothing: no uncaught error, no warning
     body = re.search(r"<body[^>]*>", dom.stdout)
@@ -366,24 +380,10 @@ def test_report_in_headless_chromium_command_line(out, tmp_path):
                '<table id="joins-table"', '<table id="rejected-table"'):
         assert el in dom.stdout
     assert dom.stdout.count("<label>") >= 4 + 2  # the legend the script built + 2 toggles
-    # the harness itself: a throwing script shows up in the console log
-    broken = tmp_path / "broken.html"
-    broken.write_text((out / "report.html").read_text(encoding="utf-8").replace(
-        '"use strict";', '"use strict"; null.refit3dBroken();', 1), encoding="utf-8")
-    bad = _run_chromium(tmp_path, broken.as_uri(), "--dump-dom")
+    assert len(np.unique(px, axis=0)) > 200
+    bad = runs["broken"][0]
     assert any("refit3dBroken" in ln for ln in bad.stderr.splitlines() if ":CONSOLE" in ln)
     assert "data-viewer-ready" not in re.search(r"<body[^>]*>", bad.stdout).group(0)
-    # screenshots (a tall window holds the views): the drawn views add many coloured
-    # pixels to what the same page shows with its viewer script broken (no points drawn)
-    coloured = {}
-    for name, page in (("good", url), ("broken", broken.as_uri())):
-        shot = tmp_path / f"{name}.png"
-        res = _run_chromium(tmp_path, page, f"--screenshot={shot}", "--window-size=1280,2400")
-        assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
-        px = _pixels(shot.read_bytes()).reshape(-1, 3).astype(int)
-        coloured[name] = np.mean(px.max(axis=1) - px.min(axis=1) > 60)
-        if name == "good":
-            assert len(np.unique(px, axis=0)) > 200
     # about 1 % of this window against 0.25 % (legend swatches, profile curves) when broken
     assert coloured["good"] - coloured["broken"] > 0.004, coloured
     assert coloured["good"] > 2 * coloured["broken"], coloured
