@@ -196,6 +196,9 @@ def test_no_files_for_an_empty_assembly(tmp_path, case):
 def test_mismatched_fragments_raise(tmp_path, case):
     with pytest.raises(ValueError, match="fragments: 3 given but the result has 4 poses"):
         report.write_outputs(tmp_path, case["frags"][:3], case["result"])
+    with pytest.raises(ValueError, match="fragment 0 is 'piece_01' but the result names it"):
+        report.write_outputs(tmp_path, case["frags"][1:2] + case["frags"][:1] + case["frags"][2:],
+                             case["result"])
     assert not any(tmp_path.iterdir())
 
 

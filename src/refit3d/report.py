@@ -846,12 +846,18 @@ def write_outputs(out_dir: str | os.PathLike, fragments: Sequence, result, *, sc
     Raises
     ------
     ValueError
-        When `fragments` and `result` disagree on the number of fragments.
+        When `fragments` and `result` disagree on the number or order of the fragments.
+        Nothing is written then.
     """
     fragments = list(fragments)
     F = len(fragments)
     if len(result.poses) != F or len(result.placed) != F:
         raise ValueError(f"fragments: {F} given but the result has {len(result.poses)} poses")
+    got = [f.name for f in fragments]
+    if got != list(result.names):
+        k = next(i for i, (x, y) in enumerate(zip(got, result.names, strict=True)) if x != y)
+        raise ValueError(f"fragments: fragment {k} is {got[k]!r} but the result names it "
+                         f"{result.names[k]!r} (same fragments, same order expected)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     colors = palette(F)
