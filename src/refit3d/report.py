@@ -380,12 +380,11 @@ def _profiles_section(result, names, colors) -> str:
     for k, j in enumerate(result.joins, 1):
         ca, cb = _curve(feats, j.a, j.curve_a), _curve(feats, j.b, j.curve_b)
         la, lb = _curve_label(names, j.a, j.curve_a), _curve_label(names, j.b, j.curve_b)
-        title = f"join {k}: {la} &harr; {lb}"
+        title = f"Join {k}: {_e(la)} &harr; {_e(lb)}"
         if ca is None or cb is None:
-            out.append(f'<div class="join-profile"><h3>{_e(la)} &harr; {_e(lb)}</h3>'
+            out.append(f'<div class="join-profile"><h3>{title}</h3>'
                        f'<p class="none">curves not available</p></div>')
             continue
-        title = f"Join {k}: {_e(la)} &harr; {_e(lb)}"
         info = (f"LCS length {_fmt(j.lcs_length)} of {_fmt(j.m)} / {_fmt(j.n)} stations, "
                 f"&xi; = {_fmt(j.similarity, 3)}, residual rms {_fmt(j.rms)}; "
                 f"curve lengths {_fmt(float(ca.length))} and {_fmt(float(cb.length))}")
@@ -401,7 +400,7 @@ def _profiles_section(result, names, colors) -> str:
 def _score_section(score, names: Sequence[str], colors: np.ndarray) -> str:
     if score is None:
         return ('<p class="none">No ground truth was given, so the result is not scored '
-                "(run <code>refit3d reassemble ... --ground-truth FILE</code> or "
+                "(run <code>refit3d reassemble IN -o OUT --ground-truth JSON</code> or "
                 "<code>refit3d demo</code>).</p>")
     d = _jsonable(score.to_dict()) if hasattr(score, "to_dict") else {}
     F = len(names)
