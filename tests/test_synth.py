@@ -169,11 +169,15 @@ def test_adjacency_symmetric_connected_and_touching(vessel):
     assert connected_components(a.astype(int), directed=False)[0] == 1
     bnd = [_to_object(r, p)[r["boundary_indices"]]
            for r, (_, p) in zip(gt["pieces"], vessel.pieces, strict=True)]
-    for i, j in pairs:
-        d, _ = cKDTree(bnd[j]).query(bnd[i])
-        assert d.min() < h
-        # a seam is long: many boundary points of i face j
-        assert np.count_nonzero(d < h) >= 5
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            d, _ = cKDTree(bnd[j]).query(bnd[i])
+            if a[i, j]:  # a seam is long: many boundary points of i face j
+                assert np.count_nonzero(d < h) >= 5
+            else:  # at most a corner contact
+                assert np.count_nonzero(d < h) <= 8
 
 
 def test_fracture_is_not_a_straight_cut():
@@ -299,3 +303,15 @@ def test_count_holes_detects_an_annulus():
     assert synth._count_holes(rings, nbr, 3, rim) == 2  # both rings enclose the centre
     wedges = (theta > 0).astype(np.int64)
     assert synth._count_holes(wedges, nbr, 2, rim) == 0
+
+
+def test_seam_length_of_a_straight_cut():
+    """A plate cut along x = 0: one seam as long as the plate's width there (2 x 112 mm)."""
+    p, area = synth.sample_vessel("plate", 20000, rng=0)
+    h = point_spacing(p)
+    lab = (p[:, 0] > 0).astype(np.int64)
+    adj = synth._adjacency(lab, synth._distance_to_labels(p, lab, 2, 4 * h), 2, h,
+                           area / len(p))
+    assert len(adj) == 1 and adj[0][:2] == [0, 1]
+    # the rim rises to z = 8.6 at r = 112: the seam's true length is a bit above 224 mm
+    assert adj[0][2] == pytest.approx(226.2, rel=0.04)

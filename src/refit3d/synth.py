@@ -22,8 +22,9 @@ Fracture
     octave with amplitude proportional to its wavelength), different for every seed. So the
     border between two pieces wiggles at several scales; it is neither a straight cut nor a
     plain Voronoi edge. Each label is then made connected on the kNN graph (its largest
-    component is kept, the orphans join a neighbouring label) and an attempt whose smallest
-    piece is below 30 % of the average is redrawn.
+    component is kept, the orphans join a neighbouring label). An attempt is redrawn (up
+    to four times) when a piece is under 30 % of the average size or is not a disc (it
+    encloses another piece, or is a ring round a neck).
 """
 
 from __future__ import annotations
@@ -339,7 +340,7 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
               rng) -> tuple[np.ndarray, int]:
     """Labels (N,) of a jagged, connected partition into `pieces` pieces.
 
-    Up to 8 attempts are drawn; the first whose pieces are all discs (no holes, no ring
+    Up to 4 attempts are drawn; the first whose pieces are all discs (no holes, no ring
     round the vessel) and at least ``_MIN_PIECE_FRACTION`` of the average size is taken,
     else the best one (fewest non-disc pieces, then the largest smallest piece).
     Returns the labels and the number of attempts used.
@@ -351,7 +352,7 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
     wavelengths = np.maximum(wavelengths, 6.0 * h)
     best_labels, best_key = None, None
     n_attempts = 0
-    for attempt in range(1, 9):
+    for attempt in range(1, 5):
         n_attempts = attempt
         # geodesic farthest-point seeds (randomised among the far points)
         seeds = [int(rng.integers(n))]
@@ -376,6 +377,42 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
         if key[0] == 0 and smallest >= _MIN_PIECE_FRACTION * n / pieces:
             break
     return best_labels, n_attempts
+
+
+def _distance_to_labels(points: np.ndarray, labels: np.ndarray, n_labels: int,
+                        bound: float) -> np.ndarray:
+    """(N, K) distance from every point to the nearest point of every *other* label
+    (inf beyond `bound` and for the point's own label)."""
+    out = np.full((len(points), n_labels), np.inf)
+    for k in range(n_labels):
+        tree = cKDTree(points[labels == k])
+        out[:, k] = tree.query(points, distance_upper_bound=bound, workers=-1)[0]
+    out[np.arange(len(points)), labels] = np.inf
+    return out
+
+
+def _adjacency(labels: np.ndarray, to_label: np.ndarray, n_labels: int, h: float,
+               area_per_point: float) -> list[list]:
+    """``[i, j, seam_length]`` of the neighbouring pairs ``i < j``.
+
+    The seam length is a band estimate (Steiner's tube formula): the points of either
+    piece within distance ``w`` of the other cover an area ``2 w L - c`` for a seam of
+    length ``L`` (``c`` from the gap between a point and the border, and the seam's ends),
+    so ``L = (count(4h) - count(2h)) * area_per_point / (4 h)``, the difference cancelling
+    ``c`` (within 3 % on a straight cut; tight bends make it a little short). A pair is
+    adjacent when at least 3 of its points are within ``h`` of the other piece (they
+    touch) and the seam is at least ``8h`` long (not a mere corner contact).
+    """
+    adjacency = []
+    for i in range(n_labels):
+        for j in range(i + 1, n_labels):
+            a, b = labels == i, labels == j
+            count = [np.count_nonzero(a & (to_label[:, j] <= w))
+                     + np.count_nonzero(b & (to_label[:, i] <= w)) for w in (h, 2 * h, 4 * h)]
+            seam = (count[2] - count[1]) * area_per_point / (4.0 * h)
+            if count[0] >= 3 and seam >= 8.0 * h:
+                adjacency.append([i, j, round(float(seam), 3)])
+    return adjacency
 
 
 # ---------------------------------------------------------------------------- the vessel
@@ -428,9 +465,8 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         closer than h, or within h/2 of the rim), ``rim_indices`` (the subset on the rim),
         ``sample_points`` (up to 200 of the piece's points, file coordinates, for scoring))
         and ``adjacency``: ``[i, j, seam_length]`` for every pair ``i < j`` of pieces that
-        share a border, seam length in mm (band estimate: points within ``w = 2h`` of the
-        other piece, area per point / ``2 w``; pairs with a seam under ``4h``, i.e. touching
-        at a corner only, are left out).
+        share a border, seam length in mm (band estimate, see ``_adjacency``; pairs that
+        do not touch or only at a corner, seam under ``8h``, are left out).
 
     Raises
     ------
@@ -449,24 +485,9 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     else:
         labels = np.zeros(points, dtype=np.int64)
 
-    # distances from every point to every label (up to w) and to the rim
-    w = 2.0 * h
-    to_label = np.full((points, pieces), np.inf)
-    for k in range(pieces):
-        tree = cKDTree(obj[labels == k])
-        to_label[:, k] = tree.query(obj, distance_upper_bound=w, workers=-1)[0]
-    to_label[np.arange(points), labels] = np.inf
+    to_label = _distance_to_labels(obj, labels, pieces, 4.0 * h)
     on_border = to_label.min(axis=1) <= h
-    area_per_point = area / points
-
-    adjacency = []
-    for i in range(pieces):
-        for j in range(i + 1, pieces):
-            band = np.count_nonzero((labels == i) & (to_label[:, j] <= w))
-            band += np.count_nonzero((labels == j) & (to_label[:, i] <= w))
-            seam = band * area_per_point / (2.0 * w)
-            if seam >= 4.0 * h:
-                adjacency.append([i, j, round(float(seam), 3)])
+    adjacency = _adjacency(labels, to_label, pieces, h, area / points)
 
     recs, out_pieces = [], []
     for k in range(pieces):

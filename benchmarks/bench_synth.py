@@ -1,0 +1,48 @@
+"""Benchmark of the broken-vessel generator: time and piece statistics per shape.
+
+``python -m benchmarks synth [--points 30000] [--pieces 6] [--seeds 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from benchmarks._record import markdown_table, record
+from refit3d import synth
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks synth")
+    ap.add_argument("--points", type=int, default=30000)
+    ap.add_argument("--pieces", type=int, default=6)
+    ap.add_argument("--seeds", type=int, default=3)
+    a = ap.parse_args(argv)
+    rows = []
+    for shape in synth.SHAPES:
+        times, smallest, bfrac, seams, degree, diam = [], [], [], [], [], []
+        for seed in range(a.seeds):
+            t0 = time.perf_counter()
+            v = synth.make_broken_vessel(shape=shape, pieces=a.pieces, points=a.points,
+                                         seed=seed)
+            times.append(time.perf_counter() - t0)
+            gt = v.ground_truth
+            n = np.array([p["n_points"] for p in gt["pieces"]])
+            smallest.append(n.min() / n.mean())
+            bfrac.append(sum(len(p["boundary_indices"]) for p in gt["pieces"]) / n.sum())
+            seams.append(np.mean([s for *_, s in gt["adjacency"]]) / gt["h"])
+            degree.append(2 * len(gt["adjacency"]) / a.pieces)
+            diam.append(gt["diameter"])
+        rows.append([shape, float(np.median(times)), float(np.max(times)),
+                     float(np.mean(diam)), float(np.min(smallest)), float(np.mean(bfrac)),
+                     float(np.mean(seams)), float(np.mean(degree))])
+    body = markdown_table(
+        ["shape", "median time (s)", "max time (s)", "diameter", "min piece / mean",
+         "boundary fraction", "mean seam / h", "mean degree"], rows)
+    record(f"synth: make_broken_vessel, {a.points} points, {a.pieces} pieces, "
+           f"{a.seeds} seeds per shape", body,
+           notes="Time of one `make_broken_vessel` call (sampling, fracture, ground truth). "
+                 "Boundary fraction: true boundary points (fracture border + rim) / all "
+                 "points. Mean degree: adjacent pieces per piece.")
