@@ -133,14 +133,15 @@ def test_boundary_indices_refer_to_the_shuffled_order(vessel):
         others = np.concatenate([b for j, b in enumerate(back) if j != k])
         d_other = cKDTree(others).query(back[k])[0]
         d_rim = cKDTree(rim).query(back[k])[0]
-        want = np.flatnonzero((d_other <= h * (1 + 1e-9)) | (d_rim <= 0.5 * h))
+        b = synth.BOUNDARY_BAND * h
+        want = np.flatnonzero((d_other <= 2 * b * (1 + 1e-9)) | (d_rim <= b * (1 + 1e-9)))
         got = np.asarray(rec["boundary_indices"])
         # allow the few points that sit exactly at the threshold (round-off)
         assert len(np.setxor1d(want, got)) <= 2, rec["name"]
         assert np.all(np.diff(got) > 0)
         rim_idx = np.asarray(rec["rim_indices"], dtype=np.int64)
         assert np.isin(rim_idx, got).all()
-        np.testing.assert_array_less(d_rim[rim_idx], 0.5 * h + 1e-9)
+        np.testing.assert_array_less(d_rim[rim_idx], b * (1 + 1e-9))
 
 
 def test_rim_points_are_on_the_top_edge():
@@ -284,9 +285,8 @@ def test_random_rotation_is_uniform():
     assert ang.mean() == pytest.approx(np.pi / 2 + 2 / np.pi, abs=0.03)
 
 
-def test_pieces_are_discs(vessel):
-    """No piece encloses another or wraps around the vessel (every rest component
-    reaches the rim)."""
+def test_pieces_enclose_nothing(vessel):
+    """No piece encloses an island of the surface."""
     p, lab, h = vessel.object_points, vessel.labels, vessel.ground_truth["h"]
     _, nbr = knn(p, synth._GRAPH_K)
     rim = cKDTree(synth._rim_curve(vessel.ground_truth["shape"])).query(p)[0] <= 1.5 * h
@@ -303,6 +303,13 @@ def test_count_holes_detects_an_annulus():
     assert synth._count_holes(rings, nbr, 3, rim) == 2  # both rings enclose the centre
     wedges = (theta > 0).astype(np.int64)
     assert synth._count_holes(wedges, nbr, 2, rim) == 0
+    # a vase's neck broken off whole (a ring with the rim) is a natural sherd
+    p, _ = synth.sample_vessel("vase", 4000, rng=0)
+    h = point_spacing(p)
+    _, nbr = knn(p, synth._GRAPH_K)
+    rim = cKDTree(synth._rim_curve("vase")).query(p)[0] <= 1.5 * h
+    neck = np.digitize(p[:, 2], [150.0, 190.0])  # body, neck ring, lip ring
+    assert synth._count_holes(neck, nbr, 3, rim) == 0
 
 
 def test_seam_length_of_a_straight_cut():

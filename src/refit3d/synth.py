@@ -23,8 +23,8 @@ Fracture
     border between two pieces wiggles at several scales; it is neither a straight cut nor a
     plain Voronoi edge. Each label is then made connected on the kNN graph (its largest
     component is kept, the orphans join a neighbouring label). An attempt is redrawn (up
-    to four times) when a piece is under 30 % of the average size or is not a disc (it
-    encloses another piece, or is a ring round a neck).
+    to four times) when a piece is under 30 % of the average size or encloses part of the
+    surface (an island, or a belt round a small bottom; a ring round a neck is allowed).
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ from refit3d.errors import InputError
 from refit3d.neighbors import knn, point_spacing
 
 __all__ = [
+    "BOUNDARY_BAND",
     "SHAPES",
     "BrokenVessel",
     "make_broken_vessel",
@@ -85,6 +86,10 @@ _OCTAVES = 4  # wavelengths L/2, L/4, L/8, L/16 of the border perturbation
 _WAVES = 8  # random Fourier waves per octave
 _WIGGLE = 0.16  # amplitude of an octave / its wavelength
 _GRAPH_K = 8  # neighbours of the kNN graph used for geodesics and connectivity
+#: Half-width of the true boundary band, in units of the spacing h: a point is a true
+#: boundary point when it lies within this distance of its piece's fracture border (half
+#: the distance to the nearest point of another piece) or of the rim.
+BOUNDARY_BAND = 0.75
 _SAMPLES_PER_PIECE = 200  # points per piece stored in the ground truth for scoring
 
 
@@ -318,8 +323,14 @@ def _connect_labels(labels: np.ndarray, nbr: np.ndarray, n_labels: int) -> np.nd
 
 def _count_holes(labels: np.ndarray, nbr: np.ndarray, n_labels: int,
                  on_rim: np.ndarray) -> int:
-    """Pieces that are not topological discs: some component of the rest of the surface
-    does not reach the rim (the piece encloses it, or wraps around the vessel)."""
+    """Pieces that enclose part of the surface: a component of the rest of the surface
+    that does not reach the rim and holds less than half of the points.
+
+    On the vessel (topologically a disc whose edge is the rim) such a piece encloses an
+    island, or is a belt round the vessel above a small bottom. A ring round a neck, with
+    or without the rim, cuts off the larger body of the vessel and is allowed: necks do
+    break off whole.
+    """
     n = len(labels)
     rows = np.repeat(np.arange(n), nbr.shape[1])
     cols = nbr.ravel()
@@ -331,7 +342,9 @@ def _count_holes(labels: np.ndarray, nbr: np.ndarray, n_labels: int,
         _, comp = connected_components(g, directed=False)
         reach = np.zeros(n, dtype=bool)
         reach[comp[rest & on_rim]] = True
-        if np.any(rest & ~reach[comp]):
+        size = np.bincount(comp[rest], minlength=len(reach))
+        island = rest & ~reach[comp] & (size[comp] < n / 2)
+        if island.any():
             bad += 1
     return bad
 
@@ -340,9 +353,10 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
               rng) -> tuple[np.ndarray, int]:
     """Labels (N,) of a jagged, connected partition into `pieces` pieces.
 
-    Up to 4 attempts are drawn; the first whose pieces are all discs (no holes, no ring
-    round the vessel) and at least ``_MIN_PIECE_FRACTION`` of the average size is taken,
-    else the best one (fewest non-disc pieces, then the largest smallest piece).
+    Up to 4 attempts are drawn; the first whose pieces enclose nothing (no island, no
+    belt round the vessel; see ``_count_holes``) and are at least ``_MIN_PIECE_FRACTION``
+    of the average size is taken, else the best one (fewest enclosing pieces, then the
+    largest smallest piece).
     Returns the labels and the number of attempts used.
     """
     graph, nbr = _knn_graph(points, _GRAPH_K)
@@ -461,8 +475,9 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         object frame: ``p_obj = pose @ [p_file, 1]`` up to noise), ``rotation`` (3x3) and
         ``translation`` (3) of the applied motion ``p_file = R p_obj + t`` (+ noise),
         ``boundary_indices`` (sorted indices into the piece's point order of its true
-        boundary points: within h/2 of the fracture border, i.e. a point of another piece
-        closer than h, or within h/2 of the rim), ``rim_indices`` (the subset on the rim),
+        boundary points: within ``BOUNDARY_BAND * h`` = 0.75 h of the fracture border, i.e.
+        a point of another piece closer than 1.5 h (the border runs midway), or within
+        0.75 h of the rim), ``rim_indices`` (the subset on the rim),
         ``sample_points`` (up to 200 of the piece's points, file coordinates, for scoring))
         and ``adjacency``: ``[i, j, seam_length]`` for every pair ``i < j`` of pieces that
         share a border, seam length in mm (band estimate, see ``_adjacency``; pairs that
@@ -479,14 +494,14 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     h = point_spacing(obj)
     diameter = _diameter(obj)
     rim_d = cKDTree(_rim_curve(shape)).query(obj, distance_upper_bound=2 * h, workers=-1)[0]
-    on_rim = rim_d <= 0.5 * h
+    on_rim = rim_d <= BOUNDARY_BAND * h
     if pieces > 1:
         labels, _ = _fracture(obj, pieces, area, h, rim_d <= 1.5 * h, rng)
     else:
         labels = np.zeros(points, dtype=np.int64)
 
     to_label = _distance_to_labels(obj, labels, pieces, 4.0 * h)
-    on_border = to_label.min(axis=1) <= h
+    on_border = to_label.min(axis=1) <= 2.0 * BOUNDARY_BAND * h
     adjacency = _adjacency(labels, to_label, pieces, h, area / points)
 
     recs, out_pieces = [], []
