@@ -15,6 +15,7 @@ from refit3d.curve import (
     Curve,
     NurbsCurve,
     curve_from_spline,
+    derivative_noise,
     estimate_noise,
     fit_curve,
     hartley_judd_knots,
@@ -257,6 +258,41 @@ def test_estimate_noise():
     for nu in (0.1, 0.5):
         pn = p + rng.normal(scale=nu * h, size=p.shape)
         assert estimate_noise(pn) == pytest.approx(nu * h, rel=0.15)
+
+
+def test_predicted_curvature_noise_matches_measured():
+    # circle: kappa error ~ normal component of r'' noise (derivative_noise, order 2)
+    rng = np.random.default_rng(21)
+    n, r = 400, 1.0
+    p0 = circle(np.linspace(0, 2 * np.pi, n, endpoint=False), r=r)
+    h = 2 * np.pi * r / n
+    sig, ell = 0.3 * h, 6 * h
+    errs = []
+    for _ in range(4):
+        c = fit_curve(p0 + rng.normal(scale=sig, size=p0.shape), smoothing=ell, noise=sig)
+        errs.append(c.kappa - 1.0 / r)
+    measured = np.std(np.concatenate(errs))
+    predicted = derivative_noise(sig, h, ell, 2)
+    assert 0.6 < measured / predicted < 1.6
+
+
+def test_torsion_scale_floor_on_wiggly_planar_outline():
+    # fine real structure (15 lobes) makes Cp pick a small scale; torsion (truly 0) must still
+    # come out small thanks to its own noise floor
+    rng = np.random.default_rng(22)
+    n = 900
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    p = circle(t, r=1.0) * (1 + 0.04 * np.cos(15 * t))[:, None]
+    h = mean_spacing(p, True)
+    p = p + rng.normal(scale=0.4 * h, size=p.shape)
+    c = fit_curve(p)
+    assert c.torsion_smoothing > c.smoothing
+    assert np.median(np.abs(c.tau)) < 0.15 * np.median(c.kappa)
+    single = fit_curve(p, smoothing=c.smoothing)  # torsion at the curvature's scale
+    assert single.torsion_smoothing == single.smoothing
+    assert np.median(np.abs(single.tau)) > np.median(np.abs(c.tau))
+    given = fit_curve(p, torsion_smoothing=2 * c.smoothing)
+    assert given.torsion_smoothing == 2 * c.smoothing
 
 
 # ---- invariance -----------------------------------------------------------------------------

@@ -17,6 +17,7 @@ Two ways to turn an ordered polyline into a smooth curve:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,6 +36,8 @@ __all__ = [
     "hartley_judd_knots",
     "interpolate_bspline",
     "polyline_spacing",
+    "derivative_noise",
+    "noise_floor",
     "select_smoothing",
 ]
 
@@ -162,8 +165,11 @@ class NurbsCurve:
         m = len(self.c)
         return float(self.t[self.k]), float(self.t[m])
 
-    def _splines(self) -> tuple[BSpline, BSpline]:
+    @cached_property
+    def _splines(self) -> tuple[BSpline, BSpline | None]:
         ext = "periodic" if self.closed else True
+        if np.all(self.weights == 1.0):
+            return BSpline(self.t, self.c, self.k, extrapolate=ext), None
         hom = BSpline(self.t, self.c * self.weights[:, None], self.k, extrapolate=ext)
         wsp = BSpline(self.t, self.weights, self.k, extrapolate=ext)
         return hom, wsp
@@ -171,7 +177,10 @@ class NurbsCurve:
     def derivatives(self, u: np.ndarray, order: int = 3) -> list[np.ndarray]:
         """``[P(u), P'(u), ..., P^(order)(u)]``, each of shape (len(u), 3) (quotient rule)."""
         u = np.asarray(u, dtype=np.float64)
-        hom, wsp = self._splines()
+        hom, wsp = self._splines
+        if wsp is None:  # unit weights: the plain B-spline
+            return [hom(u, nu=i) if i <= self.k else np.zeros((len(u), 3))
+                    for i in range(order + 1)]
         a = [hom(u, nu=i) if i <= self.k else np.zeros((len(u), 3)) for i in range(order + 1)]
         w = [wsp(u, nu=i) if i <= self.k else np.zeros(len(u)) for i in range(order + 1)]
         out: list[np.ndarray] = []
@@ -322,8 +331,9 @@ def _point_weights(u: np.ndarray, length: float, closed: bool) -> np.ndarray:
     return w / w.mean()
 
 
-def _third_difference_penalty(m: int, delta: float, closed: bool) -> sp.csc_matrix:
-    """``P`` with ``c^T P c = integral |r^(3)(s)|^2 ds`` for uniform knots ``delta`` apart.
+@lru_cache(maxsize=32)
+def _third_difference_penalty(m: int, closed: bool) -> sp.csc_matrix:
+    """``P`` with ``c^T P c / delta^5 = integral |r^(3)(s)|^2 ds``, knots ``delta`` apart.
 
     For uniform knots the third derivative of a degree-k spline is the degree-(k-3) spline with
     coefficients ``Delta^3 c / delta^3``; its squared integral is ``(Delta^3 c)^T G (Delta^3 c)
@@ -348,7 +358,7 @@ def _third_difference_penalty(m: int, delta: float, closed: bool) -> sp.csc_matr
         d3 = sp.csr_matrix((np.tile(coef, r), (rows, cols)), shape=(r, m))
         g = sp.diags([np.full(r - abs(o), _GRAM2[abs(o)]) for o in (-2, -1, 0, 1, 2)],
                      [-2, -1, 0, 1, 2], shape=(r, r), format="csr")
-    return (d3.T @ g @ d3 / delta**5).tocsc()
+    return (d3.T @ g @ d3).tocsc()
 
 
 def _design(u: np.ndarray, t: np.ndarray, k: int, m: int, closed: bool) -> sp.csr_matrix:
@@ -396,9 +406,9 @@ def _spline_penalized(u, pts, length, scale, k, closed, h):
     w = _point_weights(u, length, closed)
     aw = a.multiply(w[:, None]).tocsr()
     lam = scale**6
-    lhs = (a.T @ aw).tocsc() + (lam / h) * _third_difference_penalty(m, delta, closed)
+    lhs = (a.T @ aw).tocsc() + (lam / (h * delta**5)) * _third_difference_penalty(m, closed)
     lhs = lhs + sp.identity(m, format="csc") * (1e-12 * float(lhs.diagonal().max()))
-    lu = spla.splu(lhs.tocsc())
+    lu = spla.splu(lhs.tocsc(), permc_spec="NATURAL")  # banded (+ periodic corners)
     d = _lu_solve(lu, np.asarray(aw.T @ pts))
     if TWICING:
         # Twicing (Tukey): smooth the residual once more and add it back. The response
@@ -490,24 +500,30 @@ def _moving_average(pts: np.ndarray, w: int, closed: bool) -> np.ndarray:
 @dataclass(frozen=True)
 class _Fit:
     spline: NurbsCurve
-    u: np.ndarray  # arc-length parameters of the input points (foot points) on the spline
+    u: np.ndarray  # arc length of the input points' foot points along the spline
+    param: np.ndarray  # spline parameters of the foot points
     length: float
     rss: float  # sum of squared distances from the points to their foot points
     dof: float  # effective number of parameters per coordinate
 
 
 def _fit_once(pts: np.ndarray, u: np.ndarray, length: float, scale: float, k: int,
-              closed: bool, method: str, h: float) -> _Fit:
-    """One smoothing fit, then foot points and arc-length re-parametrization of the points."""
+              closed: bool, method: str, h: float, *, reparam: bool = True) -> _Fit:
+    """One smoothing fit, then foot points and arc-length re-parametrization of the points
+    (without `reparam` only the residual is wanted: u and length are passed through)."""
     make = _spline_penalized if method == "penalized" else _spline_lsq
     crv, dof, n_spans = make(u, pts, length, scale, k, closed, h)
-    u = _project(crv, pts, u, max_step=0.5 * length / n_spans)
+    u = _project(crv, pts, u, iters=4 if reparam else 2, max_step=0.5 * length / n_spans)
+    if not reparam:
+        resid = crv(u) - pts
+        return _Fit(spline=crv, u=u, param=u, length=length,
+                    rss=float(np.einsum("ij,ij->", resid, resid)), dof=dof)
     # Arc-length re-parametrization: the spline parameter is only approximately arc length.
     ub, sb = _arc_table(crv, 4 * n_spans)
     s_pts = np.interp(u, ub, sb)
     resid = crv(u) - pts
     rss = float(np.einsum("ij,ij->", resid, resid))
-    return _Fit(spline=crv, u=s_pts, length=float(sb[-1]), rss=rss, dof=dof)
+    return _Fit(spline=crv, u=s_pts, param=u, length=float(sb[-1]), rss=rss, dof=dof)
 
 
 def _sigma_from_fit(fit: _Fit, n: int) -> float:
@@ -577,7 +593,7 @@ def _clean(pts: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
 #: spacing chosen by Cp was measured to be torsion-optimal already.
 DERIVATIVE_SCALE = {"penalized": 1.3, "lsq": 1.0}
 #: Ratio between successive smoothing scales tried by :func:`select_smoothing`.
-SCALE_GRID_RATIO = 1.2
+SCALE_GRID_RATIO = 1.3
 #: Smallest smoothing scale tried, in multiples of the spacing h (per method).
 MIN_SCALE = {"penalized": 0.5, "lsq": 2.0}
 
@@ -596,7 +612,8 @@ def select_smoothing(pts: np.ndarray, pilot: _Fit, sigma: float, *, k: int, clos
     DERIVATIVE_SCALE.
 
     The grid runs from ``MIN_SCALE h`` by factors SCALE_GRID_RATIO up to the length over
-    ``4 pi`` (penalized; over 6 for lsq knot spacings) closed, or twice that open.
+    ``4 pi`` (penalized; over 6 for lsq knot spacings) closed, or twice that open; it stops
+    early once Cp has risen for four steps past its smallest value.
     """
     if sigma <= 0:
         return MIN_SCALE[method] * h
@@ -605,10 +622,12 @@ def select_smoothing(pts: np.ndarray, pilot: _Fit, sigma: float, *, k: int, clos
     grid = [MIN_SCALE[method] * h]
     while grid[-1] * SCALE_GRID_RATIO <= top:
         grid.append(grid[-1] * SCALE_GRID_RATIO)
-    cps = []
+    cps: list[float] = []
     for d in grid:
-        f = _fit_once(pts, pilot.u, pilot.length, d, k, closed, method, h)
+        f = _fit_once(pts, pilot.u, pilot.length, d, k, closed, method, h, reparam=False)
         cps.append(f.rss + 4.0 * f.dof * sigma**2)
+        if len(cps) - 1 - int(np.argmin(cps)) >= 4:  # rising for 4 steps: past the minimum
+            break
     cps_a = np.array(cps)
     i = int(np.argmin(cps_a))
     if method == "penalized" and 0 < i < len(grid) - 1:
@@ -662,6 +681,8 @@ class Curve:
         Spline degree.
     spline : NurbsCurve
         The fitted curve, parametrized (approximately) by arc length.
+    torsion_smoothing : float
+        Smoothing length of the fit `tau` was taken from (>= `smoothing`; see fit_curve).
     """
 
     s: np.ndarray
@@ -679,6 +700,7 @@ class Curve:
     noise: float = 0.0
     degree: int = 3
     spline: NurbsCurve | None = None
+    torsion_smoothing: float = 0.0
 
 
 def frenet(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray, *, kappa_floor: float) -> tuple:
@@ -759,6 +781,20 @@ def curve_from_spline(
     -------
     Curve
     """
+    s, s_abs, u, st, length = _stations(spline, u_start, u_end, step)
+    d = spline.derivatives(u, 3)
+    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
+    return Curve(
+        s=s, points=d[0], kappa=kappa, tau=tau, tangent=tng, normal=nrm, binormal=bnm,
+        length=float(length), closed=bool(spline.closed), step=float(st),
+        smoothing=float(smoothing), spacing=float(spacing), noise=float(noise),
+        degree=int(spline.k), spline=spline, torsion_smoothing=float(smoothing),
+    )
+
+
+def _stations(spline: NurbsCurve, u_start: float | None, u_end: float | None, step: float):
+    """Uniform arc-length stations: (s, arc length from the domain start, parameters, step,
+    length)."""
     lo, hi = spline.domain
     n_sub = max(64, 8 * (len(spline.t) - 2 * spline.k))
     ub, sb = _arc_table(spline, n_sub)
@@ -783,14 +819,78 @@ def curve_from_spline(
     # Invert s(u) on the table, then one Newton step on the exact arc length.
     u = np.interp(s_abs, sb, ub)
     u = _newton_arc(spline, ub, sb, u, s_abs)
-    d = spline.derivatives(u, 3)
-    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
-    return Curve(
-        s=s, points=d[0], kappa=kappa, tau=tau, tangent=tng, normal=nrm, binormal=bnm,
-        length=float(length), closed=bool(spline.closed), step=float(st),
-        smoothing=float(smoothing), spacing=float(spacing), noise=float(noise),
-        degree=int(spline.k), spline=spline,
-    )
+    return s, s_abs, u, st, length
+
+
+def _torsion_at_stations(main: _Fit, tors: _Fit, s_abs: np.ndarray, points: np.ndarray,
+                         closed: bool) -> np.ndarray:
+    """Torsion of the (smoother) torsion fit at the foot points of the stations on it.
+
+    Stations map to the torsion spline through the input points, whose arc lengths on the main
+    fit and parameters on the torsion fit are both known; Newton's method then projects each
+    station point onto the torsion spline.
+    """
+    a, b = main.u, tors.param
+    if closed:
+        lo, hi = tors.spline.domain
+        ap = np.mod(a - a[0], main.length)
+        bp = np.mod(b - b[0], hi - lo)
+        order = np.argsort(ap, kind="stable")
+        ap, bp = ap[order], bp[order]
+        x = np.mod(s_abs - a[0], main.length)
+        ap = np.concatenate([ap, [main.length]])
+        bp = np.concatenate([bp, [hi - lo]])
+        u0 = lo + np.mod(b[0] - lo + np.interp(x, ap, bp), hi - lo)
+    else:
+        order = np.argsort(a, kind="stable")
+        u0 = np.interp(s_abs, a[order], b[order])
+    n_spans = len(tors.spline.t) - 2 * tors.spline.k - 1
+    lo, hi = tors.spline.domain
+    u = _project(tors.spline, points, u0, max_step=0.5 * (hi - lo) / max(n_spans, 1))
+    d = tors.spline.derivatives(u, 3)
+    cr = np.cross(d[1], d[2])
+    crn2 = np.einsum("ij,ij->i", cr, cr)
+    kap = np.sqrt(crn2) / np.linalg.norm(d[1], axis=1) ** 3
+    tau = np.zeros(len(u))
+    ok = kap > 1e-9 * len(u) / max(main.length, 1e-300)
+    tau[ok] = np.einsum("ij,ij->i", cr[ok], d[3][ok]) / crn2[ok]
+    return tau
+
+
+#: Target of the noise floors of the smoothing scale: predicted noise of the curvature at most
+#: NOISE_TARGET times the curve's median curvature, of the torsion at most NOISE_TARGET times
+#: the median curvature (torsion is compared on the curvature's scale: it can be 0).
+NOISE_TARGET = 0.1
+#: (1/pi) int_0^inf x^(2j) H(x)^2 dx for the twiced sixth-order response
+#: H(x) = 1 - (x^6 / (1 + x^6))^2, j = 0..3 (numerical quadrature).
+_NOISE_INTEGRALS = (0.3330761316872428, 0.1354166666667248, 0.11599794238683127,
+                    0.14377572016459164)
+
+
+def derivative_noise(sigma: float, h: float, scale: float, order: int) -> float:
+    """Predicted standard deviation of one normal component of ``r^(order)`` from noise.
+
+    For the (twiced) quintic smoothing spline of smoothing length ``scale`` on points
+    ``h`` apart with white noise ``sigma`` per coordinate, the equivalent-kernel variance is
+    ``sigma^2 h scale^-(2 order + 1) (1/pi) int x^(2 order) H(x)^2 dx``.
+    """
+    return float(sigma * np.sqrt(h * _NOISE_INTEGRALS[order]) * scale ** -(order + 0.5))
+
+
+def noise_floor(sigma: float, h: float, kappa_typ: float, order: int,
+                target: float = NOISE_TARGET) -> float:
+    """Smallest smoothing length whose predicted curvature (order 2) or torsion (order 3)
+    noise is at most `target` times `kappa_typ` (see :func:`derivative_noise`)."""
+    if sigma <= 0 or kappa_typ <= 0:
+        return 0.0
+    bound = target * kappa_typ ** (order - 1)  # sd of r^(2) / kappa, of r^(3) / kappa^2
+    return float((sigma * np.sqrt(h * _NOISE_INTEGRALS[order]) / bound) ** (1.0 / (order + 0.5)))
+
+
+def _median_kappa(fit: _Fit) -> float:
+    d = fit.spline.derivatives(fit.param, 2)
+    kap = np.linalg.norm(np.cross(d[1], d[2]), axis=1) / np.linalg.norm(d[1], axis=1) ** 3
+    return float(np.median(kap))
 
 
 def fit_curve(
@@ -803,6 +903,7 @@ def fit_curve(
     noise: float | None = None,
     degree: int | None = None,
     method: str = "penalized",
+    torsion_smoothing: float | None = None,
 ) -> Curve:
     """Smooth curve through noisy ordered points, sampled by arc length (paper 2.1.2).
 
@@ -857,7 +958,8 @@ def fit_curve(
     pts, _ = _clean(pts0, closed)
     if len(pts) < 6:
         raise InputError(f"points: {len(pts)} distinct points, at least 6 are needed")
-    for name, val in (("step", step), ("h", h), ("noise", noise), ("smoothing", smoothing)):
+    for name, val in (("step", step), ("h", h), ("noise", noise), ("smoothing", smoothing),
+                      ("torsion_smoothing", torsion_smoothing)):
         if val is not None and (not np.isfinite(val) or val < 0 or (val == 0 and name in
                                                                       ("step", "h"))):
             raise InputError(f"{name}: expected a finite positive number, got {val!r}")
@@ -883,6 +985,7 @@ def fit_curve(
     h_fit = pilot.length / n_seg  # spacing along the smooth curve, unbiased by noise
     hh = float(h) if h is not None else h_fit
     sigma = float(noise) if noise is not None else _sigma_from_fit(pilot, len(pts))
+    top = pilot.length / (4 * np.pi) * (1.0 if closed else 2.0)
     if smoothing is None:
         scale = select_smoothing(pts, pilot, sigma, k=k, closed=closed, h=h_fit, method=method)
     else:
@@ -890,7 +993,33 @@ def fit_curve(
     fit = pilot
     for _ in range(3):
         fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
-    return curve_from_spline(
-        fit.spline, u_start=fit.u[0], u_end=None if closed else fit.u[-1],
-        step=float(step) if step else hh, smoothing=scale, spacing=hh, noise=sigma,
+    kap_typ = _median_kappa(fit)
+    if smoothing is None and method == "penalized":
+        floor = min(noise_floor(sigma, h_fit, kap_typ, 2), top)
+        if floor > scale:
+            scale = floor
+            for _ in range(2):
+                fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
+            kap_typ = _median_kappa(fit)
+    if torsion_smoothing is not None:
+        t_scale = float(torsion_smoothing)
+    elif smoothing is None and method == "penalized":
+        t_scale = max(scale, min(noise_floor(sigma, h_fit, kap_typ, 3), top))
+    else:
+        t_scale = scale
+    st_want = float(step) if step else hh
+    s_st, s_abs, u_st, st, length = _stations(
+        fit.spline, fit.param[0], None if closed else fit.param[-1], st_want)
+    d = fit.spline.derivatives(u_st, 3)
+    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
+    if t_scale > scale * (1 + 1e-9):
+        tfit = fit
+        for _ in range(2):
+            tfit = _fit_once(pts, tfit.u, tfit.length, t_scale, k, closed, method, h_fit)
+        tau = _torsion_at_stations(fit, tfit, s_abs, d[0], closed)
+        tau[kappa <= 1e-9 / max(st, 1e-300)] = 0.0
+    return Curve(
+        s=s_st, points=d[0], kappa=kappa, tau=tau, tangent=tng, normal=nrm, binormal=bnm,
+        length=float(length), closed=bool(closed), step=float(st), smoothing=float(scale),
+        spacing=hh, noise=sigma, degree=k, spline=fit.spline, torsion_smoothing=float(t_scale),
     )
