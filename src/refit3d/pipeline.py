@@ -198,10 +198,10 @@ class Reassembly:
 
 # ---------------------------------------------------------------------------- orchestration
 
+#: Smoothing length of the contour curves in h (None: chosen by the curve fit from the data).
+CURVE_SMOOTHING_H: float | None = None
 #: Curves shorter than this many spacings h are too short to match (noise-sized loops).
 MIN_CURVE_LENGTH_H = 15.0
-#: Candidate segment matches kept per curve pair before alignment and verification.
-CANDIDATES_PER_CURVE_PAIR = 6
 #: Most points of a fragment used for the overlap and collision checks.
 MAX_CHECK_POINTS = 6000
 
@@ -250,7 +250,8 @@ def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     for c in loops:
         if len(c.indices) < 8:
             continue
-        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
+        sm = None if CURVE_SMOOTHING_H is None else CURVE_SMOOTHING_H * br.h
+        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h, smoothing=sm)
         if cv.length < MIN_CURVE_LENGTH_H * br.h:
             continue
         contours.append(c)
@@ -274,12 +275,28 @@ def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndar
     return fragment.points[feats.boundary_indices], col[feats.boundary_indices]
 
 
+#: Station pairs are "the same character" below this similar distance (eq 14) of the
+#: scaled (kappa, tau) strings (:func:`refit3d.match.feature_scale`: robust spread = 1).
+PAIR_EPS = 0.5
+#: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
+MAX_STATION_PAIRS = 4000
+#: Frame motions per curve pair refined by contour ICP; the best distinct of them verified.
+MOTIONS_PER_CURVE_PAIR = 24
+VERIFIED_PER_CURVE_PAIR = 3
+#: Two contours coincide where they pass within this many h (mating contours lie about
+#: 1.2 h apart: each runs about half a spacing inside its own fragment).
+SEAM_TOL_H = 2.0
+#: A seam whose stations deviate from a circle by less than this many h is ambiguous.
+MIN_SEAM_DEVIATION_H = 0.5
+
+
 @dataclass(frozen=True, eq=False)
 class _MatchData:
     """What pairwise matching needs of one fragment: small enough to send to workers."""
 
     h: float
     curves: list
+    frames: list  # per curve (M, 3, 3) Darboux frames (t, w, n), refit3d.seam
     points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
     normals: np.ndarray  # (P, 3)
 
@@ -306,50 +323,155 @@ def _voxel_subsample(points: np.ndarray, size: float, max_points: int) -> np.nda
 
 
 def _match_data(fragment: Fragment, feats: FragmentFeatures) -> _MatchData:
+    from scipy.spatial import cKDTree
+
+    from refit3d import seam
+
+    tree = cKDTree(fragment.points)
+    frames = [seam.station_frames(c.points, c.tangent, fragment.points, feats.normals,
+                                  radius=4 * feats.h, tree=tree) for c in feats.curves]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
-    return _MatchData(h=feats.h, curves=feats.curves, points=fragment.points[idx],
-                      normals=feats.normals[idx])
+    return _MatchData(h=feats.h, curves=feats.curves, frames=frames,
+                      points=fragment.points[idx], normals=feats.normals[idx])
 
 
 def _score(similarity: float, seam_length: float, rms: float, h: float) -> float:
     """Ranking score of a join, comparable across fragment pairs (higher is better).
 
-    ``xi * (1 - exp(-seam / 30h)) / (1 + (rms / h)^2)``: the LCS similarity (paper 2.2),
-    weighted by how long the aligned seam is and how tightly the two contours coincide.
+    ``(seam / h) * (1 + xi) / 2 / (1 + (rms / h)^2)``: the length of the aligned seam in
+    spacings, weighted by the LCS similarity xi of the two contours' feature strings along it
+    (paper 2.2) and by how tightly the contours coincide.
     """
-    return float(similarity * (1.0 - np.exp(-seam_length / (30.0 * h))) / (1.0 + (rms / h) ** 2))
+    return float(seam_length / h * 0.5 * (1.0 + similarity) / (1.0 + (rms / h) ** 2))
+
+
+def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
+    """Sorted station indices in traversal order, starting after the largest cyclic gap."""
+    idx = np.unique(idx)
+    if not closed or len(idx) < 2:
+        return idx
+    gaps = np.diff(np.concatenate([idx, idx[:1] + m]))
+    start = (int(np.argmax(gaps)) + 1) % len(idx)
+    return np.roll(idx, -start)
+
+
+def _seam_lcs(ca, cb, fa: np.ndarray, fb: np.ndarray, T: np.ndarray, tol: float):
+    """The LCS of the two feature strings along the aligned seam (paper eq 14-15).
+
+    Returns ``(pairs (L, 2), L, xi, m, n, seam stations of a)``: the seam is the stretch of
+    a's stations that b's moved contour passes within `tol`; its counterpart on b is the
+    stretch of b's stations within `tol` of it, taken in the matching direction.
+    """
+    from scipy.spatial import cKDTree
+
+    from refit3d import match
+
+    moved = cb.points @ T[:3, :3].T + T[:3, 3]
+    d_a, j_near = cKDTree(moved).query(ca.points)
+    on_a = np.flatnonzero(d_a < tol)
+    d_b, _ = cKDTree(ca.points).query(moved)
+    on_b = np.flatnonzero(d_b < tol)
+    if len(on_a) < 2 or len(on_b) < 2:
+        return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a
+    seg_a = _cyclic_run(on_a, len(ca.s), ca.closed)
+    seg_b = _cyclic_run(on_b, len(cb.s), cb.closed)
+    # Direction: does b run backwards while a runs forwards along the seam?
+    rank_b = {int(j): r for r, j in enumerate(seg_b)}
+    rb = np.array([rank_b.get(int(j_near[i]), -1) for i in seg_a])
+    ok = rb >= 0
+    if ok.sum() >= 2 and np.corrcoef(np.arange(len(seg_a))[ok], rb[ok])[0, 1] < 0:
+        seg_b = seg_b[::-1]
+    dist = match.similar_distance(fa[seg_a], fb[seg_b])
+    chain = match.lcs_fuzzy(dist < match.DEFAULT_EPS, fuzzy=match.DEFAULT_FUZZY, cost=dist)
+    pairs = np.column_stack([seg_a[chain[:, 0]], seg_b[chain[:, 1]]]) if len(chain) else \
+        np.empty((0, 2), dtype=np.int64)
+    m, n = len(seg_a), len(seg_b)
+    return pairs.astype(np.int64), len(chain), len(chain) / max(1, min(m, n)), m, n, seg_a
 
 
 def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndarray,
                   params: Params) -> list[Join]:
-    """Candidate joins of fragment b onto a: LCS hypotheses, aligned and verified."""
-    from refit3d import align, match
+    """Candidate joins of fragment b onto a, aligned and verified.
+
+    For each curve pair: the station pairs whose (kappa, tau) are "the same character"
+    (eq 14 below ``PAIR_EPS``) each propose the motion that lays their Darboux frames on top
+    of each other (:mod:`refit3d.seam`); the motions under which most stations coincide are
+    refined by trimmed ICP of the two contours and ranked by the length over which they then
+    coincide; the best go on to ICP with the surfaces (:func:`refit3d.align.refine_join`) and
+    verification (:func:`refit3d.align.verify_join`). The LCS of the feature strings along
+    the seam gives the paper's L and xi (eq 15) for the report.
+    """
+    from scipy.spatial import cKDTree
+
+    from refit3d import align, match, seam
 
     h = 0.5 * (da.h + db.h)
+    tol = SEAM_TOL_H * h
     joins: list[Join] = []
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
+        tree_a = cKDTree(ca.points)
+        sa = np.arange(0, len(ca.s), 3)
         for ib, cb in enumerate(db.curves):
             fb = match.feature_string(cb.kappa, cb.tau, scale)
-            cands = match.match_features(fa, fb, closed_a=ca.closed, closed_b=cb.closed,
-                                         top=CANDIDATES_PER_CURVE_PAIR)
-            for fm in cands:
-                if len(fm.pairs) < 4:
+            sb = np.arange(0, len(cb.s), 2)
+            pi, pj = np.nonzero(match.similar_distance(fa[sa], fb[sb]) < PAIR_EPS)
+            if len(pi) > MAX_STATION_PAIRS:
+                keep = np.linspace(0, len(pi) - 1, MAX_STATION_PAIRS).round().astype(int)
+                pi, pj = pi[keep], pj[keep]
+            if not len(pi):
+                continue
+            motions = seam.frame_motions(da.frames[ia], ca.points, db.frames[ib], cb.points,
+                                         np.column_stack([sa[pi], sb[pj]]))
+            order, _ = seam.rank_motions(motions, ca.points, cb.points[sb], tol=tol,
+                                         top=MOTIONS_PER_CURVE_PAIR, min_separation=3 * h,
+                                         tree_a=tree_a)
+            # Contour ICP from each proposal; rank by how long the contours then coincide.
+            refined = []
+            for o in order:
+                r = align.icp(cb.points, ca.points, init=motions[o], max_dist=2 * tol,
+                              iterations=20, trim=0.9)
+                moved = cb.points @ r.transform[:3, :3].T + r.transform[:3, 3]
+                d, _ = tree_a.query(moved)
+                refined.append((int((d < tol).sum()), int(o), r.transform))
+            refined.sort(key=lambda x: (-x[0], x[1]))
+            kept: list[np.ndarray] = []
+            for _, _, T0 in refined:
+                if len(kept) >= VERIFIED_PER_CURVE_PAIR:
+                    break
+                moved = cb.points @ T0[:3, :3].T + T0[:3, 3]
+                if any(np.mean(np.linalg.norm(moved - q, axis=1)) < 3 * h for q in kept):
                     continue
-                T0 = align.kabsch(cb.points[fm.pairs[:, 1]], ca.points[fm.pairs[:, 0]])
-                T, _ = align.refine_join(da.points, ca.points, db.points, cb.points, T0, h=h)
-                v = align.verify_join(da.points, da.normals, ca.points,
-                                      db.points, db.normals, cb.points, T, h=h)
-                joins.append(Join(
-                    a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
-                    score=_score(fm.similarity, v.seam_length, v.rms, h),
-                    lcs_length=int(fm.lcs_length), similarity=float(fm.similarity),
-                    m=int(fm.m), n=int(fm.n), pairs=fm.pairs, rms=float(v.rms),
-                    seam_length=float(v.seam_length), accepted=bool(v.accepted),
-                    reason=v.reason, evidence=dict(v.evidence),
-                ))
+                kept.append(moved)
+                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol))
     joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
     return joins
+
+
+def _verified_join(da: _MatchData, db: _MatchData, a: int, b: int, ia: int, ib: int,
+                   fa: np.ndarray, fb: np.ndarray, T0: np.ndarray, h: float,
+                   tol: float) -> Join:
+    """Refine one motion with the surfaces, verify it, and describe it as a :class:`Join`."""
+    from refit3d import align, seam
+
+    ca, cb = da.curves[ia], db.curves[ib]
+    T, _ = align.refine_join(da.points, ca.points, db.points, cb.points, T0, h=h)
+    v = align.verify_join(da.points, da.normals, ca.points, db.points, db.normals, cb.points,
+                          T, h=h)
+    pairs, L, xi, m, n, seam_a = _seam_lcs(ca, cb, fa, fb, T, tol)
+    dev = seam.circle_deviation(ca.points[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    accepted, reason = v.accepted, v.reason
+    if accepted and dev < MIN_SEAM_DEVIATION_H:
+        accepted = False
+        reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
+                  "(a smooth stretch such as the rim slides along itself)")
+    ev = dict(v.evidence)
+    ev["seam_circle_deviation_h"] = float(dev)
+    return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
+                score=_score(xi, v.seam_length, v.rms, h), lcs_length=int(L),
+                similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
+                seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
+                evidence=ev)
 
 
 def _feature_scale(features: Sequence[FragmentFeatures]) -> np.ndarray:
@@ -486,8 +608,10 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
 
     p = params.to_dict()
     p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
-             min_curve_length_h=MIN_CURVE_LENGTH_H,
-             candidates_per_curve_pair=CANDIDATES_PER_CURVE_PAIR)
+             min_curve_length_h=MIN_CURVE_LENGTH_H, pair_eps=PAIR_EPS,
+             motions_per_curve_pair=MOTIONS_PER_CURVE_PAIR,
+             verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
+             min_seam_deviation_h=MIN_SEAM_DEVIATION_H)
     return Reassembly(names=names, files=[f.file for f in frags], poses=asm.poses,
                       placed=asm.placed, component=asm.component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings)

@@ -1,0 +1,247 @@
+"""Seam hypotheses: rigid motions from the Darboux frames of feature-matched station pairs.
+
+The paper (2.2) matches contour segments by the LCS of their (kappa, tau) strings and then
+"stitches" the fragments. On scanned fracture contours the curvature and torsion of the two
+mating contours agree only loosely (each contour lies half a spacing inside its own fragment,
+and torsion is a third derivative of noisy data), so a chain of feature matches alone often
+pairs the wrong stretches. Here every station pair that the feature test of eq 14 calls "the
+same character" (distance below ``eps``) proposes the rigid motion that puts the two stations
+and their local frames on top of each other, and the proposals are ranked by how many stations
+of the two contours then coincide (a geometric LCS along the seam). The best proposals go on
+to ICP and verification (:mod:`refit3d.align`).
+
+The local frame at a contour station is the Darboux frame of the contour on its surface:
+the curve tangent ``t``, the in-surface direction ``w`` pointing into the fragment, and
+``n = t x w``. It needs no oriented normals: ``w`` is fixed by where the fragment lies. At a
+true seam, the mate's ``w`` points the other way (its interior is across the seam), and its
+tangent is parallel or antiparallel depending on the contours' directions, so each station
+pair proposes two motions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "circle_deviation",
+    "frame_motions",
+    "rank_motions",
+    "station_frames",
+    "station_smoothness",
+]
+
+
+def station_frames(
+    stations: np.ndarray,
+    tangents: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    *,
+    radius: float,
+    tree: cKDTree | None = None,
+) -> np.ndarray:
+    """Darboux frames ``(t, w, n)`` of a contour on its fragment's surface.
+
+    Parameters
+    ----------
+    stations : ndarray of shape (M, 3)
+        Curve points at the arc-length stations.
+    tangents : ndarray of shape (M, 3)
+        Unit tangents there.
+    points, normals : ndarray of shape (N, 3)
+        The fragment's points and unit (unoriented) normals.
+    radius : float
+        Neighbourhood radius (coordinate units, a few h) over which the normal is averaged
+        and the side of the fragment is found.
+    tree : cKDTree, optional
+        Tree on `points`.
+
+    Returns
+    -------
+    frames : ndarray of shape (M, 3, 3)
+        Rows ``t``, ``w`` (in the tangent plane, into the fragment), ``n = t x w``.
+    """
+    tree = cKDTree(points) if tree is None else tree
+    k = int(min(24, len(points)))
+    _, idx = tree.query(stations, k=k, workers=-1)
+    nb = points[idx]  # (M, k, 3)
+    nn = normals[idx]
+    # Align the unoriented normals of each neighbourhood with its first before averaging.
+    sgn = np.sign(np.einsum("mkj,mj->mk", nn, nn[:, 0]))
+    sgn[sgn == 0] = 1.0
+    n = (nn * sgn[..., None]).sum(axis=1)
+    t = tangents / np.linalg.norm(tangents, axis=1, keepdims=True)
+    n -= np.einsum("mj,mj->m", n, t)[:, None] * t
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    w = np.cross(n, t)
+    side = np.einsum("mkj,mj->m", nb - stations[:, None, :], w)
+    w *= np.where(side < 0, -1.0, 1.0)[:, None]
+    n = np.cross(t, w)
+    return np.stack([t, w, n], axis=1)
+
+
+def frame_motions(
+    frames_a: np.ndarray,
+    stations_a: np.ndarray,
+    frames_b: np.ndarray,
+    stations_b: np.ndarray,
+    pairs: np.ndarray,
+) -> np.ndarray:
+    """The rigid motions (b into a) that put station ``j`` of b onto station ``i`` of a.
+
+    For each pair ``(i, j)`` two motions: b's tangent onto ``+t_a`` and onto ``-t_a``; b's
+    inward direction always onto ``-w_a`` (the mate lies across the seam).
+
+    Parameters
+    ----------
+    frames_a, frames_b : ndarray of shape (Ma, 3, 3), (Mb, 3, 3)
+        From :func:`station_frames`.
+    stations_a, stations_b : ndarray of shape (Ma, 3), (Mb, 3)
+    pairs : ndarray of shape (K, 2), int
+        Station indices ``(i, j)``.
+
+    Returns
+    -------
+    motions : ndarray of shape (2K, 4, 4)
+        Maps b's coordinates into a's: ``p_a = T @ [p_b, 1]``.
+    """
+    i, j = pairs[:, 0], pairs[:, 1]
+    fa, fb = frames_a[i], frames_b[j]  # rows t, w, n
+    out = []
+    for s in (1.0, -1.0):
+        # target frame for b's rows: (s t_a, -w_a, (s t_a) x (-w_a) = -s n_a)
+        tgt = np.stack([s * fa[:, 0], -fa[:, 1], -s * fa[:, 2]], axis=1)
+        R = np.einsum("kri,krj->kij", tgt, fb)  # R = tgt^T fb, maps fb rows onto tgt rows
+        T = np.zeros((len(pairs), 4, 4))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = stations_a[i] - np.einsum("kij,kj->ki", R, stations_b[j])
+        T[:, 3, 3] = 1.0
+        out.append(T)
+    return np.concatenate(out)
+
+
+def rank_motions(
+    motions: np.ndarray,
+    stations_a: np.ndarray,
+    stations_b: np.ndarray,
+    *,
+    tol: float,
+    top: int,
+    min_separation: float,
+    tree_a: cKDTree | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The `top` motions under which most stations of b land on a's contour, all distinct.
+
+    Parameters
+    ----------
+    motions : ndarray of shape (K, 4, 4)
+        Candidate motions b -> a.
+    stations_a, stations_b : ndarray of shape (Ma, 3), (Mb, 3)
+        Stations of the two contours (b's may be a subsample).
+    tol : float
+        A moved station of b coincides with a's contour within `tol` (coordinate units).
+    top : int
+        How many to return.
+    min_separation : float
+        Two motions are the same when they move b's stations by less than this, on average.
+
+    Returns
+    -------
+    order : ndarray of shape (<= top,), int64
+        Indices into `motions`, best first (ties: lower index).
+    support : ndarray of shape (<= top,), int64
+        Number of b's stations that coincide under each.
+    """
+    tree_a = cKDTree(stations_a) if tree_a is None else tree_a
+    K, mb = len(motions), len(stations_b)
+    support = np.empty(K, dtype=np.int64)
+    batch = max(1, 400_000 // max(mb, 1))
+    for s in range(0, K, batch):
+        T = motions[s:s + batch]
+        moved = np.einsum("kij,mj->kmi", T[:, :3, :3], stations_b) + T[:, None, :3, 3]
+        d, _ = tree_a.query(moved.reshape(-1, 3), k=1, distance_upper_bound=tol, workers=-1)
+        support[s:s + batch] = np.isfinite(d).reshape(len(T), mb).sum(axis=1)
+    order = np.lexsort((np.arange(K), -support))
+    keep: list[int] = []
+    kept_pos: list[np.ndarray] = []
+    for o in order:
+        if support[o] == 0 or len(keep) >= top:
+            break
+        pos = stations_b @ motions[o, :3, :3].T + motions[o, :3, 3]
+        if any(np.mean(np.linalg.norm(pos - q, axis=1)) < min_separation for q in kept_pos):
+            continue
+        keep.append(int(o))
+        kept_pos.append(pos)
+    keep_arr = np.asarray(keep, dtype=np.int64)
+    return keep_arr, support[keep_arr]
+
+
+def circle_deviation(points: np.ndarray) -> np.ndarray | float:
+    """RMS distance of 3-D points from their best-fitting circle, batched.
+
+    A seam along a smooth, circular stretch of outline (the vessel's own rim, a straight
+    edge) is ambiguous: the two contours fit equally well slid along it. Fracture lines are
+    jagged at several scales and deviate from any circle.
+
+    Parameters
+    ----------
+    points : ndarray of shape (M, 3) or (B, M, 3)
+        One point set, or a batch of sets of equal size. M >= 4.
+
+    Returns
+    -------
+    rms : float or ndarray of shape (B,)
+        Coordinate units. The circle is fitted in the least-squares plane (algebraic fit of
+        Kasa); a nearly straight set is measured against its line.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    single = p.ndim == 2
+    p = p[None] if single else p
+    if p.shape[1] < 4:
+        out = np.zeros(len(p))
+        return float(out[0]) if single else out
+    c = p - p.mean(axis=1, keepdims=True)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)  # (B, 3, 3)
+    off = np.einsum("bmj,bj->bm", c, vt[:, 2])
+    uv = np.einsum("bmj,bkj->bmk", c, vt[:, :2])
+    A = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], axis=2)
+    rhs = -(uv**2).sum(axis=2)
+    AtA = np.einsum("bmi,bmj->bij", A, A) + 1e-12 * np.eye(3)
+    sol = np.linalg.solve(AtA, np.einsum("bmi,bm->bi", A, rhs)[..., None])[..., 0]
+    centre = -0.5 * sol[:, :2]
+    r2 = (centre**2).sum(axis=1) - sol[:, 2]
+    radius = np.sqrt(np.maximum(r2, 0.0))
+    radial = np.abs(np.linalg.norm(uv - centre[:, None, :], axis=2) - radius[:, None])
+    line = np.abs(uv[..., 1])  # distance to the principal line of the plane
+    radial = np.where((r2 <= 0)[:, None], line, np.minimum(radial, line))
+    out = np.sqrt(np.mean(radial**2 + off**2, axis=1))
+    return float(out[0]) if single else out
+
+
+def station_smoothness(stations: np.ndarray, *, closed: bool, half_window: int) -> np.ndarray:
+    """Circle deviation of the stretch of ``2 half_window + 1`` stations around each station.
+
+    Parameters
+    ----------
+    stations : ndarray of shape (M, 3)
+        Curve points at uniform arc-length stations.
+    closed : bool
+        Windows wrap around a closed curve; on an open one they are clipped at the ends.
+    half_window : int
+
+    Returns
+    -------
+    deviation : ndarray of shape (M,)
+        Coordinate units; small on smooth circular or straight stretches.
+    """
+    m = len(stations)
+    w = int(max(2, min(half_window, (m - 1) // 2)))
+    off = np.arange(-w, w + 1)
+    centres = np.arange(m)
+    if closed:
+        idx = (centres[:, None] + off) % m
+    else:
+        start = np.clip(centres - w, 0, max(0, m - 2 * w - 1))
+        idx = np.minimum(start[:, None] + (off + w), m - 1)
+    return np.asarray(circle_deviation(stations[idx]))
