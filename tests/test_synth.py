@@ -263,6 +263,13 @@ def test_bad_arguments(kw, msg):
         synth.make_broken_vessel(**{"points": 6000, **kw})
 
 
+def test_sample_vessel_bad_arguments():
+    with pytest.raises(InputError, match="shape: unknown shape 'cup'"):
+        synth.sample_vessel("cup", 100)
+    with pytest.raises(InputError, match="points: expected a positive integer, got 0"):
+        synth.sample_vessel("bowl", 0)
+
+
 def test_bad_format(tmp_path):
     with pytest.raises(InputError, match="fmt: unknown format 'obj'"):
         synth.write_broken_vessel(tmp_path, points=2000, fmt="obj")

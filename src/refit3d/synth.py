@@ -132,9 +132,12 @@ def _profile_curve(shape: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     return rz[:, 0], rz[:, 1]
 
 
-def _surface(shape: str, u_idx_r: np.ndarray, z: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Points of the surface for profile values ``(r, z)`` and angles (broadcast)."""
-    r = u_idx_r
+def _surface(shape: str, r: np.ndarray, z: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Points (..., 3) of the surface for profile values ``(r, z)`` and angles (broadcast).
+
+    ``lobed``: ``r (1 + a cos(m (theta - phi z / z_max)))`` with ``m`` lobes of relative
+    depth ``a`` twisting by ``phi`` from base to rim, so no axis of revolution exists.
+    """
     if shape == "lobed":
         zmax = _PROFILES["lobed"][-1][1]
         r = r * (1.0 + _LOBE_AMP * np.cos(_LOBES * (theta - _LOBE_TWIST * z / zmax)))
@@ -170,7 +173,8 @@ def _triangle_areas(tri: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
 
 
-def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, float]:
+def sample_vessel(shape: str, points: int, *,
+                  rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, float]:
     """Points uniform over the area of a vessel surface (stratified, like a scanner's).
 
     The surface is triangulated finely (cells under ``2s/3``, ``s = sqrt(area/points)``),
@@ -194,7 +198,16 @@ def sample_vessel(shape: str, points: int, *, rng=None) -> tuple[np.ndarray, flo
         Object frame, mm; the base at z = 0, the axis along z.
     area : float
         Surface area (mm^2) of the triangulation.
+
+    Raises
+    ------
+    InputError
+        Unknown shape, or `points` not a positive integer.
     """
+    if shape not in SHAPES:
+        raise InputError(f"shape: unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
+    if not isinstance(points, (int, np.integer)) or points < 1:
+        raise InputError(f"points: expected a positive integer, got {points!r}")
     rng = np.random.default_rng(rng)
     verts, faces = _mesh(shape)
     area0 = float(_triangle_areas(verts[faces]).sum())
@@ -242,7 +255,7 @@ def _diameter(points: np.ndarray) -> float:
     return best
 
 
-def random_rotation(rng=None) -> np.ndarray:
+def random_rotation(rng: np.random.Generator | int | None = None) -> np.ndarray:
     """A rotation matrix (3, 3) uniform on SO(3) (normalised Gaussian quaternion)."""
     rng = np.random.default_rng(rng)
     q = rng.normal(size=4)
