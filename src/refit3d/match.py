@@ -792,9 +792,17 @@ def match_features(
     ``b`` of ``window + stride`` stations every ``stride`` stations, for ``b`` reversed and/or
     forward; closed strings wrap around.  Every segment pair gets its fuzzy LCS length L
     (compiled, parallel over segments); candidates are ranked by ``xi = L / min(m, n)``, then
-    L, then reversed-before-forward, then ``start_a``, ``start_b``; a candidate whose matched
-    stretch overlaps (on both strings, same direction) one already accepted is a near
-    duplicate and is dropped.  Deterministic.
+    L, then reversed-before-forward, then ``start_a``, ``start_b``.  A candidate is a near
+    duplicate of one already accepted in the same direction, and is dropped, when their
+    matched stretches overlap on both strings, or when their diagonal offsets (median of
+    ``j - i`` in traversal coordinates, cyclic) differ by at most ``max(2, window / 4)``
+    stations: the same correspondence seen through another window.  Deterministic.
+
+    Cost: the match matrix (eq 14 < eps) is built once per direction as sparse rows over the
+    doubled strings, ``O(M_a M_b)``; each segment pair's DP visits only its matched cells,
+    ``O(window + K (fuzzy + 1)^2)`` for K matched cells (dense kernel when more than a quarter
+    of the cells match); ``(M_a / stride) (M_b / stride)`` segment pairs per direction, in
+    parallel (numba threads).
 
     Parameters
     ----------
