@@ -5,8 +5,8 @@ with isotropic Gaussian noise of 0, 0.1, 0.3 and 1 times the mean point spacing 
 (per-coordinate standard deviation). For each, median relative errors of curvature and torsion
 at the stations of
 
-* ``interp``: the paper's interpolating cubic B-spline (Hartley-Judd knots),
-  ``fit_curve(pts, smoothing=0)``;
+* ``interp``: the paper's interpolating cubic B-spline (Hartley-Judd knots, eq 8-13),
+  ``interpolate_bspline(pts)`` resampled by ``curve_from_spline``;
 * ``default``: ``fit_curve(pts)`` with every default.
 
 Also: which interpolation parametrization (Hartley-Judd, chord, centripetal) gives the most
@@ -99,25 +99,82 @@ def accuracy_rows(reps: int, seed: int = 0) -> list[list[object]]:
     for name in CURVES:
         for uneven in (False, True):
             for nu in NOISE:
-                acc = {"interp": [], "default": []}
+                acc = {"interp": [], "default": [], "lsq": []}
                 sm = []
                 for r in range(reps):
                     rng = np.random.default_rng([seed, r, int(uneven), int(nu * 10)])
                     pts, closed, h, truth = sample(name, uneven=uneven, noise=nu, rng=rng)
                     try:
-                        ci = fit_curve(pts, closed=closed, smoothing=0)
+                        # the paper's interpolation: Hartley-Judd knots (eq 8-13)
+                        spl = interpolate_bspline(pts, closed=closed, param="hartley-judd")
+                        ci = curve_from_spline(spl, u_start=0.0, step=h)
                         acc["interp"].append(errors(ci, truth, closed=closed, trim=0.1 * ci.length))
                     except Exception:  # noqa: BLE001 - a failed interpolation is a result
                         acc["interp"].append((np.nan, np.nan))
                     cd = fit_curve(pts, closed=closed)
                     acc["default"].append(errors(cd, truth, closed=closed,
                                                  trim=0.1 * cd.length))
-                    sm.append(cd.smoothing / h)
+                    cl = fit_curve(pts, closed=closed, method="lsq")
+                    acc["lsq"].append(errors(cl, truth, closed=closed, trim=0.1 * cl.length))
+                    sm.append((cd.smoothing / h, cd.torsion_smoothing / h))
                 ei = np.nanmedian(np.array(acc["interp"]), axis=0)
                 ed = np.median(np.array(acc["default"]), axis=0)
+                el = np.median(np.array(acc["lsq"]), axis=0)
+                sc = np.median(np.array(sm), axis=0)
                 rows.append([name, "uneven" if uneven else "even", nu, f"{ei[0]:.3g}",
                              f"{ei[1]:.3g}", f"{ed[0]:.4f}", f"{ed[1]:.4f}",
-                             f"{np.median(sm):.1f}"])
+                             f"{sc[0]:.1f} / {sc[1]:.1f}", f"{el[0]:.4f}", f"{el[1]:.4f}"])
+    return rows
+
+
+def start_shift_rows(seed: int = 0) -> list[list[object]]:
+    """How much kappa and tau change when the same loop starts at another point."""
+    rows = []
+    for name in ("viviani", "circle"):
+        rng = np.random.default_rng(seed)
+        pts, closed, h, truth = sample(name, uneven=True, noise=0.3, rng=rng)
+        row: list[object] = [name]
+        for method in ("penalized", "lsq"):
+            a = fit_curve(pts, method=method)
+            dk, dt = [], []
+            for j in (37, 101, 233):
+                b = fit_curve(np.roll(pts, -j, axis=0), method=method)
+                off = a.s[np.argmin(np.linalg.norm(a.points - b.points[0], axis=1))]
+                x = np.mod(off + b.s, a.length)
+                ka = np.interp(x, a.s, a.kappa, period=a.length)
+                ta = np.interp(x, a.s, a.tau, period=a.length)
+                dk.append(np.median(np.abs(b.kappa - ka)) / np.median(a.kappa))
+                dt.append(np.median(np.abs(b.tau - ta)) / np.median(a.kappa))
+            row += [f"{np.median(dk):.4f}", f"{np.median(dt):.4f}"]
+        rows.append(row)
+    return rows
+
+
+def fragment_rows(seed: int = 1) -> list[list[object]]:
+    """Defaults on real-looking contours: synthetic sherds, boundary and contour stages."""
+    from refit3d import boundary, contour, synth
+
+    rows = []
+    for noise_h in (0.0, 0.4):
+        base = synth.make_broken_vessel(shape="bowl", pieces=4, points=20000, seed=seed)
+        gt = base.ground_truth
+        bv = synth.make_broken_vessel(shape="bowl", pieces=4, points=20000, seed=seed,
+                                      noise=noise_h * gt["h"] / gt["diameter"])
+        for name, pts in bv.pieces:
+            br = boundary.detect_boundary(pts)
+            loops = contour.order_contours(pts, np.flatnonzero(br.mask), h=br.h)
+            if not loops:
+                continue
+            c = loops[0]
+            p = pts[c.indices]
+            t0 = time.perf_counter()
+            cv = fit_curve(p, closed=c.closed, h=br.h)
+            dt = time.perf_counter() - t0
+            hh = br.h
+            rows.append([noise_h, name, len(p), f"{cv.length / hh:.0f}", f"{cv.noise / hh:.2f}",
+                         f"{cv.smoothing / hh:.1f}", f"{cv.torsion_smoothing / hh:.1f}",
+                         f"{np.median(cv.kappa) * hh:.4f}",
+                         f"{np.median(np.abs(cv.tau)) * hh:.4f}", f"{dt:.2f}"])
     return rows
 
 
@@ -149,7 +206,7 @@ def timing(n: int = 10_000, seed: int = 0) -> tuple[float, float]:
         fit_curve(pts)
         best_d = min(best_d, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        fit_curve(pts, smoothing=0)
+        curve_from_spline(interpolate_bspline(pts), u_start=0.0, step=h)
         best_i = min(best_i, time.perf_counter() - t0)
     return best_d, best_i
 
@@ -162,15 +219,26 @@ def main(argv: list[str]) -> None:
     rows = accuracy_rows(a.reps)
     table = markdown_table(
         ["curve", "sampling", "noise/h", "interp kappa", "interp tau", "default kappa",
-         "default tau", "default knot/h"], rows)
+         "default tau", "default scale/h (kappa / tau)", "lsq kappa", "lsq tau"], rows)
+    srows = start_shift_rows()
+    stable = markdown_table(["curve (uneven, noise 0.3 h)", "default dkappa", "default dtau",
+                             "lsq dkappa", "lsq dtau"], srows)
+    frows = fragment_rows()
+    ftable = markdown_table(["noise/h", "piece", "points", "length/h", "sigma est/h",
+                             "scale/h", "tau scale/h", "median kappa*h", "median |tau|*h",
+                             "fit s"], frows)
     prow = parametrization_rows()
     ptable = markdown_table(["curve (60 uneven pts)", "hartley-judd", "chord", "centripetal"],
                             prow)
     td, ti = timing()
-    body = (table + "\n\nInterpolation: median relative curvature error by parametrization "
+    body = (table + "\n\nStart-point dependence: median |change| of kappa and tau (over the "
+            "median kappa) when the same loop starts 37, 101, 233 points later\n\n" + stable
+            + "\n\nDefaults on the outer contour of each synthetic sherd (bowl, 4 pieces, "
+            "20,000 points; boundary + contour stages; h = cloud spacing)\n\n" + ftable
+            + "\n\nInterpolation: median relative curvature error by parametrization "
             "(clean, uneven samples)\n\n" + ptable
             + f"\n\n10,000-point noisy loop: fit + resample {td:.3f} s (default smoothing), "
-            f"{ti:.3f} s (interpolation); best of 3.")
+            f"{ti:.3f} s (Hartley-Judd interpolation); best of 3.")
     notes = (
         "Median relative errors over the stations (open helix: the first and last 10 % of the "
         "length excluded, both methods), median over "
@@ -179,7 +247,9 @@ def main(argv: list[str]) -> None:
         "(circle: |tau| / kappa since tau = 0; Viviani: |tau| floored at 0.1 % of its maximum). "
         "Uneven: spacing varies smoothly by 3x along the curve plus 20 % jitter. "
         "Circle R=1, 200 points; Viviani a=1, 400 points; helix a=1, b=0.5, two turns, 300 "
-        "points. 'default knot/h' is the knot spacing the default chose."
+        "points. 'default scale/h' is the smoothing length the default chose for kappa and "
+        "for tau. 'lsq': fit_curve(method='lsq'), least-squares quintic with Cp-chosen knot "
+        "spacing."
     )
     if a.no_record:
         print(body + "\n\n" + notes)

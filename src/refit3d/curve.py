@@ -543,9 +543,13 @@ def _pilot(pts: np.ndarray, closed: bool, h: float, k: int) -> _Fit:
     u = np.concatenate([[0.0], np.cumsum(lj)])
     length = float(u[-1])
     u = u[:-1] if closed else u
-    fit = _fit_once(pts, u, length, PILOT_SCALE * h, k, closed, "penalized", h)
+    # Few points on a tight loop: keep the pilot's scale well below the loop's radius.
+    cap = 1.0 / (8.0 * np.pi)
+    fit = _fit_once(pts, u, length, min(PILOT_SCALE * h, cap * length), k, closed,
+                    "penalized", h)
     h = fit.length / (len(pts) if closed else len(pts) - 1)
-    return _fit_once(pts, fit.u, fit.length, PILOT_SCALE * h, k, closed, "penalized", h)
+    return _fit_once(pts, fit.u, fit.length, min(PILOT_SCALE * h, cap * fit.length), k,
+                     closed, "penalized", h)
 
 
 def estimate_noise(points: np.ndarray, *, closed: bool = True) -> float:
@@ -660,7 +664,8 @@ class Curve:
         Curvature ``|r' x r''| / |r'|^3`` (1 / coordinate unit), >= 0.
     tau : ndarray of shape (M,)
         Torsion ``(r' x r'') . r''' / |r' x r''|^2`` (1 / coordinate unit); 0 where ``kappa``
-        is below a floor (straight pieces have no osculating plane).
+        is below a floor (straight pieces have no osculating plane): for the default fit,
+        KAPPA_GUARD times the predicted curvature noise (:func:`derivative_noise`).
     tangent, normal, binormal : ndarray of shape (M, 3)
         Unit Frenet frame ``T = r'/|r'|``, ``B = r' x r'' / |r' x r''|``, ``N = B x T``. Where
         ``kappa`` is below the floor ``N`` is a unit vector normal to ``T``, carried over from
@@ -867,6 +872,11 @@ _NOISE_INTEGRALS = (0.3330761316872428, 0.1354166666667248, 0.11599794238683127,
                     0.14377572016459164)
 
 
+#: Torsion is set to 0 (and the normal carried over) where kappa is below KAPPA_GUARD times its
+#: predicted noise (derivative_noise of order 2): there the osculating plane is noise.
+KAPPA_GUARD = 2.0
+
+
 def derivative_noise(sigma: float, h: float, scale: float, order: int) -> float:
     """Predicted standard deviation of one normal component of ``r^(order)`` from noise.
 
@@ -910,8 +920,9 @@ def fit_curve(
     The default is a quintic smoothing spline in arc length (penalty on the squared third
     derivative, so the third derivative and the torsion are continuous), weighted by the arc
     length each point stands for, with the smoothing length chosen from the data;
-    ``smoothing = 0`` gives the paper's interpolating cubic B-spline with Hartley-Judd knots
-    instead (:func:`interpolate_bspline`). Steps:
+    ``smoothing = 0`` interpolates every point with the cubic B-spline of
+    :func:`interpolate_bspline` instead, with chord-length knots (more accurate than the paper's
+    Hartley-Judd knots on uneven spacing; measured in ``benchmarks/bench_curve.py``). Steps:
 
     1. pilot fit (smoothing length ``h``) on chord-length parameters of a lightly averaged
        polyline; the noise ``sigma`` from its residual (:func:`estimate_noise`) and the spacing
@@ -972,7 +983,9 @@ def fit_curve(
         k = 3 if degree is None else int(degree)
         if k != 3:
             raise InputError("degree: interpolation (smoothing=0) is cubic, got degree=5")
-        spl = interpolate_bspline(pts, closed=closed)
+        # Chord-length knots: on unevenly spaced points they give far more accurate curvature
+        # than Hartley-Judd's (BENCHMARKS.md, "Interpolation ... by parametrization").
+        spl = interpolate_bspline(pts, closed=closed, param="chord")
         hh = float(h) if h is not None else polyline_spacing(pts, closed=closed)
         # Re-parametrize is not needed: kappa and tau are invariant; s comes from the table.
         return curve_from_spline(spl, u_start=0.0, step=float(step) if step else hh,
@@ -1011,13 +1024,17 @@ def fit_curve(
     s_st, s_abs, u_st, st, length = _stations(
         fit.spline, fit.param[0], None if closed else fit.param[-1], st_want)
     d = fit.spline.derivatives(u_st, 3)
-    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=1e-9 / max(st, 1e-300))
+    # Where kappa is within noise of 0 the osculating plane, so tau and N, is undetermined.
+    k_floor = 1e-9 / max(st, 1e-300)
+    if method == "penalized":
+        k_floor = max(k_floor, KAPPA_GUARD * derivative_noise(sigma, h_fit, scale, 2))
+    kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=k_floor)
     if t_scale > scale * (1 + 1e-9):
         tfit = fit
         for _ in range(2):
             tfit = _fit_once(pts, tfit.u, tfit.length, t_scale, k, closed, method, h_fit)
         tau = _torsion_at_stations(fit, tfit, s_abs, d[0], closed)
-        tau[kappa <= 1e-9 / max(st, 1e-300)] = 0.0
+        tau[kappa <= k_floor] = 0.0
     return Curve(
         s=s_st, points=d[0], kappa=kappa, tau=tau, tangent=tng, normal=nrm, binormal=bnm,
         length=float(length), closed=bool(closed), step=float(st), smoothing=float(scale),
