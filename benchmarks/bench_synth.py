@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -20,14 +21,16 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--pieces", type=int, default=6)
     ap.add_argument("--seeds", type=int, default=3)
     a = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
     rows = []
     for shape in synth.SHAPES:
-        times, smallest, bfrac, seams, degree, diam = [], [], [], [], [], []
+        times, cpu, smallest, bfrac, seams, degree, diam = [], [], [], [], [], []
         for seed in range(a.seeds):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             v = synth.make_broken_vessel(shape=shape, pieces=a.pieces, points=a.points,
                                          seed=seed)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             gt = v.ground_truth
             n = np.array([p["n_points"] for p in gt["pieces"]])
             smallest.append(n.min() / n.mean())
@@ -36,13 +39,17 @@ def main(argv: list[str]) -> None:
             degree.append(2 * len(gt["adjacency"]) / a.pieces)
             diam.append(gt["diameter"])
         rows.append([shape, float(np.median(times)), float(np.max(times)),
+                     float(np.median(cpu)),
                      float(np.mean(diam)), float(np.min(smallest)), float(np.mean(bfrac)),
                      float(np.mean(seams)), float(np.mean(degree))])
     body = markdown_table(
-        ["shape", "median time (s)", "max time (s)", "diameter", "min piece / mean",
-         "boundary fraction", "mean seam / h", "mean degree"], rows)
+        ["shape", "median wall (s)", "max wall (s)", "median CPU (s)", "diameter",
+         "min piece / mean", "boundary fraction", "mean seam / h", "mean degree"], rows)
     record(f"synth: make_broken_vessel, {a.points} points, {a.pieces} pieces, "
            f"{a.seeds} seeds per shape", body,
-           notes="Time of one `make_broken_vessel` call (sampling, fracture, ground truth). "
+           notes="Time of one `make_broken_vessel` call (sampling, fracture, ground truth); "
+                 "CPU = process time of all threads. "
                  "Boundary fraction: true boundary points (fracture border + rim) / all "
-                 "points. Mean degree: adjacent pieces per piece.")
+                 "points. Mean degree: adjacent pieces per piece. Load average (1 min) at "
+                 f"start / end: {load0:.1f} / {os.getloadavg()[0]:.1f} (other jobs share the "
+                 "machine).")

@@ -78,7 +78,8 @@ _PROFILES: dict[str, list[tuple[float, float]]] = {
     "plate": [(0, 0), (40, 0), (70, 0), (85, 1.2), (97, 4.0), (106, 7.0), (112, 8.6)],
 }
 
-_N_U = 400  # profile stations of the triangulation
+_N_U = 400  # profile stations of the coarse triangulation (area, rim)
+_MAX_ROW = 0.8  # mm: widest row of the sampling triangulation
 _N_THETA = 288  # angular stations
 _LOBES, _LOBE_AMP, _LOBE_TWIST = 4, 0.12, 0.9  # lobed shape: count, relative depth, twist (rad)
 _MIN_PIECE_FRACTION = 0.3  # smallest piece, as a fraction of the average piece
@@ -170,7 +171,12 @@ def _rim_curve(shape: str, n: int = 8192) -> np.ndarray:
 
 
 def _triangle_areas(tri: np.ndarray) -> np.ndarray:
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    """Areas (F,) of triangles (F, 3, 3)."""
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    cx = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    cy = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    cz = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
 def sample_vessel(shape: str, points: int, *,
@@ -215,7 +221,8 @@ def sample_vessel(shape: str, points: int, *,
     length = float(np.hypot(np.diff(r), np.diff(z)).sum())
     spacing = np.sqrt(area0 / points)
     rmax = float(np.max(np.linalg.norm(verts[:, :2], axis=1)))
-    n_u = int(np.clip(np.ceil(2.0 * length / spacing) + 1, _N_U, 4000))
+    # rows: under s/2 and under _MAX_ROW mm (chordal error at the sharpest profile bends)
+    n_u = int(np.clip(np.ceil(max(2.0 / spacing, 1.0 / _MAX_ROW) * length) + 1, 50, 4000))
     n_theta = int(np.clip(np.ceil(3.0 * np.pi * rmax / spacing), _N_THETA, 8000))
     verts, faces = _mesh(shape, n_u, n_theta)
     # strata follow bands about one spacing wide: order the faces by (band, angle, row)
