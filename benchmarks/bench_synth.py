@@ -24,7 +24,7 @@ def main(argv: list[str]) -> None:
     load0 = os.getloadavg()[0]
     rows = []
     for shape in synth.SHAPES:
-        times, cpu, smallest, bfrac, seams, degree, diam = [], [], [], [], [], []
+        times, cpu, smallest, bfrac, seams, degree, diam = [], [], [], [], [], [], []
         for seed in range(a.seeds):
             t0, c0 = time.perf_counter(), time.process_time()
             v = synth.make_broken_vessel(shape=shape, pieces=a.pieces, points=a.points,
