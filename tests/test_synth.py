@@ -139,6 +139,16 @@ def test_boundary_indices_refer_to_the_shuffled_order(vessel):
         # allow the few points that sit exactly at the threshold (round-off)
         assert len(np.setxor1d(want, got)) <= 2, rec["name"]
         assert np.all(np.diff(got) > 0)
+        # seam indices: the fracture part of the band, split by the piece faced
+        seams = rec["seam_indices"]
+        fracture = np.flatnonzero(d_other <= 2 * b * (1 + 1e-9))
+        joined = np.sort(np.concatenate([np.asarray(v, dtype=np.int64) for v in seams.values()]))
+        assert len(np.setxor1d(joined, fracture)) <= 2 and len(np.unique(joined)) == len(joined)
+        for other, ids in seams.items():
+            j = int(other[-2:])
+            assert j != k
+            d_j = cKDTree(back[j]).query(back[k][ids])[0]
+            np.testing.assert_array_less(d_j, 2 * b * (1 + 1e-9))
         rim_idx = np.asarray(rec["rim_indices"], dtype=np.int64)
         assert np.isin(rim_idx, got).all()
         np.testing.assert_array_less(d_rim[rim_idx], b * (1 + 1e-9))

@@ -497,8 +497,10 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         ``boundary_indices`` (sorted indices into the piece's point order of its true
         boundary points: within ``BOUNDARY_BAND * h`` = 0.75 h of the fracture border, i.e.
         a point of another piece closer than 1.5 h (the border runs midway), or within
-        0.75 h of the rim), ``rim_indices`` (the subset on the rim),
-        ``sample_points`` (up to 200 of the piece's points, file coordinates, for scoring))
+        0.75 h of the rim), ``rim_indices`` (the subset on the rim), ``seam_indices``
+        (``{"piece_03": [...], ...}``: the fracture-border points split by the piece they
+        face; a point on a border and the rim appears in both), ``sample_points`` (up to
+        200 of the piece's points, file coordinates, for scoring))
         and ``adjacency``: ``[i, j, seam_length]`` for every pair ``i < j`` of pieces that
         share a border, seam length in mm (band estimate, see ``_adjacency``; pairs that
         do not touch or only at a corner, seam under ``8h``, are left out).
@@ -522,6 +524,7 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
 
     to_label = _distance_to_labels(obj, labels, pieces, 4.0 * h)
     on_border = to_label.min(axis=1) <= 2.0 * BOUNDARY_BAND * h
+    facing = np.argmin(to_label, axis=1)  # the other piece nearest to each point
     adjacency = _adjacency(labels, to_label, pieces, h, area / points)
 
     recs, out_pieces = [], []
@@ -537,6 +540,10 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         inv[perm] = np.arange(len(perm))  # old position -> new position
         bnd = np.sort(inv[np.flatnonzero(on_border[idx] | on_rim[idx])])
         rim = np.sort(inv[np.flatnonzero(on_rim[idx])])
+        seam_idx = {}
+        for j in np.unique(facing[idx][on_border[idx]]):
+            local = np.flatnonzero(on_border[idx] & (facing[idx] == j))
+            seam_idx[f"piece_{int(j):02d}"] = np.sort(inv[local]).tolist()
         pose = np.eye(4)
         pose[:3, :3], pose[:3, 3] = rot.T, -rot.T @ trans
         name = f"piece_{k:02d}"
@@ -549,6 +556,7 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
             "translation": trans.tolist(),
             "boundary_indices": bnd.tolist(),
             "rim_indices": rim.tolist(),
+            "seam_indices": seam_idx,
             "sample_points": pts[:_SAMPLES_PER_PIECE].tolist(),
         })
         out_pieces.append((name, pts))
