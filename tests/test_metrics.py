@@ -158,6 +158,8 @@ def test_missing_fragment_names_the_source(gt):
     (lambda tr: tr["fragments"][0].pop("name"), r"t.json: fragments\[0\] has no 'name'"),
     (lambda tr: tr["fragments"][0].update(transform=[[1, 0], [0, 1]]),
      r"t.json: transform of piece_00: expected a finite array of shape \(4, 4\), got \(2, 2\)"),
+    (lambda tr: tr["fragments"][1].update(placed="no"),
+     r"t.json: 'placed' of piece_01 must be true or false, got 'no'"),
     (lambda tr: tr["fragments"][0].update(transform="x"),
      r"t.json: transform of piece_00: expected a numeric array"),
 ])

@@ -215,7 +215,9 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
             have = ", ".join(sorted(by_name)[:5]) or "none"
             raise InputError(f"{where}: no fragment named {name!r} (fragments: {have})")
         f = by_name[name]
-        ok = bool(f.get("placed", True))
+        ok = f.get("placed", True)
+        if not isinstance(ok, bool):
+            raise InputError(f"{where}: 'placed' of {name} must be true or false, got {ok!r}")
         t = _matrix(f.get("transform"), (4, 4), f"{where}: transform of {name}") if ok \
             else np.eye(4)
         names.append(name)
