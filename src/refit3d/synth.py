@@ -12,14 +12,16 @@ Geometry
     Surfaces of revolution (``bowl``, ``jar``, ``vase``, ``plate``) turn a potter's profile
     ``(r(u), z(u))`` about the z axis; ``lobed`` modulates the radius with the angle
     (four lobes that twist with height), so it is *not* a surface of revolution. The map is
-    triangulated on a fine grid and points are drawn on the triangles with probability
-    proportional to area (uniform over area up to the grid's chordal error, < 0.05 mm).
+    triangulated on a fine grid and points are drawn on the triangles by area, stratified
+    (one point per equal-area stratum, a jittered grid like a scanner's, without the holes
+    of independent sampling); uniform over area up to the grid's chordal error (< 0.1 mm).
 Fracture
     Seeds by geodesic farthest-point sampling on the kNN graph of the points; every point
     goes to the seed with the smallest *perturbed* geodesic distance
     ``d_k(x) + n_k(x)``, where ``n_k`` is a multi-octave smooth random field (a sum of
-    random Fourier waves at wavelengths ``L/2 .. L/16``, ``L`` the typical piece size, each
-    octave with amplitude proportional to its wavelength), different for every seed. So the
+    random Fourier waves at wavelengths ``L/2 .. L/16`` but not under ``6h``, ``L`` the
+    typical piece size, each octave with amplitude ``0.16`` times its wavelength),
+    different for every seed. So the
     border between two pieces wiggles at several scales; it is neither a straight cut nor a
     plain Voronoi edge. Each label is then made connected on the kNN graph (its largest
     component is kept, the orphans join a neighbouring label). An attempt is redrawn (up
