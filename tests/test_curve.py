@@ -401,6 +401,26 @@ def test_curve_from_spline_open_range():
     assert cv.length == pytest.approx(2 * np.pi * np.sqrt(1.25), rel=1e-4)
 
 
+@pytest.mark.parametrize("n", [6, 8, 12])
+def test_few_points_on_a_tight_loop(n):
+    p = circle(np.linspace(0, 2 * np.pi, n, endpoint=False), r=1.0)
+    c = fit_curve(p)
+    assert np.median(np.abs(c.kappa - 1.0)) < 0.02
+    assert c.length == pytest.approx(2 * np.pi, rel=0.01)
+    assert c.noise < 1e-3
+
+
+def test_torsion_guard_on_noisy_straight_line():
+    rng = np.random.default_rng(23)
+    x = np.linspace(0, 10, 200)
+    p = np.column_stack([x, 0 * x, 0 * x]) + rng.normal(scale=0.01, size=(200, 3))
+    c = fit_curve(p, closed=False)
+    assert np.all(np.isfinite(c.tau)) and np.all(np.isfinite(c.normal))
+    assert np.mean(c.tau == 0.0) > 0.5  # kappa within noise of 0: no osculating plane
+    np.testing.assert_allclose(np.linalg.norm(c.normal, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", c.normal, c.tangent), 0.0, atol=1e-12)
+
+
 # ---- bad input ------------------------------------------------------------------------------
 
 

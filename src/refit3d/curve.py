@@ -8,10 +8,12 @@ Two ways to turn an ordered polyline into a smooth curve:
   point, knots by Hartley-Judd (eq 8-10), periodic control points ``d0 = dn, d1 = dn+1,
   d2 = dn+2`` for a closed loop (eq 11-12), rational form with weights (eq 13). Exact on clean
   data, useless for torsion on noisy data (a third derivative of noise).
-* :func:`fit_curve` -- the default for scanned boundaries: a least-squares (periodic) B-spline
-  with fewer control points, uniform knots in arc length, whose knot spacing is chosen from the
-  data (point spacing and an estimated noise level), followed by arc-length resampling and the
-  differential invariants ``kappa``, ``tau`` and the Frenet frame at every station.
+* :func:`fit_curve` -- the default for scanned boundaries: a (periodic) quintic smoothing
+  spline in arc length whose smoothing length comes from the data (point spacing, estimated
+  noise, Mallows' Cp, noise floors for curvature and torsion), followed by arc-length
+  resampling and ``kappa``, ``tau`` and the Frenet frame at every station. A least-squares
+  spline with fewer control points is the alternative ``method="lsq"``; it was measured to
+  depend on the start point (where its knots fall) and to give noisier torsion.
 """
 
 from __future__ import annotations
@@ -924,13 +926,17 @@ def fit_curve(
     :func:`interpolate_bspline` instead, with chord-length knots (more accurate than the paper's
     Hartley-Judd knots on uneven spacing; measured in ``benchmarks/bench_curve.py``). Steps:
 
-    1. pilot fit (smoothing length ``h``) on chord-length parameters of a lightly averaged
-       polyline; the noise ``sigma`` from its residual (:func:`estimate_noise`) and the spacing
-       ``h`` from its length per point;
-    2. the smoothing length by Mallows' Cp (:func:`select_smoothing`), three refits with the
-       points re-projected onto the curve (foot points) and re-parametrized by its arc length;
+    1. pilot fit (smoothing length ``2 h``, at most ``length / 8 pi``) on chord-length
+       parameters of a lightly averaged polyline; the noise ``sigma`` from its residual
+       (:func:`estimate_noise`) and the spacing ``h`` from its length per point;
+    2. the smoothing length by Mallows' Cp times DERIVATIVE_SCALE (:func:`select_smoothing`),
+       raised to the curvature noise floor (:func:`noise_floor`, order 2) if below it; three
+       refits with the points re-projected onto the curve (foot points) and re-parametrized
+       by its arc length;
     3. stations every `step` from the foot point of the first input point, in input order;
-       ``kappa``, ``tau`` and the Frenet frame at each (:func:`curve_from_spline`).
+       ``kappa`` and the Frenet frame at each; ``tau`` from a second, smoother fit when the
+       torsion noise floor (order 3) exceeds the smoothing length (stations projected onto
+       it), else from the same fit; ``tau = 0`` where ``kappa`` is within noise of 0.
 
     Parameters
     ----------
@@ -955,6 +961,10 @@ def fit_curve(
         shorter than about ``2 pi smoothing`` are smoothed out). ``"lsq"``: least-squares
         spline with fewer control points, `smoothing` is the knot spacing (its result depends
         on where the knots fall relative to the features, i.e. on the start point).
+    torsion_smoothing : float, optional
+        Smoothing length of the fit torsion is taken from. Default: the larger of the
+        smoothing length and the torsion noise floor when `smoothing` is chosen by default,
+        else `smoothing`.
 
     Returns
     -------
