@@ -427,13 +427,17 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
                                          top=MOTIONS_PER_CURVE_PAIR, min_separation=3 * h,
                                          tree_a=tree_a)
             # Contour ICP from each proposal; rank by how long the contours then coincide.
+            # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
             refined = []
             for o in order:
                 r = align.icp(cb.points, ca.points, init=motions[o], max_dist=2 * tol,
                               iterations=20, trim=0.9)
                 moved = cb.points @ r.transform[:3, :3].T + r.transform[:3, 3]
-                d, _ = tree_a.query(moved)
-                refined.append((int((d < tol).sum()), int(o), r.transform))
+                d, _ = cKDTree(moved).query(ca.points)
+                on = d < tol
+                dev = seam.circle_deviation(ca.points[on]) if on.sum() >= 4 else 0.0
+                count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
+                refined.append((count, int(o), r.transform))
             refined.sort(key=lambda x: (-x[0], x[1]))
             kept: list[np.ndarray] = []
             for _, _, T0 in refined:
@@ -504,13 +508,35 @@ def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> li
 _SHARED: dict = {}
 
 
-def _init_shared(data: list, scale: np.ndarray, params: Params) -> None:
-    _SHARED.update(data=data, scale=scale, params=params)
+def _init_shared(data: list, keys: list, scale: np.ndarray, params: Params) -> None:
+    _SHARED.update(data=data, keys=keys, scale=scale, params=params)
+
+
+def _content_key(points: np.ndarray) -> tuple:
+    """A key of a fragment that depends on its points only, not on their order or its name."""
+    med = np.sort(points, axis=0)[len(points) // 2]
+    return (len(points), *np.round(med, 9).tolist())
+
+
+def _swap(j: Join) -> Join:
+    """The same join seen from the other fragment."""
+    return replace(j, a=j.b, b=j.a, curve_a=j.curve_b, curve_b=j.curve_a,
+                   transform=np.linalg.inv(j.transform), pairs=j.pairs[:, ::-1].copy(),
+                   m=j.n, n=j.m)
 
 
 def _pair_task(pair: tuple[int, int]) -> list[Join]:
+    """Match one fragment pair, always in the order of their content keys.
+
+    Matching is not symmetric (stations are sampled on one side, ICP moves the other), so
+    the pair is matched in an order fixed by the fragments' own points: file names, file order
+    and point order cannot change the result.
+    """
     a, b = pair
-    d = _SHARED["data"]
+    d, keys = _SHARED["data"], _SHARED["keys"]
+    if keys[b] < keys[a]:
+        joins = _match_curves(d[b], d[a], b, a, _SHARED["scale"], _SHARED["params"])
+        return [_swap(j) for j in joins]
     return _match_curves(d[a], d[b], a, b, _SHARED["scale"], _SHARED["params"])
 
 
@@ -572,13 +598,14 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     data = [_match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
     scale = _feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
+    keys = [_content_key(f.points) for f in frags]
     workers = _workers(params.jobs, len(pairs))
     if workers == 1:
-        _init_shared(data, scale, params)
+        _init_shared(data, keys, scale, params)
         cand = [_pair_task(p) for p in progress(pairs, desc="matching pairs", total=len(pairs))]
     else:
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_shared,
-                                 initargs=(data, scale, params)) as ex:
+                                 initargs=(data, keys, scale, params)) as ex:
             cand = list(progress(ex.map(_pair_task, pairs, chunksize=1),
                                  desc="matching pairs", total=len(pairs)))
     _SHARED.clear()
@@ -592,7 +619,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
         if acc:
             best.append(acc[0])
         rejected += [j for j in joins if j is not (acc[0] if acc else None)]
-    best.sort(key=lambda j: (-j.score, j.a, j.b))
+    best.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     edges = [(j.a, j.b, j.transform, j.score) for j in best]
     h = float(np.median([f.h for f in feats]))
     asm = assemble.assemble(len(frags), edges, clouds=[d.points for d in data], h=h)

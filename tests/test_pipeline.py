@@ -1,0 +1,172 @@
+"""End-to-end tests of refit3d.pipeline and the reassemble / demo / match commands."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from refit3d import cli, io, pipeline, synth
+from refit3d.errors import InputError
+from refit3d.io import Fragment
+
+
+@pytest.fixture(scope="module")
+def vessel():
+    return synth.make_broken_vessel(shape="bowl", pieces=4, noise=0.0005, points=12000, seed=3)
+
+
+def _fragments(v, *, rng=None, order=None):
+    rng = np.random.default_rng(rng) if rng is not None else None
+    out = []
+    for name, pts in v.pieces:
+        p = pts[rng.permutation(len(pts))] if rng is not None else pts
+        out.append(Fragment(name=name, file=f"{name}.ply", points=p))
+    return [out[i] for i in order] if order is not None else out
+
+
+def _relative_poses(res: pipeline.Reassembly) -> dict:
+    """Pose of every placed fragment relative to every other of its component."""
+    rel = {}
+    for i, ni in enumerate(res.names):
+        for j, nj in enumerate(res.names):
+            if res.placed[i] and res.placed[j] and res.component[i] == res.component[j]:
+                rel[(ni, nj)] = np.linalg.inv(res.poses[i]) @ res.poses[j]
+    return rel
+
+
+@pytest.fixture(scope="module")
+def result(vessel):
+    return pipeline.reassemble(_fragments(vessel), params=pipeline.Params(jobs=1))
+
+
+def test_result_has_one_pose_per_fragment(result, vessel):
+    n = len(vessel.pieces)
+    assert result.poses.shape == (n, 4, 4)
+    for T, placed in zip(result.poses, result.placed, strict=True):
+        R = T[:3, :3]
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) > 0
+        if not placed:
+            np.testing.assert_array_equal(T, np.eye(4))
+    d = result.transforms_dict()
+    assert [f["name"] for f in d["fragments"]] == [n for n, _ in vessel.pieces]
+    assert all(set(f) >= {"name", "file", "transform", "placed", "component"}
+               for f in d["fragments"])
+    json.dumps(d)  # JSON-ready
+
+
+def test_every_join_is_verified_and_explained(result):
+    for j in result.joins:
+        assert j.accepted and j.reason.startswith("accepted")
+        assert 0.0 <= j.similarity <= 1.0 and j.lcs_length <= min(j.m, j.n)
+    for j in result.rejected:
+        assert j.reason
+
+
+def test_point_order_and_file_order_do_not_change_the_result(result, vessel):
+    n = len(vessel.pieces)
+    other = pipeline.reassemble(_fragments(vessel, rng=7, order=list(range(n))[::-1]),
+                                params=pipeline.Params(jobs=1))
+    a, b = _relative_poses(result), _relative_poses(other)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], atol=1e-6 * 200)
+
+
+def test_jobs_do_not_change_the_result(result, vessel):
+    other = pipeline.reassemble(_fragments(vessel), params=pipeline.Params(jobs=2))
+    np.testing.assert_array_equal(other.placed, result.placed)
+    np.testing.assert_allclose(other.poses, result.poses, atol=1e-9)
+
+
+def test_a_closed_surface_has_no_boundary():
+    # a scan-like even sampling of a sphere (Fibonacci lattice)
+    n = 4000
+    i = np.arange(n) + 0.5
+    z, phi = 1 - 2 * i / n, np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z**2)
+    sphere = 50 * np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    frags = [Fragment("ball", "ball.ply", sphere), Fragment("ball2", "ball2.ply", sphere + 1)]
+    with pytest.raises(InputError, match=r"ball\.ply.*no boundary"):
+        pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+
+
+def test_one_fragment_is_not_enough(vessel):
+    with pytest.raises(InputError, match="at least two fragments"):
+        pipeline.reassemble(_fragments(vessel)[:1])
+
+
+# ---------------------------------------------------------------------------- command line
+
+
+def _tree_digest(folder: Path) -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_cli_reassemble_writes_outputs_and_leaves_input_alone(tmp_path, capsys):
+    src = tmp_path / "in"
+    synth.write_broken_vessel(src, shape="bowl", pieces=3, noise=0.0, points=9000, seed=5)
+    before = _tree_digest(src)
+    out = tmp_path / "out"
+    rc = cli.main(["reassemble", str(src), "-o", str(out), "--quiet", "--jobs", "1",
+                   "--ground-truth", str(src / "ground_truth.json")])
+    assert rc == 0
+    assert _tree_digest(src) == before
+    names = {p.name for p in out.iterdir()}
+    assert {"transforms.json", "assembled.ply", "report.html"} <= names
+    assert not [n for n in names if n.endswith(".tmp")]
+    d = json.loads((out / "transforms.json").read_text())
+    assert len(d["fragments"]) == 3 and "parameters" in d
+    placed = [f for f in d["fragments"] if f["placed"]]
+    if placed:
+        assert len(io.read_fragment(out / "assembled.ply").points) > 0
+    assert "part accuracy" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("setup, message", [
+    ("missing", "no such folder"),
+    ("one", "at least 2 needed"),
+    ("nan", "NaN"),
+])
+def test_cli_reassemble_bad_input_exit_2(tmp_path, capsys, setup, message):
+    src = tmp_path / "in"
+    if setup != "missing":
+        src.mkdir()
+        pts = np.random.default_rng(0).normal(size=(200, 3))
+        np.save(src / "a.npy", pts)
+        if setup == "nan":
+            pts2 = pts.copy()
+            pts2[5, 1] = np.nan
+            np.save(src / "b.npy", pts2)
+    rc = cli.main(["reassemble", str(src), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cli_output_folder_may_not_be_the_input(tmp_path, capsys):
+    synth.write_broken_vessel(tmp_path, shape="plate", pieces=2, noise=0.0, points=4000, seed=1)
+    rc = cli.main(["reassemble", str(tmp_path), "-o", str(tmp_path), "--quiet"])
+    assert rc == 2 and "must not be the input folder" in capsys.readouterr().err
+
+
+def test_cli_match_lists_candidates(tmp_path, capsys):
+    synth.write_broken_vessel(tmp_path, shape="bowl", pieces=3, noise=0.0, points=9000, seed=5)
+    files = sorted(tmp_path.glob("piece_*.ply"))
+    rc = cli.main(["match", str(files[0]), str(files[1]), "--json", "--quiet"])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["a"] == files[0].stem and d["b"] == files[1].stem
+    scores = [j["score"] for j in d["joins"]]
+    acc = [j["accepted"] for j in d["joins"]]
+    assert acc == sorted(acc, reverse=True)
+    for j in d["joins"]:
+        assert set(j) >= {"score", "lcs_length", "similarity", "rms", "transform"}
+        T = np.asarray(j["transform"])
+        assert T.shape == (4, 4)
+    assert all(np.isfinite(scores))
