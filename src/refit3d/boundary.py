@@ -26,6 +26,7 @@ __all__ = [
     "DEFAULT_SIGMA",
     "DEPTH_FACTOR",
     "METHODS",
+    "RADIUS_FACTOR",
     "STRIP_FACTOR",
     "BoundaryResult",
     "detect_boundary",
@@ -38,10 +39,12 @@ METHODS = ("paper", "magnitude", "gap", "magnitude-depth", "gap-depth")
 #: Default test; chosen by the sweep in BENCHMARKS.md ("boundary: method sweep").
 DEFAULT_METHOD = "gap"
 #: Default neighbourhood size per method (the best of each method in the sweep).
-DEFAULT_K = {"paper": 30, "magnitude": 30, "gap": 30, "magnitude-depth": 20, "gap-depth": 20}
+DEFAULT_K = {"paper": 30, "magnitude": 30, "gap": 40, "magnitude-depth": 20, "gap-depth": 20}
 #: Default threshold per method, in the unit of that method's score (chosen by the sweep).
 DEFAULT_SIGMA = {"paper": 0.25, "magnitude": 0.3, "gap": 0.2, "magnitude-depth": 0.2,
                  "gap-depth": 0.2}
+#: Neighbours farther than this (units of h) do not count for the tests other than "paper".
+RADIUS_FACTOR = 3.0
 #: Half width of the strip ahead of a point in which its depth is measured, units of h.
 STRIP_FACTOR = 1.0
 #: Largest depth of a boundary point for the "-depth" methods, units of h.
@@ -93,115 +96,120 @@ class BoundaryResult:
 class LocalStatistics:
     """Per-point quantities of the projected k-neighbourhood (paper 2.1.1).
 
+    Fields not asked for (``need``) are None.
+
     Attributes
     ----------
     normals : (N, 3) float64
-        Unit tangent-plane normals (eq 1-2).
+        Unit tangent-plane normals (eq 1-2), from all k neighbours.
     paper : (N,) float64
         ``max(|sum X_j|, |sum Y_j|) / K`` in the frame whose x axis points to the farthest
-        projected neighbour (eq 6-7).
+        projected neighbour (eq 6-7), over all k neighbours (the paper's test).
     magnitude : (N,) float64
-        ``|sum_j u_j| / K`` for the unit projected vectors ``u_j`` (eq 5): the length of the
-        mean force, independent of any frame.
+        ``|sum_j u_j| / K`` for the unit projected vectors ``u_j`` (eq 5) of the neighbours
+        within `radius`: the length of the mean force, independent of any frame.
     gap : (N,) float64
-        Largest angle between consecutive projected neighbours around the point, divided by
-        2 pi (0 .. 1; a half-plane neighbourhood gives about 0.5).
+        Largest angle between consecutive projected neighbours within `radius` around the
+        point, divided by 2 pi (0 .. 1; a half-plane neighbourhood gives about 0.5).
     depth : (N,) float64
         How far the surface continues beyond the point, coordinate units: with ``o`` the
         outward direction (minus the mean unit vector) and ``t`` its in-plane normal, the
         largest ``v_j . o`` over the projected neighbours with ``|v_j . t| < strip``
-        (0 when none lies ahead). About 0 on the boundary, about the distance to the edge
-        just inside it, and large in the interior.
-    planarity : (N,) float64
-        ``lambda_min / (lambda_0 + lambda_1 + lambda_2)`` of the neighbourhood's scatter
-        matrix (0 for a plane, 1/3 for an isotropic blob).
+        (0 when none lies ahead, inf when the neighbours balance exactly).
     """
 
     normals: np.ndarray
-    paper: np.ndarray
-    magnitude: np.ndarray
-    gap: np.ndarray
-    depth: np.ndarray
-    planarity: np.ndarray
+    paper: np.ndarray | None
+    magnitude: np.ndarray | None
+    gap: np.ndarray | None
+    depth: np.ndarray | None
 
 
-def _frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing each normal to a right-handed orthonormal frame."""
+def _frames(normals: np.ndarray) -> np.ndarray:
+    """(c, 3, 2): two unit vectors completing each normal to an orthonormal frame."""
     a = np.zeros_like(normals)
     # Pick the coordinate axis least aligned with n, so the cross product is well conditioned.
     a[np.arange(len(normals)), np.argmin(np.abs(normals), axis=1)] = 1.0
     e1 = np.cross(normals, a)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(normals, e1)
-    return e1, e2
+    return np.stack([e1, e2], axis=2)
+
+
+def _max_gap(ux: np.ndarray, uy: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """Largest angle between angularly consecutive unit vectors (rows), over ``use``."""
+    ang = np.where(use, np.arctan2(uy, ux), np.inf)
+    ang.sort(axis=1)
+    cnt = use.sum(axis=1)
+    last = np.take_along_axis(ang, np.maximum(cnt - 1, 0)[:, None], axis=1)[:, 0]
+    with np.errstate(invalid="ignore"):  # inf - inf past the used neighbours
+        d = np.diff(ang, axis=1)
+    d[~np.isfinite(d)] = 0.0
+    gap = np.maximum(d.max(axis=1, initial=0.0), ang[:, 0] + 2 * np.pi - last) / (2 * np.pi)
+    gap[cnt < 2] = 1.0  # nothing (or one point) around: as open as it gets
+    return gap
 
 
 def _chunk_statistics(
-    pts: np.ndarray, nb_idx: np.ndarray, rows: np.ndarray, strip: float
-) -> tuple:
-    """Statistics for the points ``rows`` whose neighbourhoods (self included) are `nb_idx`."""
+    pts: np.ndarray, nb: np.ndarray, dist: np.ndarray, rows: np.ndarray, *, radius: float,
+    strip: float, need: frozenset,
+) -> dict:
+    """Statistics of the points ``rows`` with neighbourhoods `nb` (self included) at `dist`."""
     p = pts[rows]  # (c, 3)
-    q = pts[nb_idx]  # (c, k+1, 3), the point itself among them
-    # eq 1-2: the least-squares plane through the k+1 points. The smallest right singular
-    # vector of A = [x y z 1] is, after eliminating a_4, the eigenvector of the smallest
-    # eigenvalue of the centred scatter matrix.
+    q = pts[nb]  # (c, k+1, 3), the point itself among them
+    # eq 1-2: the least-squares plane through the k+1 points. Centring eliminates a_4 from
+    # A a = 0; the smallest right singular vector of the centred A, i.e. the eigenvector of
+    # the smallest eigenvalue of A^T A (the scatter matrix), is the normal.
     centred = q - q.mean(axis=1, keepdims=True)
-    scatter = np.einsum("cki,ckj->cij", centred, centred)
-    evals, evecs = np.linalg.eigh(scatter)
-    n = evecs[:, :, 0]  # (c, 3) unit normals
-    tot = evals.sum(axis=1)
-    planarity = np.divide(evals[:, 0], tot, out=np.zeros(len(rows)), where=tot > 0)
-    # eq 3-4: project the neighbours and the point onto the plane; the vectors P'_i M'_j are
-    # the projections of M_j - P_i (the projection is linear).
-    v = q - p[:, None, :]
-    v -= np.einsum("cki,ci->ck", v, n)[:, :, None] * n[:, None, :]
-    e1, e2 = _frames(n)
-    x = np.einsum("cki,ci->ck", v, e1)
-    y = np.einsum("cki,ci->ck", v, e2)
+    scatter = np.matmul(centred.transpose(0, 2, 1), centred)
+    _, evecs = np.linalg.eigh(scatter)
+    n = np.ascontiguousarray(evecs[:, :, 0])  # (c, 3) unit normals
+    # eq 3-4: project onto the plane. In-plane coordinates of M_j - P_i in an orthonormal
+    # frame (e1, e2) of the plane are those of the projected vector P'_i M'_j.
+    xy = np.matmul(q - p[:, None, :], _frames(n))  # (c, k+1, 2)
+    x, y = xy[..., 0], xy[..., 1]
     r = np.hypot(x, y)
     scale = np.maximum(r.max(axis=1, keepdims=True), np.finfo(float).tiny)
     valid = r > 1e-9 * scale  # drops the point itself and exact duplicates
-    cnt = np.maximum(valid.sum(axis=1), 1)
     rs = np.where(valid, r, 1.0)
     ux = np.where(valid, x / rs, 0.0)  # eq 5: unit projected vectors
     uy = np.where(valid, y / rs, 0.0)
-    sx, sy = ux.sum(axis=1), uy.sum(axis=1)
-    magnitude = np.hypot(sx, sy) / cnt
-    # The paper's frame: x axis towards the farthest projected neighbour (eq 6-7).
-    far = np.argmax(np.where(valid, r, -1.0), axis=1)
-    fx = np.take_along_axis(ux, far[:, None], axis=1)[:, 0]
-    fy = np.take_along_axis(uy, far[:, None], axis=1)[:, 0]
-    px = sx * fx + sy * fy
-    py = -sx * fy + sy * fx
-    paper = np.maximum(np.abs(px), np.abs(py)) / cnt
-    # Depth ahead: the outward direction o is opposite to the summed force.
-    norm = np.maximum(np.hypot(sx, sy), np.finfo(float).tiny)
-    ox, oy = -sx / norm, -sy / norm
-    along = x * ox[:, None] + y * oy[:, None]
-    lateral = np.abs(y * ox[:, None] - x * oy[:, None])
-    ahead = valid & (lateral < strip)
-    depth = np.maximum(np.where(ahead, along, 0.0).max(axis=1), 0.0)
-    depth[np.hypot(sx, sy) <= 1e-9 * cnt] = np.inf  # balanced: no outward direction at all
-    # Largest angular gap between consecutive projected neighbours.
-    ang = np.where(valid, np.arctan2(uy, ux), np.inf)
-    ang.sort(axis=1)
-    nval = valid.sum(axis=1)
-    first = ang[:, 0]
-    last = np.take_along_axis(ang, np.maximum(nval - 1, 0)[:, None], axis=1)[:, 0]
-    with np.errstate(invalid="ignore"):  # inf - inf past the valid neighbours
-        d = np.diff(ang, axis=1)
-    d[~np.isfinite(d)] = 0.0
-    wrap = first + 2 * np.pi - last
-    gap = np.maximum(d.max(axis=1, initial=0.0), wrap) / (2 * np.pi)
-    gap[nval < 2] = 1.0
-    return n, paper, magnitude, gap, depth, planarity
+    out: dict = {"normals": n}
+    if "paper" in need:
+        cnt = np.maximum(valid.sum(axis=1), 1)
+        sx, sy = ux.sum(axis=1), uy.sum(axis=1)  # eq 6-7 in the (e1, e2) frame
+        # The paper's frame: x axis towards the farthest projected neighbour.
+        far = np.argmax(np.where(valid, r, -1.0), axis=1)[:, None]
+        fx = np.take_along_axis(ux, far, axis=1)[:, 0]
+        fy = np.take_along_axis(uy, far, axis=1)[:, 0]
+        out["paper"] = np.maximum(np.abs(sx * fx + sy * fy), np.abs(sy * fx - sx * fy)) / cnt
+    use = valid & (dist <= radius) if np.isfinite(radius) else valid
+    if "gap" in need:
+        out["gap"] = _max_gap(ux, uy, use)
+    if "magnitude" in need or "depth" in need:
+        cnt = np.maximum(use.sum(axis=1), 1)
+        sx = np.where(use, ux, 0.0).sum(axis=1)
+        sy = np.where(use, uy, 0.0).sum(axis=1)
+        norm = np.hypot(sx, sy)
+        out["magnitude"] = norm / cnt
+        if "depth" in need:
+            # The outward direction o is opposite to the summed force.
+            safe = np.maximum(norm, np.finfo(float).tiny)
+            ox, oy = (-sx / safe)[:, None], (-sy / safe)[:, None]
+            ahead = use & (np.abs(y * ox - x * oy) < strip)
+            depth = np.maximum(np.where(ahead, x * ox + y * oy, 0.0).max(axis=1), 0.0)
+            depth[norm <= 1e-9 * cnt] = np.inf  # balanced: no outward direction at all
+            out["depth"] = depth
+    return out
 
 
 def local_statistics(
     points: np.ndarray,
     *,
     k: int,
+    radius: float = np.inf,
     strip: float | None = None,
+    need: tuple[str, ...] = ("paper", "magnitude", "gap", "depth"),
     chunk: int = 32768,
     tree: cKDTree | None = None,
 ) -> LocalStatistics:
@@ -212,11 +220,17 @@ def local_statistics(
     points : ndarray of shape (N, 3), float64
     k : int
         Neighbours per point (the point itself excluded); clipped to N - 1.
+    radius : float
+        Neighbours farther than this (3-D distance) are ignored by `gap`, `magnitude` and
+        `depth` (a gap wider than the radius counts as open); the tangent plane and `paper`
+        use all k.
     strip : float, optional
         Half width of the strip ahead of the point in which `depth` is measured; default
         ``STRIP_FACTOR * h``.
+    need : tuple of str
+        Which of "paper", "magnitude", "gap", "depth" to compute.
     chunk : int
-        Points processed at once; memory is about ``chunk * (k + 1) * 100`` bytes.
+        Points processed at once; memory is about ``chunk * (k + 1) * 150`` bytes.
     tree : cKDTree, optional
         A tree already built on `points`.
 
@@ -231,19 +245,26 @@ def local_statistics(
     pts = as_points(points, name="points", min_points=3)
     n_pts = len(pts)
     k = int(min(k, n_pts - 1))
-    if strip is None:
+    need_set = frozenset(need)
+    if strip is None and "depth" in need_set:
         strip = STRIP_FACTOR * point_spacing(pts)
     tree = cKDTree(pts) if tree is None else tree
-    out_n = np.empty((n_pts, 3))
-    outs = [np.empty(n_pts) for _ in range(5)]
+    out: dict = {"normals": np.empty((n_pts, 3))}
+    out.update({key: np.empty(n_pts) for key in need_set})
     for start in range(0, n_pts, chunk):
         rows = np.arange(start, min(start + chunk, n_pts))
-        _, nb = tree.query(pts[rows], k=k + 1, workers=-1)
-        res = _chunk_statistics(pts, nb, rows, strip)
-        out_n[rows] = res[0]
-        for o, r in zip(outs, res[1:], strict=True):
-            o[rows] = r
-    return LocalStatistics(out_n, *outs)
+        dist, nb = tree.query(pts[rows], k=k + 1, workers=-1)
+        res = _chunk_statistics(pts, nb, dist, rows, radius=radius, strip=strip or 0.0,
+                                need=need_set)
+        for key in out:
+            out[key][rows] = res[key]
+    return LocalStatistics(out["normals"], out.get("paper"), out.get("magnitude"),
+                           out.get("gap"), out.get("depth"))
+
+
+#: Statistics each method needs.
+_NEEDS = {"paper": ("paper",), "magnitude": ("magnitude",), "gap": ("gap",),
+          "magnitude-depth": ("magnitude", "depth"), "gap-depth": ("gap", "depth")}
 
 
 def method_score(stats: LocalStatistics, method: str, h: float) -> np.ndarray:
@@ -262,6 +283,7 @@ def detect_boundary(
     k: int | None = None,
     sigma: float | None = None,
     method: str = DEFAULT_METHOD,
+    radius: float | None = None,
     chunk: int = 32768,
 ) -> BoundaryResult:
     """Boundary points of a surface point cloud (paper 2.1.1).
@@ -284,6 +306,11 @@ def detect_boundary(
         direction, minus the force sum) by :data:`DEPTH_FACTOR` ``* h`` or more within a
         strip of half width :data:`STRIP_FACTOR` ``* h``: that thins the band of points the
         force test finds to the outermost row. All are rotation invariant except "paper".
+    radius : float, optional
+        All but "paper": neighbours farther than this are ignored by the test (a gap wider
+        than `radius` counts as open, so slits and depth jumps of a range scan show even
+        when k reaches across them); default ``RADIUS_FACTOR * h``; ``np.inf``: plain kNN.
+        "paper" always uses its k nearest neighbours, as the paper does.
     chunk : int
         Points processed at once (bounds memory).
 
@@ -326,6 +353,13 @@ def detect_boundary(
             np.zeros(n_pts, bool), np.zeros(n_pts), np.full((n_pts, 3), np.nan), h, k,
             sigma, method, reason="all points lie on a line: there is no surface",
         )
-    stats = local_statistics(pts, k=k, strip=STRIP_FACTOR * h, chunk=chunk)
+    if method == "paper":
+        radius = np.inf
+    elif radius is None:
+        radius = RADIUS_FACTOR * h
+    elif not float(radius) > 0:
+        raise InputError(f"radius: expected a positive distance, got {radius}")
+    stats = local_statistics(pts, k=k, radius=float(radius), strip=STRIP_FACTOR * h,
+                             need=_NEEDS[method], chunk=chunk)
     score = method_score(stats, method, h)
     return BoundaryResult(score > sigma, score, stats.normals, h, k, sigma, method)
