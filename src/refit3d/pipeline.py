@@ -102,6 +102,8 @@ class Join:
         Why it was accepted or rejected.
     evidence : dict
         The numbers the verdict was drawn from.
+    seam : tuple of two ndarray of int64
+        Stations of curve a and of curve b that lie on the aligned seam.
     """
 
     a: int
@@ -120,6 +122,7 @@ class Join:
     accepted: bool
     reason: str
     evidence: dict = field(default_factory=dict)
+    seam: tuple = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
     def to_dict(self, names: list[str] | None = None) -> dict:
         d = {
@@ -297,6 +300,7 @@ class _MatchData:
     h: float
     curves: list
     frames: list  # per curve (M, 3, 3) Darboux frames (t, w, n), refit3d.seam
+    edges: list  # per curve (M, 3) stations moved out onto the fragment's edge
     points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
     normals: np.ndarray  # (P, 3)
 
@@ -330,8 +334,12 @@ def _match_data(fragment: Fragment, feats: FragmentFeatures) -> _MatchData:
     tree = cKDTree(fragment.points)
     frames = [seam.station_frames(c.points, c.tangent, fragment.points, feats.normals,
                                   radius=4 * feats.h, tree=tree) for c in feats.curves]
+    spacing = float(np.median(tree.query(fragment.points, k=2, workers=-1)[0][:, 1]))
+    edges = [seam.edge_stations(c.points, f, fragment.points, spacing=spacing,
+                                radius=2 * feats.h, tree=tree)
+             for c, f in zip(feats.curves, frames, strict=True)]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
-    return _MatchData(h=feats.h, curves=feats.curves, frames=frames,
+    return _MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
                       points=fragment.points[idx], normals=feats.normals[idx])
 
 
@@ -355,24 +363,25 @@ def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
     return np.roll(idx, -start)
 
 
-def _seam_lcs(ca, cb, fa: np.ndarray, fb: np.ndarray, T: np.ndarray, tol: float):
+def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.ndarray,
+              T: np.ndarray, tol: float):
     """The LCS of the two feature strings along the aligned seam (paper eq 14-15).
 
-    Returns ``(pairs (L, 2), L, xi, m, n, seam stations of a)``: the seam is the stretch of
-    a's stations that b's moved contour passes within `tol`; its counterpart on b is the
-    stretch of b's stations within `tol` of it, taken in the matching direction.
+    Returns ``(pairs (L, 2), L, xi, m, n, seam stations of a, seam stations of b)``: the
+    seam is the stretch of a's stations whose edge points `ea` b's moved edge points `eb` pass within `tol`; its
+    counterpart on b is the stretch of b's stations within `tol` of it, in matching direction.
     """
     from scipy.spatial import cKDTree
 
     from refit3d import match
 
-    moved = cb.points @ T[:3, :3].T + T[:3, 3]
-    d_a, j_near = cKDTree(moved).query(ca.points)
+    moved = eb @ T[:3, :3].T + T[:3, 3]
+    d_a, j_near = cKDTree(moved).query(ea)
     on_a = np.flatnonzero(d_a < tol)
-    d_b, _ = cKDTree(ca.points).query(moved)
+    d_b, _ = cKDTree(ea).query(moved)
     on_b = np.flatnonzero(d_b < tol)
     if len(on_a) < 2 or len(on_b) < 2:
-        return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a
+        return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a, on_b
     seg_a = _cyclic_run(on_a, len(ca.s), ca.closed)
     seg_b = _cyclic_run(on_b, len(cb.s), cb.closed)
     # Direction: does b run backwards while a runs forwards along the seam?
@@ -386,7 +395,7 @@ def _seam_lcs(ca, cb, fa: np.ndarray, fb: np.ndarray, T: np.ndarray, tol: float)
     pairs = np.column_stack([seg_a[chain[:, 0]], seg_b[chain[:, 1]]]) if len(chain) else \
         np.empty((0, 2), dtype=np.int64)
     m, n = len(seg_a), len(seg_b)
-    return pairs.astype(np.int64), len(chain), len(chain) / max(1, min(m, n)), m, n, seg_a
+    return pairs.astype(np.int64), len(chain), len(chain) / max(1, min(m, n)), m, n, on_a, on_b
 
 
 def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndarray,
@@ -410,10 +419,12 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
     joins: list[Join] = []
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
-        tree_a = cKDTree(ca.points)
+        ea = da.edges[ia]
+        tree_a = cKDTree(ea)
         sa = np.arange(0, len(ca.s), 3)
         for ib, cb in enumerate(db.curves):
             fb = match.feature_string(cb.kappa, cb.tau, scale)
+            eb = db.edges[ib]
             sb = np.arange(0, len(cb.s), 2)
             pi, pj = np.nonzero(match.similar_distance(fa[sa], fb[sb]) < PAIR_EPS)
             if len(pi) > MAX_STATION_PAIRS:
@@ -421,21 +432,21 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
                 pi, pj = pi[keep], pj[keep]
             if not len(pi):
                 continue
-            motions = seam.frame_motions(da.frames[ia], ca.points, db.frames[ib], cb.points,
+            motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
-            order, _ = seam.rank_motions(motions, ca.points, cb.points[sb], tol=tol,
+            order, _ = seam.rank_motions(motions, ea, eb[sb], tol=tol,
                                          top=MOTIONS_PER_CURVE_PAIR, min_separation=3 * h,
                                          tree_a=tree_a)
             # Contour ICP from each proposal; rank by how long the contours then coincide.
             # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
             refined = []
             for o in order:
-                r = align.icp(cb.points, ca.points, init=motions[o], max_dist=2 * tol,
+                r = align.icp(eb, ea, init=motions[o], max_dist=2 * tol,
                               iterations=20, trim=0.9)
-                moved = cb.points @ r.transform[:3, :3].T + r.transform[:3, 3]
-                d, _ = cKDTree(moved).query(ca.points)
+                moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
+                d, _ = cKDTree(moved).query(ea)
                 on = d < tol
-                dev = seam.circle_deviation(ca.points[on]) if on.sum() >= 4 else 0.0
+                dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
                 count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
                 refined.append((count, int(o), r.transform))
             refined.sort(key=lambda x: (-x[0], x[1]))
@@ -443,7 +454,7 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
             for _, _, T0 in refined:
                 if len(kept) >= VERIFIED_PER_CURVE_PAIR:
                     break
-                moved = cb.points @ T0[:3, :3].T + T0[:3, 3]
+                moved = eb @ T0[:3, :3].T + T0[:3, 3]
                 if any(np.mean(np.linalg.norm(moved - q, axis=1)) < 3 * h for q in kept):
                     continue
                 kept.append(moved)
@@ -459,11 +470,12 @@ def _verified_join(da: _MatchData, db: _MatchData, a: int, b: int, ia: int, ib: 
     from refit3d import align, seam
 
     ca, cb = da.curves[ia], db.curves[ib]
-    T, _ = align.refine_join(da.points, ca.points, db.points, cb.points, T0, h=h)
-    v = align.verify_join(da.points, da.normals, ca.points, db.points, db.normals, cb.points,
+    ea, eb = da.edges[ia], db.edges[ib]
+    T, _ = align.refine_join(da.points, ea, db.points, eb, T0, h=h)
+    v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb,
                           T, h=h)
-    pairs, L, xi, m, n, seam_a = _seam_lcs(ca, cb, fa, fb, T, tol)
-    dev = seam.circle_deviation(ca.points[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
+    dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
     accepted, reason = v.accepted, v.reason
     if accepted and dev < MIN_SEAM_DEVIATION_H:
         accepted = False
@@ -475,7 +487,7 @@ def _verified_join(da: _MatchData, db: _MatchData, a: int, b: int, ia: int, ib: 
                 score=_score(xi, v.seam_length, v.rms, h), lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
                 seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
-                evidence=ev)
+                evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64)))
 
 
 def _feature_scale(features: Sequence[FragmentFeatures]) -> np.ndarray:
@@ -522,7 +534,7 @@ def _swap(j: Join) -> Join:
     """The same join seen from the other fragment."""
     return replace(j, a=j.b, b=j.a, curve_a=j.curve_b, curve_b=j.curve_a,
                    transform=np.linalg.inv(j.transform), pairs=j.pairs[:, ::-1].copy(),
-                   m=j.n, n=j.m)
+                   m=j.n, n=j.m, seam=(j.seam[1], j.seam[0]))
 
 
 def _pair_task(pair: tuple[int, int]) -> list[Join]:
@@ -538,6 +550,57 @@ def _pair_task(pair: tuple[int, int]) -> list[Join]:
         joins = _match_curves(d[b], d[a], b, a, _SHARED["scale"], _SHARED["params"])
         return [_swap(j) for j in joins]
     return _match_curves(d[a], d[b], a, b, _SHARED["scale"], _SHARED["params"])
+
+
+#: Two accepted joins claim the same stretch of a contour when they share this fraction of
+#: the shorter claim's stations.
+CLAIM_OVERLAP = 0.3
+#: A claim is ambiguous when a rival claim on the same stretch, from another fragment, scores
+#: at least this fraction of it.
+AMBIGUITY_RATIO = 0.75
+
+
+def _exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list[Join]]:
+    """Each stretch of a contour mates with at most one other fragment.
+
+    A fracture edge has one mate; a smooth stretch that several fragments fit about equally
+    well (the vessel's rim, which every rim sherd continues when flipped over) is evidence of
+    nothing. Accepted joins are taken by descending score; a join is rejected when a stretch
+    of one of its contours is already claimed by a join with another fragment, and that
+    claim is itself rejected as ambiguous when the rival scores at least
+    ``AMBIGUITY_RATIO`` of it.
+    """
+    order = sorted(((g, k) for g, joins in enumerate(cand) for k, j in enumerate(joins)
+                    if j.accepted),
+                   key=lambda gk: (-cand[gk[0]][gk[1]].score, keys[cand[gk[0]][gk[1]].a],
+                                   keys[cand[gk[0]][gk[1]].b]))
+    claims: dict[tuple[int, int], list[tuple[set, int, tuple[int, int]]]] = {}
+    verdict: dict[tuple[int, int], str] = {}
+    for gk in order:
+        j = cand[gk[0]][gk[1]]
+        sides = ((j.a, j.curve_a, set(j.seam[0].tolist()), j.b),
+                 (j.b, j.curve_b, set(j.seam[1].tolist()), j.a))
+        for frag, ci, st, other in sides:
+            for st2, other2, gk2 in claims.get((frag, ci), []):
+                if other2 == other or not st or not st2:
+                    continue
+                if len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2)):
+                    rival = cand[gk2[0]][gk2[1]]
+                    verdict[gk] = (f"that stretch of {names[frag]}'s contour already mates "
+                                   f"with {names[other2]}")
+                    if j.score >= AMBIGUITY_RATIO * rival.score and gk2 not in verdict:
+                        verdict[gk2] = (f"ambiguous: {names[other]} fits the same stretch of "
+                                        f"{names[frag]}'s contour almost as well (score "
+                                        f"{j.score:.1f} vs {rival.score:.1f})")
+                    break
+            if gk in verdict:
+                break
+        if gk in verdict:
+            continue
+        for frag, ci, st, other in sides:
+            claims.setdefault((frag, ci), []).append((st, other, gk))
+    return [[replace(j, accepted=False, reason=verdict[(g, k)]) if (g, k) in verdict else j
+             for k, j in enumerate(joins)] for g, joins in enumerate(cand)]
 
 
 def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
@@ -611,6 +674,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     _SHARED.clear()
     t = lap("match, align, verify", t)
 
+    cand = _exclusive(cand, keys, names)
     # The best accepted join of each fragment pair becomes an edge of the pose graph.
     best: list[Join] = []
     rejected: list[Join] = []

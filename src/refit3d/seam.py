@@ -245,3 +245,51 @@ def station_smoothness(stations: np.ndarray, *, closed: bool, half_window: int) 
         start = np.clip(centres - w, 0, max(0, m - 2 * w - 1))
         idx = np.minimum(start[:, None] + (off + w), m - 1)
     return np.asarray(circle_deviation(stations[idx]))
+
+
+def edge_stations(
+    stations: np.ndarray,
+    frames: np.ndarray,
+    points: np.ndarray,
+    *,
+    spacing: float,
+    radius: float,
+    tree: cKDTree | None = None,
+) -> np.ndarray:
+    """Move contour stations out onto the fragment's edge.
+
+    A contour through boundary points runs inside the fragment: its outermost points are
+    about half a spacing inside the true fracture line, and the contour runs through the
+    middle of the band of boundary points. Two mating contours therefore lie about a spacing
+    apart, and aligning them directly would push one fragment into the other. Each station
+    is moved along ``-w`` (out of the fragment) past the outermost point of its neighbourhood,
+    plus half the point spacing: where the surface would end.
+
+    Parameters
+    ----------
+    stations : ndarray of shape (M, 3)
+    frames : ndarray of shape (M, 3, 3)
+        Darboux frames from :func:`station_frames` (rows t, w, n).
+    points : ndarray of shape (N, 3)
+        The fragment's points.
+    spacing : float
+        Typical distance between neighbouring points (median nearest-neighbour distance).
+    radius : float
+        Neighbourhood radius (a few spacings): points within ``radius`` of the station and
+        within ``radius / 2`` along the tangent are considered.
+    tree : cKDTree, optional
+        Tree on `points`.
+
+    Returns
+    -------
+    edge : ndarray of shape (M, 3)
+    """
+    tree = cKDTree(points) if tree is None else tree
+    k = int(min(32, len(points)))
+    dist, idx = tree.query(stations, k=k, workers=-1)
+    rel = points[idx] - stations[:, None, :]
+    u = np.einsum("mkj,mj->mk", rel, frames[:, 0])
+    w = np.einsum("mkj,mj->mk", rel, frames[:, 1])
+    ok = (dist <= radius) & (np.abs(u) <= 0.5 * radius)
+    out = np.where(ok, -w, 0.0).max(axis=1)  # how far the outermost points lie outside
+    return stations - (np.maximum(out, 0.0) + 0.5 * spacing)[:, None] * frames[:, 1]
