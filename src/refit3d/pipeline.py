@@ -368,8 +368,9 @@ def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.nda
     """The LCS of the two feature strings along the aligned seam (paper eq 14-15).
 
     Returns ``(pairs (L, 2), L, xi, m, n, seam stations of a, seam stations of b)``: the
-    seam is the stretch of a's stations whose edge points `ea` b's moved edge points `eb` pass within `tol`; its
-    counterpart on b is the stretch of b's stations within `tol` of it, in matching direction.
+    seam is the stretch of a's stations whose edge points `ea` b's moved edge points `eb`
+    pass within `tol`; its counterpart on b is the stretch of b's stations within `tol` of
+    it, in matching direction.
     """
     from scipy.spatial import cKDTree
 
