@@ -329,3 +329,49 @@ def test_feature_points_are_curvature_maxima():
                           segmentation="features")[0]
     assert best.reversed and best.similarity == 1.0
     assert np.all((best.pairs.sum(axis=1) - (480 - 1 + 55)) % 480 == 0)
+
+
+def _fourier_curve_features(n: int, phase: float) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic (kappa, tau) of a closed Fourier space curve at n uniform arc-length stations.
+
+    ``r(t) = sum_k a_k cos kt + b_k sin kt`` (k = 1..4, fixed random coefficients, no
+    symmetry); stations start at arc length ``phase * step``.  Returns features and t.
+    """
+    rng = np.random.default_rng(21)
+    k = np.arange(1, 5)
+    a = rng.normal(size=(4, 3)) / k[:, None] ** 1.5
+    b = rng.normal(size=(4, 3)) / k[:, None] ** 1.5
+
+    def deriv(t, order):  # d^order r / dt^order
+        arg = np.outer(t, k) + order * np.pi / 2
+        return (np.cos(arg) * k ** order) @ a + (np.sin(arg) * k ** order) @ b
+
+    tt = np.linspace(0, 2 * np.pi, 200001)
+    speed = np.linalg.norm(deriv(tt, 1), axis=1)
+    s = np.concatenate([[0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tt))])
+    step = s[-1] / n
+    t = np.interp((np.arange(n) + phase) * step, s, tt)
+    r1, r2, r3 = deriv(t, 1), deriv(t, 2), deriv(t, 3)
+    c = np.cross(r1, r2)
+    kappa = np.linalg.norm(c, axis=1) / np.linalg.norm(r1, axis=1) ** 3
+    tau = np.einsum("ij,ij->i", c, r3) / np.einsum("ij,ij->i", c, c)
+    return np.column_stack([kappa, tau]), t
+
+
+def test_analytic_curve_reversed_shifted_half_station_out_of_phase():
+    n = 600
+    fa, ta = _fourier_curve_features(n, 0.0)
+    fb0, tb0 = _fourier_curve_features(n, 0.5)  # same curve, stations half a step later
+    shift = 213
+    fb = np.roll(fb0[::-1], shift, axis=0)  # traversed backwards, starting elsewhere
+    tb = np.roll(tb0[::-1], shift)
+    sc = feature_scale([fa, fb])
+    res = match_features(fa / sc, fb / sc, eps=DEFAULT_EPS, window=150, stride=50)
+    best = res[0]
+    assert best.reversed and best.similarity > 0.95
+    # a station i sits at arc i, b's station j at arc n - 1 - (j - shift) + 1/2 (in steps):
+    # the true correspondence i + j = n - 1 + shift + 1/2 lies half-way between two offsets
+    offsets = (best.pairs[:, 0] + best.pairs[:, 1]) % n
+    assert set(offsets.tolist()) <= {(n - 1 + shift) % n, (n + shift) % n}
+    dt = np.angle(np.exp(1j * (ta[best.pairs[:, 0]] - tb[best.pairs[:, 1]])))
+    assert np.abs(dt).max() < 2 * np.pi / n  # the same points of the curve, in parameter t
