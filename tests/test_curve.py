@@ -20,6 +20,7 @@ from refit3d.curve import (
     fit_curve,
     hartley_judd_knots,
     interpolate_bspline,
+    noise_floor,
 )
 from refit3d.errors import InputError
 
@@ -276,9 +277,9 @@ def test_predicted_curvature_noise_matches_measured():
     assert 0.6 < measured / predicted < 1.6
 
 
-def test_torsion_scale_floor_on_wiggly_planar_outline():
-    # fine real structure (15 lobes) makes Cp pick a small scale; torsion (truly 0) must still
-    # come out small thanks to its own noise floor
+def test_separate_torsion_smoothing_on_wiggly_planar_outline():
+    # fine real structure (15 lobes) makes Cp pick a small scale; a smoother torsion fit
+    # (torsion_smoothing) removes more of the noise from tau (truly 0 here)
     rng = np.random.default_rng(22)
     n = 900
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
@@ -286,13 +287,14 @@ def test_torsion_scale_floor_on_wiggly_planar_outline():
     h = mean_spacing(p, True)
     p = p + rng.normal(scale=0.4 * h, size=p.shape)
     c = fit_curve(p)
-    assert c.torsion_smoothing > c.smoothing
-    assert np.median(np.abs(c.tau)) < 0.15 * np.median(c.kappa)
-    single = fit_curve(p, smoothing=c.smoothing)  # torsion at the curvature's scale
-    assert single.torsion_smoothing == single.smoothing
-    assert np.median(np.abs(single.tau)) > np.median(np.abs(c.tau))
-    given = fit_curve(p, torsion_smoothing=2 * c.smoothing)
-    assert given.torsion_smoothing == 2 * c.smoothing
+    assert c.torsion_smoothing == c.smoothing  # default: one scale
+    assert np.median(np.abs(c.tau)) < 0.25 * np.median(c.kappa)
+    floor = noise_floor(c.noise, h, float(np.median(c.kappa)), 3)
+    assert floor > c.smoothing
+    t2 = fit_curve(p, torsion_smoothing=floor)
+    assert t2.torsion_smoothing == floor
+    np.testing.assert_array_equal(t2.kappa, c.kappa)  # kappa from the main fit
+    assert np.median(np.abs(t2.tau)) < 0.85 * np.median(np.abs(c.tau))
 
 
 # ---- invariance -----------------------------------------------------------------------------

@@ -10,7 +10,7 @@ Two ways to turn an ordered polyline into a smooth curve:
   data, useless for torsion on noisy data (a third derivative of noise).
 * :func:`fit_curve` -- the default for scanned boundaries: a (periodic) quintic smoothing
   spline in arc length whose smoothing length comes from the data (point spacing, estimated
-  noise, Mallows' Cp, noise floors for curvature and torsion), followed by arc-length
+  noise, Mallows' Cp, a noise floor for the curvature), followed by arc-length
   resampling and ``kappa``, ``tau`` and the Frenet frame at every station. A least-squares
   spline with fewer control points is the alternative ``method="lsq"``; it was measured to
   depend on the start point (where its knots fall) and to give noisier torsion.
@@ -689,7 +689,7 @@ class Curve:
     spline : NurbsCurve
         The fitted curve, parametrized (approximately) by arc length.
     torsion_smoothing : float
-        Smoothing length of the fit `tau` was taken from (>= `smoothing`; see fit_curve).
+        Smoothing length of the fit `tau` was taken from (`smoothing` unless asked otherwise).
     """
 
     s: np.ndarray
@@ -890,9 +890,10 @@ def derivative_noise(sigma: float, h: float, scale: float, order: int) -> float:
 
 
 def noise_floor(sigma: float, h: float, kappa_typ: float, order: int,
-                target: float = NOISE_TARGET) -> float:
+                target: float | None = None) -> float:
     """Smallest smoothing length whose predicted curvature (order 2) or torsion (order 3)
     noise is at most `target` times `kappa_typ` (see :func:`derivative_noise`)."""
+    target = NOISE_TARGET if target is None else target
     if sigma <= 0 or kappa_typ <= 0:
         return 0.0
     bound = target * kappa_typ ** (order - 1)  # sd of r^(2) / kappa, of r^(3) / kappa^2
@@ -934,9 +935,9 @@ def fit_curve(
        refits with the points re-projected onto the curve (foot points) and re-parametrized
        by its arc length;
     3. stations every `step` from the foot point of the first input point, in input order;
-       ``kappa`` and the Frenet frame at each; ``tau`` from a second, smoother fit when the
-       torsion noise floor (order 3) exceeds the smoothing length (stations projected onto
-       it), else from the same fit; ``tau = 0`` where ``kappa`` is within noise of 0.
+       ``kappa``, ``tau`` and the Frenet frame at each; ``tau = 0`` where ``kappa`` is within
+       noise of 0 (KAPPA_GUARD). With `torsion_smoothing` larger than the smoothing length,
+       ``tau`` comes from a second, smoother fit (stations projected onto it).
 
     Parameters
     ----------
@@ -962,9 +963,9 @@ def fit_curve(
         spline with fewer control points, `smoothing` is the knot spacing (its result depends
         on where the knots fall relative to the features, i.e. on the start point).
     torsion_smoothing : float, optional
-        Smoothing length of the fit torsion is taken from. Default: the larger of the
-        smoothing length and the torsion noise floor when `smoothing` is chosen by default,
-        else `smoothing`.
+        Smoothing length of the fit torsion is taken from; default the smoothing length.
+        ``noise_floor(sigma, h, kappa, 3)`` gives the length at which white noise alone
+        would leave a torsion error of NOISE_TARGET times ``kappa``.
 
     Returns
     -------
@@ -1024,12 +1025,10 @@ def fit_curve(
             for _ in range(2):
                 fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
             kap_typ = _median_kappa(fit)
-    if torsion_smoothing is not None:
-        t_scale = float(torsion_smoothing)
-    elif smoothing is None and method == "penalized":
-        t_scale = max(scale, min(noise_floor(sigma, h_fit, kap_typ, 3), top))
-    else:
-        t_scale = scale
+    # Torsion from the same fit by default: a separate, smoother torsion fit (the torsion noise
+    # floor, noise_floor(order=3)) agreed *less* between the two sides of true seams of
+    # synthetic sherds (it mixes in the geometry beyond the seam's corners), see the report.
+    t_scale = scale if torsion_smoothing is None else float(torsion_smoothing)
     st_want = float(step) if step else hh
     s_st, s_abs, u_st, st, length = _stations(
         fit.spline, fit.param[0], None if closed else fit.param[-1], st_want)
