@@ -178,6 +178,73 @@ def fragment_rows(seed: int = 1) -> list[list[object]]:
     return rows
 
 
+def seam_rows(noise_h: float = 0.4, seeds=(1, 2, 3)) -> list[list[object]]:
+    """Agreement of kappa and tau between the two sides of true seams of synthetic sherds.
+
+    Each sherd's outer contour (boundary + contour stages) is moved into the object frame with
+    the ground-truth pose and fitted; stations of one side within 1.5 h of the other side's
+    curve are paired with their nearest station there. Pooled Pearson and rank correlations
+    over all seams, for the default and for variants of the smoothing choice.
+    """
+    import refit3d.curve as cmod
+    from refit3d import boundary, contour, synth
+
+    variants = ("default", "tau from noise-floor fit", "no kappa floor (Cp only)")
+    pool: dict[str, list[list[np.ndarray]]] = {v: [[], [], [], []] for v in variants}
+    for seed in seeds:
+        base = synth.make_broken_vessel(shape="bowl", pieces=5, points=30000, seed=seed)
+        gt0 = base.ground_truth
+        bv = synth.make_broken_vessel(shape="bowl", pieces=5, points=30000, seed=seed,
+                                      noise=noise_h * gt0["h"] / gt0["diameter"])
+        gt = bv.ground_truth
+        loops = {}
+        for (name, pts), info in zip(bv.pieces, gt["pieces"], strict=True):
+            br = boundary.detect_boundary(pts)
+            lp = contour.order_contours(pts, np.flatnonzero(br.mask), h=br.h)
+            if not lp:
+                continue
+            pose = np.array(info["pose"], dtype=float).reshape(4, 4)
+            p = pts[lp[0].indices] @ pose[:3, :3].T + pose[:3, 3]
+            loops[name] = (p, lp[0].closed, br.h)
+        fits: dict[str, dict[str, object]] = {v: {} for v in variants}
+        for name, (p, closed, hh) in loops.items():
+            d = fit_curve(p, closed=closed, h=hh)
+            fits["default"][name] = d
+            tf = cmod.noise_floor(d.noise, d.length / len(p), float(np.median(d.kappa)), 3)
+            fits["tau from noise-floor fit"][name] = fit_curve(
+                p, closed=closed, h=hh, torsion_smoothing=max(tf, d.smoothing))
+            old = cmod.NOISE_TARGET
+            cmod.NOISE_TARGET = np.inf  # floors vanish
+            try:
+                fits["no kappa floor (Cp only)"][name] = fit_curve(p, closed=closed, h=hh)
+            finally:
+                cmod.NOISE_TARGET = old
+        names = [q["name"] for q in gt["pieces"]]
+        for i, j, seam in gt["adjacency"]:
+            a_n, b_n = names[int(i)], names[int(j)]
+            if seam < 20 * gt0["h"] or a_n not in loops or b_n not in loops:
+                continue
+            for v in variants:
+                a, b = fits[v][a_n], fits[v][b_n]
+                dist, k = cKDTree(b.points).query(a.points)
+                sel = dist < 1.5 * loops[a_n][2]
+                for q, x in zip(pool[v], (a.kappa[sel], b.kappa[k[sel]], a.tau[sel],
+                                          b.tau[k[sel]]), strict=True):
+                    q.append(x)
+
+    def rank(x: np.ndarray) -> np.ndarray:
+        return np.argsort(np.argsort(x))
+
+    rows = []
+    for v in variants:
+        ka, kb, ta, tb = (np.concatenate(x) for x in pool[v])
+        rows.append([v, len(ka), f"{np.corrcoef(ka, kb)[0, 1]:.2f}",
+                     f"{np.corrcoef(rank(ka), rank(kb))[0, 1]:.2f}",
+                     f"{np.corrcoef(ta, tb)[0, 1]:.2f}",
+                     f"{np.corrcoef(rank(ta), rank(tb))[0, 1]:.2f}"])
+    return rows
+
+
 def parametrization_rows(seed: int = 0) -> list[list[object]]:
     rows = []
     for name in ("circle", "viviani"):
@@ -227,6 +294,9 @@ def main(argv: list[str]) -> None:
     ftable = markdown_table(["noise/h", "piece", "points", "length/h", "sigma est/h",
                              "scale/h", "tau scale/h", "median kappa*h", "median |tau|*h",
                              "fit s"], frows)
+    seam = seam_rows()
+    seam_table = markdown_table(["variant", "paired stations", "kappa r", "kappa rank r",
+                                 "tau r", "tau rank r"], seam)
     prow = parametrization_rows()
     ptable = markdown_table(["curve (60 uneven pts)", "hartley-judd", "chord", "centripetal"],
                             prow)
@@ -235,6 +305,9 @@ def main(argv: list[str]) -> None:
             "median kappa) when the same loop starts 37, 101, 233 points later\n\n" + stable
             + "\n\nDefaults on the outer contour of each synthetic sherd (bowl, 4 pieces, "
             "20,000 points; boundary + contour stages; h = cloud spacing)\n\n" + ftable
+            + "\n\nAgreement across true seams (bowl, 5 pieces, 30,000 points, noise 0.4 h, "
+            "seeds 1-3; outer contours in the object frame by the ground-truth poses; stations "
+            "within 1.5 h of the mate's curve paired with its nearest station)\n\n" + seam_table
             + "\n\nInterpolation: median relative curvature error by parametrization "
             "(clean, uneven samples)\n\n" + ptable
             + f"\n\n10,000-point noisy loop: fit + resample {td:.3f} s (default smoothing), "
