@@ -100,8 +100,8 @@ def _f1(pred_mask: np.ndarray, true_idx: np.ndarray, pts: np.ndarray, tol: float
     return boundary_prf(np.flatnonzero(pred_mask), true_idx, pts, tol=tol)
 
 
-def sweep(cases, *, ks, sigmas: dict[str, list[float]]) -> dict:
-    """F1 per (method, k, sigma) and group ("noise" value or "bunny")."""
+def sweep(cases, *, ks, radii, sigmas: dict[str, list[float]]) -> dict:
+    """F1 per (method, k, radius factor, sigma) and group ("noise" value or "bunny")."""
     from refit3d import boundary
     from refit3d.neighbors import point_spacing
 
@@ -109,12 +109,16 @@ def sweep(cases, *, ks, sigmas: dict[str, list[float]]) -> dict:
     for group, pts, true_idx, tol in cases:
         h = point_spacing(pts)
         for k in ks:
-            st = boundary.local_statistics(pts, k=k, strip=boundary.STRIP_FACTOR * h)
-            for method, sig_list in sigmas.items():
-                score = boundary.method_score(st, method, h)
-                for sig in sig_list:
-                    f1 = _f1(score > sig, true_idx, pts, tol)[2]
-                    res.setdefault((method, k, sig), {}).setdefault(group, []).append(f1)
+            for rf in radii:
+                methods = [m for m in sigmas if m != "paper" or rf == radii[0]]
+                st = boundary.local_statistics(pts, k=k, radius=rf * h,
+                                               strip=boundary.STRIP_FACTOR * h)
+                for method in methods:
+                    score = boundary.method_score(st, method, h)
+                    for sig in sigmas[method]:
+                        f1 = _f1(score > sig, true_idx, pts, tol)[2]
+                        key = (method, k, "-" if method == "paper" else rf, sig)
+                        res.setdefault(key, {}).setdefault(group, []).append(f1)
     return res
 
 
@@ -133,7 +137,8 @@ def _run_sweep(quick: bool) -> None:
     syn = synthetic_cases(shapes=["bowl", "lobed"] if quick else None)
     cases = [(noise, pts, t, h) for _, noise, pts, t, h in syn]
     cases += [("bunny", p, t, h) for _, p, t, h in _bunny_cases()]
-    ks = [20, 40] if quick else [20, 30, 40, 60]
+    ks = [30, 40] if quick else [20, 30, 40, 60]
+    radii = [np.inf, 3.0] if quick else [np.inf, 2.5, 3.0, 4.0]
     grid = {
         "paper": [0.25, 0.3, 0.35, 0.4, 0.45],
         "magnitude": [0.25, 0.3, 0.35, 0.4, 0.45],
@@ -141,20 +146,25 @@ def _run_sweep(quick: bool) -> None:
         "magnitude-depth": [0.2, 0.25, 0.3, 0.35, 0.4],
         "gap-depth": [0.15, 0.2, 0.25, 0.3, 0.35],
     }
-    res = sweep(cases, ks=ks, sigmas=grid)
+    res = sweep(cases, ks=ks, radii=radii, sigmas=grid)
     groups = [*NOISES, "bunny"]
     rows = []
-    for (method, k, sig), d in res.items():
+    for (method, k, rf, sig), d in res.items():
         means = [float(np.mean(d[g])) if g in d else float("nan") for g in groups]
-        rows.append([method, k, sig, *means, min(means)])
+        rows.append([method, k, rf, sig, *means, min(means)])
     rows.sort(key=lambda r: -r[-1])
     best_per_method = {}
     for r in rows:
         best_per_method.setdefault(r[0], r)
-    header = ["method", "k", "sigma", *[f"F1 noise {g}" for g in NOISES], "F1 bunny", "min"]
+    header = ["method", "k", "radius / h", "sigma", *[f"F1 noise {g}" for g in NOISES],
+              "F1 bunny", "min"]
     body = "Best setting of each method (by the smallest mean F1 over the groups):\n\n"
     body += markdown_table(header, list(best_per_method.values()))
     body += "\n\nTop 15 settings overall:\n\n" + markdown_table(header, rows[:15])
+    base = [r for r in rows if r[0] == "paper" and r[1] == 60 and r[3] == 0.4]
+    if base:
+        body += ("\n\nThe paper's test as the issue states it (k = 60, sigma = 0.4):\n\n"
+                 + markdown_table(header, base))
     record("boundary: method sweep (synthetic shapes x noise, bunny)", body,
            notes="F1 = mean over pieces of boundary_prf(tol = ground-truth h); noise as a "
                  "fraction of the diameter; 5 shapes x 6 pieces x 30000 points, seed 1"
@@ -181,7 +191,23 @@ def _run_defaults(quick: bool) -> None:
         ["shape", "noise", "precision", "recall", "F1", "worst piece F1"], rows))
 
 
-def _open3d_compare(sizes: list[int]) -> None:
+def _open3d_run(o3d, pts: np.ndarray, radius: float, max_nn: int, angle: float):
+    pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts))
+    pc.estimate_normals(max_nn=max_nn, radius=radius)
+    _, mask = pc.compute_boundary_points(radius, max_nn, angle)
+    return mask.numpy().astype(bool)
+
+
+def _timed(fn, repeats: int) -> tuple[float, object]:
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _open3d_compare(sizes: list[int], repeats: int = 3) -> None:
     from refit3d.boundary import DEFAULT_K, DEFAULT_METHOD, detect_boundary
     from refit3d.synth import make_broken_vessel
 
@@ -190,37 +216,41 @@ def _open3d_compare(sizes: list[int]) -> None:
     except ImportError as exc:
         record("boundary: refit3d vs Open3D", f"Open3D not available: {exc}")
         return
-    rows = []
+    rows, setting = [], None
     for n in sizes:
         v = make_broken_vessel(shape="bowl", pieces=2, noise=0.0005, points=2 * n, seed=3)
         pts = v.pieces[0][1]
         t = np.asarray(v.ground_truth["pieces"][0]["boundary_indices"], np.int64)
         h = float(v.ground_truth["h"])
-        t0 = time.perf_counter()
-        r = detect_boundary(pts)
-        t_ours = time.perf_counter() - t0
-        f_ours = _f1(r.mask, t, pts, h)
-        best = None
-        for rad_f in (2.0, 3.0, 4.0):
-            for ang in (70.0, 90.0, 110.0):
-                t0 = time.perf_counter()
-                pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts))
-                pc.estimate_normals(max_nn=DEFAULT_K[DEFAULT_METHOD], radius=rad_f * h)
-                _, mask = pc.compute_boundary_points(rad_f * h, DEFAULT_K[DEFAULT_METHOD],
-                                                     ang)
-                dt = time.perf_counter() - t0
-                f = _f1(mask.numpy().astype(bool), t, pts, h)
-                if best is None or f[2] > best[1][2]:
-                    best = ((rad_f, ang), f, dt)
-        rows.append([len(pts), f"{DEFAULT_METHOD}", t_ours, f_ours[2],
-                     f"r={best[0][0]}h, {best[0][1]} deg", best[2], best[1][2],
-                     t_ours / best[2]])
+        if setting is None:  # Open3D's best setting, chosen on the first (smallest) cloud
+            best = -1.0
+            for rad_f in (1.5, 2.0, 3.0, 4.0):
+                for nn in (30, 60):
+                    for ang in (70.0, 90.0, 110.0):
+                        f = _f1(_open3d_run(o3d, pts, rad_f * h, nn, ang), t, pts, h)[2]
+                        if f > best:
+                            best, setting = f, (rad_f, nn, ang)
+        rad_f, nn, ang = setting
+        t_o3d = t_ours = np.inf
+        for _ in range(repeats):  # alternate, keep the fastest of each (shared machine)
+            dt, res = _timed(lambda: detect_boundary(pts), 1)  # noqa: B023
+            t_ours = min(t_ours, dt)
+            dt, mask = _timed(lambda: _open3d_run(o3d, pts, rad_f * h, nn, ang), 1)  # noqa: B023
+            t_o3d = min(t_o3d, dt)
+        f_ours = _f1(res.mask, t, pts, h)
+        f_o3d = _f1(mask, t, pts, h)
+        rows.append([len(pts), f"{DEFAULT_METHOD} k={DEFAULT_K[DEFAULT_METHOD]}", t_ours,
+                     *f_ours, f"radius {rad_f} h, max_nn {nn}, {ang:g} deg", t_o3d, *f_o3d,
+                     t_ours / t_o3d])
     record("boundary: refit3d vs Open3D compute_boundary_points", markdown_table(
-        ["points", "refit3d method", "refit3d s", "refit3d F1", "Open3D best setting",
-         "Open3D s", "Open3D F1", "time ratio refit3d/Open3D"], rows),
-        notes="Same cloud for both (one piece of a 2-piece bowl, noise 0.0005 D). Open3D time "
-              "includes its normal estimation; its settings are the best F1 of radius x "
-              "angle threshold tried; times are single runs, wall clock, all cores.")
+        ["points", "refit3d", "refit3d s", "P", "R", "F1", "Open3D setting", "Open3D s",
+         "P", "R", "F1", "time ratio refit3d / Open3D"], rows),
+        notes=f"Same cloud for both: one piece of a 2-piece bowl (noise 0.0005 D, seed 3). "
+              f"Open3D {o3d.__version__} (open3d-cpu): time includes its normal estimation "
+              f"(estimate_normals with the same radius / max_nn); its setting is the best F1 "
+              f"over radius x max_nn x angle threshold on the smallest cloud. refit3d: "
+              f"detect_boundary() defaults, time includes h and the kd-tree. Wall clock, all "
+              f"cores, fastest of {repeats} alternating runs (the machine is shared).")
 
 
 def main(argv: list[str]) -> None:

@@ -143,8 +143,10 @@ def test_chunking_does_not_change_the_result():
     np.testing.assert_array_equal(a.score, b.score)
 
 
-def _reference_statistics(pts: np.ndarray, k: int, rows: np.ndarray) -> dict:
-    """Brute-force, one point at a time, straight from eq 1-7 (and the gap)."""
+def _reference_statistics(pts: np.ndarray, k: int, rows: np.ndarray,
+                          radius: float = np.inf) -> dict:
+    """Brute-force, one point at a time, straight from eq 1-7 (and the gap); `magnitude`
+    and `gap` over the neighbours within `radius` only."""
     tree = cKDTree(pts)
     out = {"paper": [], "magnitude": [], "gap": [], "normal": []}
     for i in rows:
@@ -164,8 +166,10 @@ def _reference_statistics(pts: np.ndarray, k: int, rows: np.ndarray) -> dict:
         sx = sum(u @ ex for u in unit)  # eq 6
         sy = sum(u @ ey for u in unit)  # eq 7
         out["paper"].append(max(abs(sx), abs(sy)) / len(unit))
-        out["magnitude"].append(np.hypot(sx, sy) / len(unit))
-        ang = np.sort([np.arctan2(u @ ey, u @ ex) for u in unit])
+        near = [u for u, j in zip(unit, [j for j in nb if j != i], strict=True)
+                if np.linalg.norm(pts[j] - pts[i]) <= radius]
+        out["magnitude"].append(np.linalg.norm(np.sum(near, axis=0)) / len(near))
+        ang = np.sort([np.arctan2(u @ ey, u @ ex) for u in near])
         gaps = np.r_[np.diff(ang), ang[0] + 2 * np.pi - ang[-1]]
         out["gap"].append(gaps.max() / (2 * np.pi))
         out["normal"].append(n)
@@ -184,6 +188,13 @@ def test_vectorized_statistics_match_brute_force():
     np.testing.assert_allclose(st.magnitude[rows], ref["magnitude"], atol=1e-9)
     np.testing.assert_allclose(st.gap[rows], ref["gap"], atol=1e-9)
     np.testing.assert_allclose(np.abs(np.sum(st.normals[rows] * ref["normal"], 1)), 1, atol=1e-9)
+    # Neighbours beyond a radius do not count for the gap and the magnitude.
+    radius = 2.0 * point_spacing(pts)
+    st = local_statistics(pts, k=k, radius=radius)
+    ref = _reference_statistics(pts, k, rows, radius=radius)
+    np.testing.assert_allclose(st.magnitude[rows], ref["magnitude"], atol=1e-9)
+    np.testing.assert_allclose(st.gap[rows], ref["gap"], atol=1e-9)
+    assert np.any(np.abs(st.gap[rows] - _reference_statistics(pts, k, rows)["gap"]) > 0.01)
 
 
 def test_depth_is_distance_to_a_straight_edge():
@@ -231,6 +242,8 @@ def test_bad_options():
         detect_boundary(pts, k=2)
     with pytest.raises(InputError, match="sigma: expected a positive threshold"):
         detect_boundary(pts, sigma=0.0)
+    with pytest.raises(InputError, match="radius: expected a positive distance"):
+        detect_boundary(pts, radius=-1.0)
 
 
 def test_points_on_a_line_give_an_empty_result_that_says_why():

@@ -11,6 +11,8 @@ are measured against it in ``benchmarks/bench_boundary.py`` (see BENCHMARKS.md).
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from refit3d._validate import as_points
 from refit3d.errors import InputError
-from refit3d.neighbors import point_spacing
+from refit3d.neighbors import SPACING_K, point_spacing
 
 __all__ = [
     "DEFAULT_K",
@@ -32,6 +34,8 @@ __all__ = [
     "detect_boundary",
     "local_statistics",
     "method_score",
+    "neighbourhoods",
+    "spacing_from_neighbourhoods",
 ]
 
 #: The boundary tests this module offers (see :func:`detect_boundary`).
@@ -144,8 +148,9 @@ def _max_gap(ux: np.ndarray, uy: np.ndarray, use: np.ndarray) -> np.ndarray:
     last = np.take_along_axis(ang, np.maximum(cnt - 1, 0)[:, None], axis=1)[:, 0]
     with np.errstate(invalid="ignore"):  # inf - inf past the used neighbours
         d = np.diff(ang, axis=1)
+        wrap = ang[:, 0] + 2 * np.pi - last
     d[~np.isfinite(d)] = 0.0
-    gap = np.maximum(d.max(axis=1, initial=0.0), ang[:, 0] + 2 * np.pi - last) / (2 * np.pi)
+    gap = np.maximum(d.max(axis=1, initial=0.0), np.nan_to_num(wrap)) / (2 * np.pi)
     gap[cnt < 2] = 1.0  # nothing (or one point) around: as open as it gets
     return gap
 
@@ -203,6 +208,41 @@ def _chunk_statistics(
     return out
 
 
+def neighbourhoods(
+    points: np.ndarray, k: int, *, chunk: int = 65536, tree: cKDTree | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest neighbours of every point with the point itself: ``(dist, idx)``.
+
+    Column 0 is the point itself (or an exact duplicate of it, at distance 0), so
+    ``dist[:, 1:]`` are the distances of :func:`refit3d.neighbors.knn`. Queried in chunks
+    on all cores; `idx` is int32 when N allows it (memory: ``N (k + 1) 12`` bytes).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n_pts = len(pts)
+    k = int(min(k, n_pts - 1))
+    tree = cKDTree(pts) if tree is None else tree
+    dist = np.empty((n_pts, k + 1))
+    idx = np.empty((n_pts, k + 1), dtype=np.int32 if n_pts < 2**31 else np.int64)
+    for start in range(0, n_pts, chunk):
+        stop = min(start + chunk, n_pts)
+        dist[start:stop], idx[start:stop] = tree.query(pts[start:stop], k=k + 1, workers=-1)
+    return dist, idx
+
+
+def spacing_from_neighbourhoods(dist: np.ndarray) -> float:
+    """:func:`refit3d.neighbors.point_spacing` from the distances of :func:`neighbourhoods`.
+
+    The same number (median distance to the ``SPACING_K``-th neighbour, the same fallback
+    when most points are duplicated) without another kd-tree query.
+    """
+    d = dist[:, 1 : SPACING_K + 1]
+    h = float(np.median(d[:, -1]))
+    if h <= 0.0:
+        nz = d[d > 0]
+        h = float(np.median(nz)) if nz.size else 0.0
+    return h
+
+
 def local_statistics(
     points: np.ndarray,
     *,
@@ -210,8 +250,9 @@ def local_statistics(
     radius: float = np.inf,
     strip: float | None = None,
     need: tuple[str, ...] = ("paper", "magnitude", "gap", "depth"),
-    chunk: int = 32768,
-    tree: cKDTree | None = None,
+    chunk: int = 16384,
+    neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+    workers: int = -1,
 ) -> LocalStatistics:
     """Per-point normals and boundary statistics of the projected k-neighbourhoods.
 
@@ -230,9 +271,13 @@ def local_statistics(
     need : tuple of str
         Which of "paper", "magnitude", "gap", "depth" to compute.
     chunk : int
-        Points processed at once; memory is about ``chunk * (k + 1) * 150`` bytes.
-    tree : cKDTree, optional
-        A tree already built on `points`.
+        Points processed at once by one thread; memory about ``chunk * (k + 1) * 150``
+        bytes per thread.
+    neighbours : (dist, idx), optional
+        The result of :func:`neighbourhoods` for these points and k.
+    workers : int
+        Threads for the per-point statistics (-1: all cores). The result does not depend
+        on it.
 
     Returns
     -------
@@ -246,18 +291,27 @@ def local_statistics(
     n_pts = len(pts)
     k = int(min(k, n_pts - 1))
     need_set = frozenset(need)
+    dist, idx = neighbourhoods(pts, k) if neighbours is None else neighbours
     if strip is None and "depth" in need_set:
         strip = STRIP_FACTOR * point_spacing(pts)
-    tree = cKDTree(pts) if tree is None else tree
     out: dict = {"normals": np.empty((n_pts, 3))}
     out.update({key: np.empty(n_pts) for key in need_set})
-    for start in range(0, n_pts, chunk):
+
+    def run(start: int) -> None:
         rows = np.arange(start, min(start + chunk, n_pts))
-        dist, nb = tree.query(pts[rows], k=k + 1, workers=-1)
-        res = _chunk_statistics(pts, nb, dist, rows, radius=radius, strip=strip or 0.0,
-                                need=need_set)
+        res = _chunk_statistics(pts, idx[rows], dist[rows], rows, radius=radius,
+                                strip=strip or 0.0, need=need_set)
         for key in out:
             out[key][rows] = res[key]
+
+    starts = range(0, n_pts, chunk)
+    n_threads = (os.cpu_count() or 1) if workers < 0 else max(1, int(workers))
+    if n_threads == 1 or len(starts) == 1:
+        for st in starts:
+            run(st)
+    else:  # numpy releases the GIL in the heavy kernels; rows of chunks are disjoint
+        with ThreadPoolExecutor(max_workers=n_threads) as ex:
+            list(ex.map(run, starts))
     return LocalStatistics(out["normals"], out.get("paper"), out.get("magnitude"),
                            out.get("gap"), out.get("depth"))
 
@@ -284,7 +338,7 @@ def detect_boundary(
     sigma: float | None = None,
     method: str = DEFAULT_METHOD,
     radius: float | None = None,
-    chunk: int = 32768,
+    chunk: int = 16384,
 ) -> BoundaryResult:
     """Boundary points of a surface point cloud (paper 2.1.1).
 
@@ -312,7 +366,8 @@ def detect_boundary(
         when k reaches across them); default ``RADIUS_FACTOR * h``; ``np.inf``: plain kNN.
         "paper" always uses its k nearest neighbours, as the paper does.
     chunk : int
-        Points processed at once (bounds memory).
+        Points processed at once by one thread (bounds the working memory; the
+        neighbourhood table itself takes ``N (k + 1) 12`` bytes).
 
     Returns
     -------
@@ -339,20 +394,18 @@ def detect_boundary(
         raise InputError(f"sigma: expected a positive threshold, got {sigma}")
     n_pts = len(pts)
     k = min(k, n_pts - 1)
-    h = point_spacing(pts)
-    extent = float(np.ptp(pts, axis=0).max())
-    if h <= 0.0 or extent == 0.0:
-        return BoundaryResult(
-            np.zeros(n_pts, bool), np.zeros(n_pts), np.full((n_pts, 3), np.nan), 0.0, k,
-            sigma, method, reason="all points coincide",
-        )
+    empty = np.zeros(n_pts, bool), np.zeros(n_pts), np.full((n_pts, 3), np.nan)
     centred = pts - pts.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[0] == 0.0:
+        return BoundaryResult(*empty, 0.0, k, sigma, method, reason="all points coincide")
     if sv[1] <= 1e-9 * sv[0]:
-        return BoundaryResult(
-            np.zeros(n_pts, bool), np.zeros(n_pts), np.full((n_pts, 3), np.nan), h, k,
-            sigma, method, reason="all points lie on a line: there is no surface",
-        )
+        return BoundaryResult(*empty, point_spacing(pts), k, sigma, method,
+                              reason="all points lie on a line: there is no surface")
+    nbh = neighbourhoods(pts, max(k, SPACING_K))
+    h = spacing_from_neighbourhoods(nbh[0])
+    if k < SPACING_K:
+        nbh = nbh[0][:, : k + 1], nbh[1][:, : k + 1]
     if method == "paper":
         radius = np.inf
     elif radius is None:
@@ -360,6 +413,6 @@ def detect_boundary(
     elif not float(radius) > 0:
         raise InputError(f"radius: expected a positive distance, got {radius}")
     stats = local_statistics(pts, k=k, radius=float(radius), strip=STRIP_FACTOR * h,
-                             need=_NEEDS[method], chunk=chunk)
+                             need=_NEEDS[method], chunk=chunk, neighbours=nbh)
     score = method_score(stats, method, h)
     return BoundaryResult(score > sigma, score, stats.normals, h, k, sigma, method)
