@@ -292,13 +292,15 @@ def test_verify_rejects_flipped_mate_realigned_on_its_contour(halves):
 
 
 def test_verify_side_test_catches_folded_mate(halves):
-    """With the overlap test disabled, a fold onto A is still caught by the side test."""
+    """With the overlap and fit tests disabled, a fold onto A is still caught by the side
+    test."""
     hv = halves
     c = hv["SA"].mean(axis=0)
     W = about_axis(np.pi, c, c)
     r = icp(hv["SB"], hv["SA"], init=W @ hv["T"], max_dist=5 * hv["h"], trim=0.7,
             iterations=50)
-    v = run(hv, r.transform, thresholds=VerifyThresholds(max_overlap=1.0))
+    v = run(hv, r.transform, thresholds=VerifyThresholds(max_overlap=1.0, max_fill_error=9.0,
+                                                         min_fill_ok=0.0))
     assert not v.accepted
     assert "same side" in v.reason
 
@@ -368,9 +370,23 @@ def test_refine_join_improves_a_perturbed_pose(halves, seed):
     assert err(T0) > 2 * h
     assert err(T1) < 1.0 * h
     assert rot_deg(T1, hv["T"]) < 2.0
-    assert rms < 0.8 * h
+    assert rms < 1.0 * h
     v0, v1 = run(hv, T0), run(hv, T1)
     assert v1.accepted and v1.rms < v0.rms
     # without normals (estimated), the same
     T2, _ = refine_join(hv["A"], hv["SA"], hv["B"], hv["SB"], T0, h=h)
     assert err(T2) < 1.0 * h
+
+
+@pytest.mark.parametrize("shift", [-1.5, 1.5])
+def test_verify_rejects_gap_or_push_across_the_seam(shift):
+    """Contours still within the gate, but a 1.5 h gap opens (or B is pushed 1.5 h into A):
+    the outlines no longer fill the discs along the seam."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    S = np.eye(4)
+    S[0, 3] = shift * h
+    v = verify_join(A, NA, SA, B, NB, SB, S, h=h)
+    assert not v.accepted
+    assert "do not fit" in v.reason or "residual" in v.reason
+    assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
+    assert v.evidence["seam_fraction_a"] > 0.9

@@ -406,6 +406,10 @@ def refine_join(
     this fixes the tilt about the seam, which a nearly straight seam leaves free, without
     pulling B on top of A (a point-to-point surface term would). The stage-2 result is kept
     only if the seam residual does not grow by more than 10 % (and 0.1 h): "if it helps".
+    Stage 3: the contours run about half a spacing inside their own fragments, so making
+    them coincide pushes B into A; B is moved back along A's outward direction at the seam
+    by the offset (within +-1.5 h) at which A and B best fill the discs along the seam
+    (the "jigsaw fit" of :func:`verify_join`).
 
     Parameters
     ----------
@@ -497,9 +501,46 @@ def refine_join(
     NAn = NA[near_a] if NA is not None else _pca_normals(A)[near_a]
     T2 = solve(T1, (B[near_b], An, NAn, cKDTree(An)))
     rms2, n2_in = seam_rms(T2)
-    if n2_in >= 3 and rms2 <= max(1.1 * rms1, rms1 + 0.1 * h):
-        return T2, rms2
-    return T1, rms1
+    if not (n2_in >= 3 and rms2 <= max(1.1 * rms1, rms1 + 0.1 * h)):
+        T2, rms2 = T1, rms1
+    T3 = _open_gap(A, SA, B, SB, T2, h=h)
+    return T3, seam_rms(T3)[0]
+
+
+def _open_gap(A: np.ndarray, SA: np.ndarray, B: np.ndarray, SB: np.ndarray, T: np.ndarray,
+              *, h: float, seam_tol: float = 2.5, fill_radius: float = 2.0) -> np.ndarray:
+    """Stage 3 of :func:`refine_join`: undo the pull of contour ICP across the seam.
+
+    Each fragment's contour runs about half a spacing inside its own surface, so ICP that
+    makes the two contours coincide pushes B about one spacing into A. Translate B along
+    the mean outward direction of A's surface at the seam, by -1.5 h .. 1.5 h in steps of
+    0.1 h, and keep the offset at which A and B best fill the discs at the seam stations
+    (median ``|fill - 1|``, see :class:`_SeamFill`), if that improves on no offset.
+    """
+    tree_a = cKDTree(A)
+    Bt = apply_transform(T, B)
+    SBt = apply_transform(T, SB)
+    on = np.flatnonzero(cKDTree(SBt).query(SA, k=1, workers=-1)[0] <= seam_tol * h)
+    if on.size < 3:
+        return T
+    lists = tree_a.query_ball_point(SA[on], r=4 * h, workers=-1)
+    out = np.array([SA[on][m] - A[x].mean(axis=0) if len(x) else np.zeros(3)
+                    for m, x in enumerate(lists)])
+    d = out.sum(axis=0)
+    if np.linalg.norm(d) < 1e-12 * h:
+        return T
+    d /= np.linalg.norm(d)
+    filler = _SeamFill(A, tree_a, SA, Bt, cKDTree(Bt), SBt, h=h, r=fill_radius * h)
+    best, best_err = T, float(np.median(np.abs(filler(np.eye(4), on) - 1.0)))
+    for off in np.round(np.arange(-15, 16) / 10.0, 1):
+        if off == 0:
+            continue
+        S = np.eye(4)
+        S[:3, 3] = off * h * d
+        err = float(np.median(np.abs(filler(S, on) - 1.0)))
+        if err < best_err - 1e-12:
+            best, best_err = S @ T, err
+    return best
 
 
 def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np.ndarray,
@@ -579,6 +620,22 @@ class VerifyThresholds:
         Factor on that expected bend (1.5): a crease of the object (the foot ring of a vase,
         a carination) bends the surface within a few h; a hinged wrong join on a smooth
         surface does not.
+    fill_radius : float
+        Radius, in h, of the discs at the seam stations in which A's and B's points are
+        counted, each in units of its own full-disc count (2).
+    fill_tol : float
+        A station fits when that fill is within ``1 +- (fill_tol + noise)`` (0.25), where
+        ``noise`` is the sampling noise of the disc counts measured on the fragments' own
+        interiors (median ``|count / typical - 1|``: 0.04 for the generator's stratified
+        samples, 0.17 for independent uniform samples).
+    max_fill_error : float
+        Largest median ``|fill - 1|`` over the seam stations, plus ``noise`` (0.08).
+    min_fill_ok : float
+        Smallest fraction of seam stations that fit (0.7). Measured on the synthetic vessels
+        (noise 0.1-0.2 % of D, 6 pieces, ground-truth boundary points as contours): true
+        joins have median error 0.07 (90th percentile 0.09, larger only on seams under
+        ~10 h); wrong poses that ICP made coincide with a stretch of A's outline (no overlap,
+        agreeing normals) have 0.15 or more, and at most 79 % fitting stations.
     min_side_fraction : float
         Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
         sides of the station (in-plane offsets with a negative cosine) (0.7). True joins:
@@ -596,6 +653,10 @@ class VerifyThresholds:
     max_overlap: float = 0.03
     local_radius: float = 4.0
     max_normal_angle: float = 25.0
+    fill_radius: float = 2.0
+    fill_tol: float = 0.25
+    max_fill_error: float = 0.08
+    min_fill_ok: float = 0.7
     bend_allowance: float = 1.5
     min_side_fraction: float = 0.7
 
@@ -653,6 +714,45 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
     return vec[:, :, -1], cen, cnt
 
 
+def _full_disc_count(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *, h: float,
+                     r: float) -> tuple[float, float]:
+    """Typical number of a fragment's points in a ball of radius `r` around one of its
+    points away from its contour (a whole disc of the surface), and the sampling noise of
+    that count: the median of ``|count / typical - 1|`` over those points."""
+    far = cKDTree(stations).query(pts, k=1, workers=-1)[0] > r + 2 * h
+    enough = far.sum() >= 20
+    sample = pts[far] if enough else pts
+    cnt = tree.query_ball_point(sample, r=r, workers=-1, return_length=True)
+    c = max(float(np.median(cnt)) if enough else float(np.percentile(cnt, 90)), 1.0)
+    return c, float(np.median(np.abs(cnt / c - 1.0))) if enough else 0.0
+
+
+class _SeamFill:
+    """Fill of the discs at a's contour stations by A and B (B moved by a transform).
+
+    ``fill = count_A / full_A + count_B / full_B`` within ``r`` of a station: about 1
+    where the two outlines fit like jigsaw pieces; below 1 where a gap opens between them,
+    above 1 where they overlap. `noise` is the sampling noise of one fragment's disc counts
+    (the larger of A's and B's), which the tolerances add to.
+    """
+
+    def __init__(self, A: np.ndarray, tree_a: cKDTree, SA: np.ndarray, B0: np.ndarray,
+                 tree_b0: cKDTree, SB0: np.ndarray, *, h: float, r: float):
+        self.SA, self.tree_b0, self.r = SA, tree_b0, r
+        self.ea, na = _full_disc_count(A, tree_a, SA, h=h, r=r)
+        self.eb, nb = _full_disc_count(B0, tree_b0, SB0, h=h, r=r)
+        self.noise = max(na, nb)
+        self.ca = tree_a.query_ball_point(SA, r=r, workers=-1, return_length=True) / self.ea
+
+    def __call__(self, T: np.ndarray, sel: np.ndarray) -> np.ndarray:
+        """Fill at the stations `sel` (indices into SA), B moved into A's frame by `T`."""
+        if len(sel) == 0:
+            return np.zeros(0)
+        st_b = apply_transform(np.linalg.inv(T), self.SA[sel])  # stations in B's frame
+        cb = self.tree_b0.query_ball_point(st_b, r=self.r, workers=-1, return_length=True)
+        return self.ca[sel] + cb / self.eb
+
+
 def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Angle in degrees between unoriented unit directions, row by row (0..90)."""
     return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", u, v)), 0.0, 1.0)))
@@ -689,8 +789,16 @@ def verify_join(
        (their offsets from it, projected on A's tangent plane, have a negative cosine) at a
        fraction ``>= min_side_fraction`` of the stations.
 
-    The tests are applied in that order (the seam length before its residual); the first
-    that fails gives `reason`.
+    4. *Jigsaw fit*: at each seam station, A's and B's points within ``fill_radius h``,
+       each counted in units of its own full-disc count, add up to about 1 (no gap opens
+       between the outlines and they do not overlap): median ``|fill - 1| <=
+       max_fill_error`` and a fraction ``>= min_fill_ok`` of the stations within
+       ``fill_tol``. This is what separates a true fracture seam, whose two outlines
+       follow each other's jags, from a wrong pose that ICP made coincide with a stretch
+       of A's outline only to within a couple of h.
+
+    The tests are applied in the order 1 (seam length, then residual), 2, 4, 3; the first
+    that fails gives `reason`. Fill assumes each fragment is sampled about uniformly.
 
     Parameters
     ----------
@@ -825,6 +933,26 @@ def verify_join(
             cos = np.einsum("ij,ij->i", oa, ob) / np.where(den > 0, den, 1.0)
             side_fraction = float(np.mean((cos < 0.0) & (den > 0)))
     ev["continuity_stations"] = n_valid
+
+    # (iv) fit along the seam: A and B together fill the disc around each seam station
+    filler = _SeamFill(A, tree_a, SA, B0, cKDTree(B0), SB0, h=h, r=th.fill_radius * h)
+    fit_q = filler(T, np.flatnonzero(on_a))
+    fill_noise = filler.noise
+    fill_tol = th.fill_tol + fill_noise
+    max_fill_error = th.max_fill_error + fill_noise
+    if fit_q.size:
+        on_idx = np.flatnonzero(on_a)
+        for w in (2.0, 3.0, 5.0):
+            nb_lists = cKDTree(SA[on_idx]).query_ball_point(SA[on_idx], r=w * h)
+            sm = np.array([fit_q[x].mean() for x in nb_lists])
+            ev[f"fill_smooth{w:g}_error"] = float(np.median(np.abs(sm - 1.0)))
+            ev[f"fill_smooth{w:g}_p90"] = float(np.percentile(np.abs(sm - 1.0), 90))
+        ev.update({"fill_median": float(np.median(fit_q)),
+                   "fill_error": float(np.median(np.abs(fit_q - 1.0))),
+                   "fill_ok_fraction": float(np.mean(np.abs(fit_q - 1.0) <= fill_tol))})
+    else:
+        ev.update({"fill_median": 0.0, "fill_error": 1.0, "fill_ok_fraction": 0.0})
+    ev.update({"fill_noise": fill_noise, "max_fill_error": max_fill_error})
     ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
     # verdict -------------------------------------------------------------------------------
@@ -839,6 +967,11 @@ def verify_join(
         other = "A" if frac_b >= frac_a else "B"
         reason = (f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of {other} "
                   f"away from the seam")
+    elif ev["fill_error"] > max_fill_error or ev["fill_ok_fraction"] < th.min_fill_ok:
+        reason = (f"outlines do not fit along the seam: A and B fill the discs at the seam "
+                  f"to {ev['fill_median']:.2f} (median error {ev['fill_error']:.2f} > "
+                  f"{max_fill_error:.2f}, or {100 * ev['fill_ok_fraction']:.0f}% < "
+                  f"{100 * th.min_fill_ok:.0f}% of the stations within {fill_tol:.2f})")
     elif ev["continuity_stations"] == 0:
         reason = "no surface points near the seam to check continuity"
     elif bend["bend_excess_deg"] > th.max_normal_angle:
