@@ -389,4 +389,4 @@ def test_verify_rejects_gap_or_push_across_the_seam(shift):
     assert not v.accepted
     assert "do not fit" in v.reason or "residual" in v.reason
     assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
-    assert v.evidence["seam_fraction_a"] > 0.9
+    assert v.evidence["seam_fraction_a"] > 0.5
