@@ -950,8 +950,10 @@ def fit_curve(
         Smoothing length (``method="penalized"``) or knot spacing (``"lsq"``), coordinate
         units; 0 interpolates every point. Default from the data (see above).
     h : float, optional
-        Point spacing; default the median distance between consecutive points, corrected by
-        the pilot fit's length per point (noise inflates raw segment lengths).
+        Spacing that sets the default `step` and is reported as ``Curve.spacing``: pass the
+        cloud's ``h`` so that the curves of all fragments are sampled alike. Default: the
+        pilot fit's length per point (raw segment lengths are inflated by noise). The
+        smoothing itself always uses the spacing measured along the pilot fit.
     noise : float, optional
         Per-coordinate noise standard deviation; default estimated.
     degree : int, optional
@@ -975,6 +977,12 @@ def fit_curve(
     ------
     InputError
         Fewer than 6 distinct points, non-finite values, or bad options.
+
+    Notes
+    -----
+    Open curves: the smoothing spline's natural end conditions force ``r''' -> 0`` at the
+    ends, so ``tau`` is biased towards 0 within about two smoothing lengths of each end (and
+    ``kappa`` within about one); trim those stations before comparing.
     """
     pts0 = as_points(points, name="points", min_points=6)
     pts, _ = _clean(pts0, closed)
