@@ -49,6 +49,12 @@ What the paper leaves implicit (and :func:`match_features` handles)
   counterpart of an ``a`` segment (no loss of ``xi`` to the stride grid).
   ``segmentation="features"`` instead starts the segments at curvature maxima
   (the paper's feature points) and compares them to the sliding windows of ``b``.
+  The roles are asymmetric (``b`` segments are longer): ``match_features(a, b)`` and
+  ``match_features(b, a)`` can differ slightly; callers should fix an order (e.g. by name).
+
+Defaults (``python -m benchmarks lcs --sweep``, BENCHMARKS.md): ``eps = 0.25`` spreads,
+``fuzzy = 2``, ``window = min(m, n) / 4``, ``stride = window / 2``, sliding windows.  A mating
+stretch shorter than the window caps ``xi`` at (stretch / window).
 """
 
 from __future__ import annotations
