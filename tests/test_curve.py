@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from refit3d.cli import main
 from refit3d.curve import (
+    KAPPA_GUARD,
     Curve,
     NurbsCurve,
     curve_from_spline,
@@ -235,6 +236,19 @@ def test_open_helix(noise, kap_tol, tau_tol):
     assert np.median(cosang) > 0.99
 
 
+def test_open_ends_keep_torsion():
+    # a third-derivative penalty would force tau -> 0 at open ends; the default must not
+    a, b = 1.0, 0.5
+    p = helix(np.linspace(0, 4 * np.pi, 300), a, b)
+    c = fit_curve(p, closed=False, smoothing=0.3)
+    t0 = b / (a * a + b * b)
+    d = np.minimum(c.s, c.length - c.s) / c.smoothing
+    end, next_ = d < 1, (d >= 1) & (d < 2)
+    assert end.sum() > 5 and next_.sum() > 5
+    assert np.median(np.abs(c.tau[end] - t0)) / t0 < 0.3  # ~1 with a 3rd-derivative penalty
+    assert np.median(np.abs(c.tau[next_] - t0)) / t0 < 0.05
+
+
 def test_stations_and_start_point():
     rng = np.random.default_rng(10)
     p = viviani(uneven(300, 4 * np.pi, rng))
@@ -418,7 +432,12 @@ def test_torsion_guard_on_noisy_straight_line():
     p = np.column_stack([x, 0 * x, 0 * x]) + rng.normal(scale=0.01, size=(200, 3))
     c = fit_curve(p, closed=False)
     assert np.all(np.isfinite(c.tau)) and np.all(np.isfinite(c.normal))
-    assert np.mean(c.tau == 0.0) > 0.5  # kappa within noise of 0: no osculating plane
+    # kappa within (white) noise of 0: no osculating plane, tau = 0 there
+    guard = KAPPA_GUARD * derivative_noise(c.noise, c.length / 199, c.smoothing, 2,
+                                           closed=False)
+    low = c.kappa <= guard
+    assert low.any()
+    np.testing.assert_array_equal(c.tau[low], 0.0)
     np.testing.assert_allclose(np.linalg.norm(c.normal, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.einsum("ij,ij->i", c.normal, c.tangent), 0.0, atol=1e-12)
 

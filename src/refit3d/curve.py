@@ -333,34 +333,46 @@ def _point_weights(u: np.ndarray, length: float, closed: bool) -> np.ndarray:
     return w / w.mean()
 
 
-@lru_cache(maxsize=32)
-def _third_difference_penalty(m: int, closed: bool) -> sp.csc_matrix:
-    """``P`` with ``c^T P c / delta^5 = integral |r^(3)(s)|^2 ds``, knots ``delta`` apart.
+#: Order q of the derivative penalised by the smoothing spline: 3 for closed curves (quintic
+#: smoothing spline), 4 for open ones -- a natural smoothing spline has ``r^(j) = 0`` at its
+#: ends for ``q <= j <= 2q - 2``, so with ``q = 3`` torsion would be forced to 0 at the ends.
+PENALTY_ORDER = {True: 3, False: 4}
+#: Gram matrices of uniform B-splines of degree 2 and 1 (unit spacing), offsets 0, 1, 2.
+_GRAM = {2: _GRAM2, 1: (2.0 / 3.0, 1.0 / 6.0, 0.0), 0: (1.0, 0.0, 0.0)}
 
-    For uniform knots the third derivative of a degree-k spline is the degree-(k-3) spline with
-    coefficients ``Delta^3 c / delta^3``; its squared integral is ``(Delta^3 c)^T G (Delta^3 c)
-    / delta^5`` with ``G`` the Gram matrix of the unit-spacing quadratic B-splines (k = 5).
+
+@lru_cache(maxsize=32)
+def _difference_penalty(m: int, closed: bool, q: int, k: int = 5) -> sp.csc_matrix:
+    """``P`` with ``c^T P c / delta^(2q-1) = integral |r^(q)(s)|^2 ds``, knots ``delta`` apart.
+
+    For uniform knots the q-th derivative of a degree-k spline is the degree-(k-q) spline with
+    coefficients ``Delta^q c / delta^q``; its squared integral is ``(Delta^q c)^T G (Delta^q c)
+    / delta^(2q-1)`` with ``G`` the Gram matrix of the unit-spacing B-splines of degree k - q.
     Closed curves: circular differences, exact. Open curves: the integral runs over the
-    support of the quadratic basis, slightly beyond the ends.
+    support of that basis, slightly beyond the ends.
     """
-    offs = [0, 1, 2, 3]
-    coef = [-1.0, 3.0, -3.0, 1.0]
+    coef = np.array([1.0])
+    for _ in range(q):
+        coef = np.convolve(coef, [-1.0, 1.0])
+    offs = np.arange(q + 1)
+    gram = _GRAM[k - q]
+    goffs = (0, 1, -1, 2, -2)
     if closed:
-        rows = np.repeat(np.arange(m), 4)
-        cols = (np.arange(m)[:, None] + np.array(offs)[None, :]).ravel() % m
-        d3 = sp.csr_matrix((np.tile(coef, m), (rows, cols)), shape=(m, m))
+        rows = np.repeat(np.arange(m), q + 1)
+        cols = (np.arange(m)[:, None] + offs[None, :]).ravel() % m
+        dq = sp.csr_matrix((np.tile(coef, m), (rows, cols)), shape=(m, m))
         gi = np.concatenate([np.arange(m)] * 5)
-        gj = np.concatenate([(np.arange(m) + o) % m for o in (0, 1, -1, 2, -2)])
-        gv = np.concatenate([np.full(m, _GRAM2[abs(o)]) for o in (0, 1, -1, 2, -2)])
+        gj = np.concatenate([(np.arange(m) + o) % m for o in goffs])
+        gv = np.concatenate([np.full(m, gram[abs(o)]) for o in goffs])
         g = sp.csr_matrix((gv, (gi, gj)), shape=(m, m))
     else:
-        r = m - 3
-        rows = np.repeat(np.arange(r), 4)
-        cols = (np.arange(r)[:, None] + np.array(offs)[None, :]).ravel()
-        d3 = sp.csr_matrix((np.tile(coef, r), (rows, cols)), shape=(r, m))
-        g = sp.diags([np.full(r - abs(o), _GRAM2[abs(o)]) for o in (-2, -1, 0, 1, 2)],
+        r = m - q
+        rows = np.repeat(np.arange(r), q + 1)
+        cols = (np.arange(r)[:, None] + offs[None, :]).ravel()
+        dq = sp.csr_matrix((np.tile(coef, r), (rows, cols)), shape=(r, m))
+        g = sp.diags([np.full(r - abs(o), gram[abs(o)]) for o in (-2, -1, 0, 1, 2)],
                      [-2, -1, 0, 1, 2], shape=(r, r), format="csr")
-    return (d3.T @ g @ d3).tocsc()
+    return (dq.T @ g @ dq).tocsc()
 
 
 def _design(u: np.ndarray, t: np.ndarray, k: int, m: int, closed: bool) -> sp.csr_matrix:
@@ -374,8 +386,8 @@ def _design(u: np.ndarray, t: np.ndarray, k: int, m: int, closed: bool) -> sp.cs
 TWICING = True
 
 
-def _effective_dof(n: int, length: float, lam: float, closed: bool) -> float:
-    """Trace of the smoother per coordinate, from its Fourier response ``1 / (1 + lam w^6)``.
+def _effective_dof(n: int, length: float, lam: float, closed: bool, q: int) -> float:
+    """Trace of the smoother per coordinate, from its Fourier response ``1 / (1 + lam w^2q)``.
 
     Exact for a periodic smoothing spline on evenly spaced data; an approximation otherwise
     (used only to choose the smoothing and to estimate the noise).
@@ -385,18 +397,19 @@ def _effective_dof(n: int, length: float, lam: float, closed: bool) -> float:
         w = 2.0 * np.pi * j / length
     else:
         w = np.pi * np.arange(n, dtype=np.float64) / length
-    resp = 1.0 / (1.0 + lam * w**6)
+    resp = 1.0 / (1.0 + lam * w ** (2 * q))
     if TWICING:
         resp = 1.0 - (1.0 - resp) ** 2
     return float(np.sum(resp))
 
 
 def _spline_penalized(u, pts, length, scale, k, closed, h):
-    """Quintic smoothing spline: min sum w_i |p_i - r(u_i)|^2 + (scale^6 / h) int |r^(3)|^2 ds.
+    """Quintic smoothing spline: min sum w_i |p_i - r(u_i)|^2 + (scale^2q / h) int |r^(q)|^2 ds.
 
-    ``scale`` (coordinate units) is the smoothing length: the fit passes a wave of length
-    ``lambda`` with gain ``1 / (1 + (2 pi scale / lambda)^6)``, so features shorter than about
-    ``2 pi scale`` are smoothed out and longer ones kept. Knots every ``max(h, scale / 6)``.
+    ``q = PENALTY_ORDER[closed]``. ``scale`` (coordinate units) is the smoothing length: the
+    fit passes a wave of length ``lambda`` with gain ``1 / (1 + (2 pi scale / lambda)^2q)``
+    (before twicing), so features shorter than about ``2 pi scale`` are smoothed out and
+    longer ones kept. Knots every ``max(h, scale / 6)``.
     """
     n = len(pts)
     n_max = n if closed else max(n - 1, 1)
@@ -407,8 +420,10 @@ def _spline_penalized(u, pts, length, scale, k, closed, h):
     a = _design(u, t, k, m, closed)
     w = _point_weights(u, length, closed)
     aw = a.multiply(w[:, None]).tocsr()
-    lam = scale**6
-    lhs = (a.T @ aw).tocsc() + (lam / (h * delta**5)) * _third_difference_penalty(m, closed)
+    q = min(PENALTY_ORDER[closed], k)  # a cubic has no 4th derivative: q = 3 then
+    lam = scale ** (2 * q)
+    pen = _difference_penalty(m, closed, q, k)
+    lhs = (a.T @ aw).tocsc() + (lam / (h * delta ** (2 * q - 1))) * pen
     lhs = lhs + sp.identity(m, format="csc") * (1e-12 * float(lhs.diagonal().max()))
     lu = spla.splu(lhs.tocsc(), permc_spec="NATURAL")  # banded (+ periodic corners)
     d = _lu_solve(lu, np.asarray(aw.T @ pts))
@@ -419,7 +434,7 @@ def _spline_penalized(u, pts, length, scale, k, closed, h):
         d = d + _lu_solve(lu, np.asarray(aw.T @ (pts - a @ d)))
     c = np.vstack([d, d[:k]]) if closed else d
     crv = NurbsCurve(t=t, c=c, k=k, weights=np.ones(len(c)), closed=closed)
-    return crv, min(_effective_dof(n, length, lam, closed), float(m)), n_spans
+    return crv, min(_effective_dof(n, length, lam, closed, q), float(m)), n_spans
 
 
 def _lu_solve(lu, rhs: np.ndarray) -> np.ndarray:
@@ -868,10 +883,12 @@ def _torsion_at_stations(main: _Fit, tors: _Fit, s_abs: np.ndarray, points: np.n
 #: NOISE_TARGET times the curve's median curvature, of the torsion at most NOISE_TARGET times
 #: the median curvature (torsion is compared on the curvature's scale: it can be 0).
 NOISE_TARGET = 0.1
-#: (1/pi) int_0^inf x^(2j) H(x)^2 dx for the twiced sixth-order response
-#: H(x) = 1 - (x^6 / (1 + x^6))^2, j = 0..3 (numerical quadrature).
-_NOISE_INTEGRALS = (0.3330761316872428, 0.1354166666667248, 0.11599794238683127,
-                    0.14377572016459164)
+#: (1/pi) int_0^inf x^(2j) H(x)^2 dx for the twiced response of penalty order q,
+#: H(x) = 1 - (x^2q / (1 + x^2q))^2, j = 0..3 (numerical quadrature), q = 3 and 4.
+_NOISE_INTEGRALS = {
+    3: (0.3330761316872428, 0.1354166666667248, 0.11599794238683127, 0.14377572016459164),
+    4: (0.328235666713329, 0.12353963711833389, 0.09103616040057076, 0.0877209021828622),
+}
 
 
 #: Torsion is set to 0 (and the normal carried over) where kappa is below KAPPA_GUARD times its
@@ -879,25 +896,28 @@ _NOISE_INTEGRALS = (0.3330761316872428, 0.1354166666667248, 0.11599794238683127,
 KAPPA_GUARD = 2.0
 
 
-def derivative_noise(sigma: float, h: float, scale: float, order: int) -> float:
+def derivative_noise(sigma: float, h: float, scale: float, order: int, *,
+                     closed: bool = True) -> float:
     """Predicted standard deviation of one normal component of ``r^(order)`` from noise.
 
     For the (twiced) quintic smoothing spline of smoothing length ``scale`` on points
     ``h`` apart with white noise ``sigma`` per coordinate, the equivalent-kernel variance is
     ``sigma^2 h scale^-(2 order + 1) (1/pi) int x^(2 order) H(x)^2 dx``.
     """
-    return float(sigma * np.sqrt(h * _NOISE_INTEGRALS[order]) * scale ** -(order + 0.5))
+    ii = _NOISE_INTEGRALS[PENALTY_ORDER[closed]][order]
+    return float(sigma * np.sqrt(h * ii) * scale ** -(order + 0.5))
 
 
 def noise_floor(sigma: float, h: float, kappa_typ: float, order: int,
-                target: float | None = None) -> float:
+                target: float | None = None, *, closed: bool = True) -> float:
     """Smallest smoothing length whose predicted curvature (order 2) or torsion (order 3)
     noise is at most `target` times `kappa_typ` (see :func:`derivative_noise`)."""
     target = NOISE_TARGET if target is None else target
     if sigma <= 0 or kappa_typ <= 0:
         return 0.0
     bound = target * kappa_typ ** (order - 1)  # sd of r^(2) / kappa, of r^(3) / kappa^2
-    return float((sigma * np.sqrt(h * _NOISE_INTEGRALS[order]) / bound) ** (1.0 / (order + 0.5)))
+    ii = _NOISE_INTEGRALS[PENALTY_ORDER[closed]][order]
+    return float((sigma * np.sqrt(h * ii) / bound) ** (1.0 / (order + 0.5)))
 
 
 def _median_kappa(fit: _Fit) -> float:
@@ -921,11 +941,12 @@ def fit_curve(
     """Smooth curve through noisy ordered points, sampled by arc length (paper 2.1.2).
 
     The default is a quintic smoothing spline in arc length (penalty on the squared third
-    derivative, so the third derivative and the torsion are continuous), weighted by the arc
-    length each point stands for, with the smoothing length chosen from the data;
-    ``smoothing = 0`` interpolates every point with the cubic B-spline of
-    :func:`interpolate_bspline` instead, with chord-length knots (more accurate than the paper's
-    Hartley-Judd knots on uneven spacing; measured in ``benchmarks/bench_curve.py``). Steps:
+    derivative for closed curves, the fourth for open ones; the third derivative and so the
+    torsion are continuous), weighted by the arc length each point stands for, with the
+    smoothing length chosen from the data; ``smoothing = 0`` interpolates every point with
+    the cubic B-spline of :func:`interpolate_bspline` instead, with chord-length knots (more
+    accurate than the paper's Hartley-Judd knots on uneven spacing; measured in
+    ``benchmarks/bench_curve.py``). Steps:
 
     1. pilot fit (smoothing length ``2 h``, at most ``length / 8 pi``) on chord-length
        parameters of a lightly averaged polyline; the noise ``sigma`` from its residual
@@ -980,9 +1001,9 @@ def fit_curve(
 
     Notes
     -----
-    Open curves: the smoothing spline's natural end conditions force ``r''' -> 0`` at the
-    ends, so ``tau`` is biased towards 0 within about two smoothing lengths of each end (and
-    ``kappa`` within about one); trim those stations before comparing.
+    Open curves are fitted with a fourth-derivative penalty (PENALTY_ORDER), whose natural
+    end conditions leave ``r'''`` free; still, within about one smoothing length of either end
+    fewer points carry the fit and ``kappa`` and ``tau`` are noisier there.
     """
     pts0 = as_points(points, name="points", min_points=6)
     pts, _ = _clean(pts0, closed)
@@ -1027,7 +1048,7 @@ def fit_curve(
         fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
     kap_typ = _median_kappa(fit)
     if smoothing is None and method == "penalized":
-        floor = min(noise_floor(sigma, h_fit, kap_typ, 2), top)
+        floor = min(noise_floor(sigma, h_fit, kap_typ, 2, closed=closed), top)
         if floor > scale:
             scale = floor
             for _ in range(2):
@@ -1044,7 +1065,8 @@ def fit_curve(
     # Where kappa is within noise of 0 the osculating plane, so tau and N, is undetermined.
     k_floor = 1e-9 / max(st, 1e-300)
     if method == "penalized":
-        k_floor = max(k_floor, KAPPA_GUARD * derivative_noise(sigma, h_fit, scale, 2))
+        k_floor = max(k_floor,
+                      KAPPA_GUARD * derivative_noise(sigma, h_fit, scale, 2, closed=closed))
     kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=k_floor)
     if t_scale > scale * (1 + 1e-9):
         tfit = fit
