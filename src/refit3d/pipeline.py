@@ -280,12 +280,21 @@ def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndar
 
 #: Station pairs are "the same character" below this similar distance (eq 14) of the
 #: scaled (kappa, tau) strings (:func:`refit3d.match.feature_scale`: robust spread = 1).
-PAIR_EPS = 0.5
+#: Loose on purpose: on scanned contours the features of mating stations differ by about
+#: one spread (median, measured on the synthetic vessels), so the test only prunes pairs
+#: that are clearly different.
+PAIR_EPS = 2.0
 #: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
 MAX_STATION_PAIRS = 4000
 #: Frame motions per curve pair refined by contour ICP; the best distinct of them verified.
-MOTIONS_PER_CURVE_PAIR = 24
-VERIFIED_PER_CURVE_PAIR = 3
+MOTIONS_PER_CURVE_PAIR = 40
+#: Points of the moving fragment probed for overlap while ranking proposals; a proposal
+#: with this fraction of its away-from-seam probes on the other surface ranks last.
+PROBE_POINTS = 400
+MAX_PROBE_OVERLAP = 0.1
+#: Proposals closer than this many h (mean displacement of the moving contour) are one.
+MOTION_SEPARATION_H = 10.0
+VERIFIED_PER_CURVE_PAIR = 5
 #: Two contours coincide where they pass within this many h (mating contours lie about
 #: 1.2 h apart: each runs about half a spacing inside its own fragment).
 SEAM_TOL_H = 2.0
@@ -418,6 +427,8 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
     h = 0.5 * (da.h + db.h)
     tol = SEAM_TOL_H * h
     joins: list[Join] = []
+    surf_a = cKDTree(da.points)
+    probe_b = db.points[:: max(1, len(db.points) // PROBE_POINTS)]
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         ea = da.edges[ia]
@@ -435,20 +446,27 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
                 continue
             motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
-            order, _ = seam.rank_motions(motions, ea, eb[sb], tol=tol,
-                                         top=MOTIONS_PER_CURVE_PAIR, min_separation=3 * h,
-                                         tree_a=tree_a)
+            order, _ = seam.rank_motions(motions, ea, eb[sb], tol=0.75 * tol,
+                                         top=MOTIONS_PER_CURVE_PAIR,
+                                         min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
             # Contour ICP from each proposal; rank by how long the contours then coincide.
             # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
             refined = []
             for o in order:
-                r = align.icp(eb, ea, init=motions[o], max_dist=2 * tol,
-                              iterations=20, trim=0.9)
+                r = align.icp(eb, ea, init=motions[o], max_dist=tol, iterations=20, trim=0.7)
                 moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
                 d, _ = cKDTree(moved).query(ea)
                 on = d < tol
                 dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
                 count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
+                if count:
+                    # thin shells meet along the seam; B lying on top of A is no join
+                    pb = probe_b @ r.transform[:3, :3].T + r.transform[:3, 3]
+                    near_a, _ = surf_a.query(pb, distance_upper_bound=2 * tol)
+                    near_seam, _ = tree_a.query(pb, distance_upper_bound=3 * tol)
+                    away = ~np.isfinite(near_seam)
+                    over = float(np.mean(near_a[away] < tol)) if away.any() else 1.0
+                    count = int(round(count * max(0.0, 1.0 - over / MAX_PROBE_OVERLAP)))
                 refined.append((count, int(o), r.transform))
             refined.sort(key=lambda x: (-x[0], x[1]))
             kept: list[np.ndarray] = []
@@ -555,10 +573,10 @@ def _pair_task(pair: tuple[int, int]) -> list[Join]:
 
 #: Two accepted joins claim the same stretch of a contour when they share this fraction of
 #: the shorter claim's stations.
-CLAIM_OVERLAP = 0.3
+CLAIM_OVERLAP = 0.5
 #: A claim is ambiguous when a rival claim on the same stretch, from another fragment, scores
 #: at least this fraction of it.
-AMBIGUITY_RATIO = 0.75
+AMBIGUITY_RATIO = 0.9
 
 
 def _exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list[Join]]:

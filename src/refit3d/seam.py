@@ -25,10 +25,10 @@ from scipy.spatial import cKDTree
 
 __all__ = [
     "circle_deviation",
+    "edge_stations",
     "frame_motions",
     "rank_motions",
     "station_frames",
-    "station_smoothness",
 ]
 
 
@@ -64,7 +64,7 @@ def station_frames(
     """
     tree = cKDTree(points) if tree is None else tree
     k = int(min(24, len(points)))
-    _, idx = tree.query(stations, k=k, workers=-1)
+    _, idx = tree.query(stations, k=k)
     nb = points[idx]  # (M, k, 3)
     nn = normals[idx]
     # Align the unoriented normals of each neighbourhood with its first before averaging.
@@ -160,7 +160,7 @@ def rank_motions(
     for s in range(0, K, batch):
         T = motions[s:s + batch]
         moved = np.einsum("kij,mj->kmi", T[:, :3, :3], stations_b) + T[:, None, :3, 3]
-        d, _ = tree_a.query(moved.reshape(-1, 3), k=1, distance_upper_bound=tol, workers=-1)
+        d, _ = tree_a.query(moved.reshape(-1, 3), k=1, distance_upper_bound=tol)
         support[s:s + batch] = np.isfinite(d).reshape(len(T), mb).sum(axis=1)
     order = np.lexsort((np.arange(K), -support))
     keep: list[int] = []
@@ -219,34 +219,6 @@ def circle_deviation(points: np.ndarray) -> np.ndarray | float:
     return float(out[0]) if single else out
 
 
-def station_smoothness(stations: np.ndarray, *, closed: bool, half_window: int) -> np.ndarray:
-    """Circle deviation of the stretch of ``2 half_window + 1`` stations around each station.
-
-    Parameters
-    ----------
-    stations : ndarray of shape (M, 3)
-        Curve points at uniform arc-length stations.
-    closed : bool
-        Windows wrap around a closed curve; on an open one they are clipped at the ends.
-    half_window : int
-
-    Returns
-    -------
-    deviation : ndarray of shape (M,)
-        Coordinate units; small on smooth circular or straight stretches.
-    """
-    m = len(stations)
-    w = int(max(2, min(half_window, (m - 1) // 2)))
-    off = np.arange(-w, w + 1)
-    centres = np.arange(m)
-    if closed:
-        idx = (centres[:, None] + off) % m
-    else:
-        start = np.clip(centres - w, 0, max(0, m - 2 * w - 1))
-        idx = np.minimum(start[:, None] + (off + w), m - 1)
-    return np.asarray(circle_deviation(stations[idx]))
-
-
 def edge_stations(
     stations: np.ndarray,
     frames: np.ndarray,
@@ -286,10 +258,11 @@ def edge_stations(
     """
     tree = cKDTree(points) if tree is None else tree
     k = int(min(32, len(points)))
-    dist, idx = tree.query(stations, k=k, workers=-1)
+    dist, idx = tree.query(stations, k=k)
     rel = points[idx] - stations[:, None, :]
     u = np.einsum("mkj,mj->mk", rel, frames[:, 0])
     w = np.einsum("mkj,mj->mk", rel, frames[:, 1])
     ok = (dist <= radius) & (np.abs(u) <= 0.5 * radius)
     out = np.where(ok, -w, 0.0).max(axis=1)  # how far the outermost points lie outside
     return stations - (np.maximum(out, 0.0) + 0.5 * spacing)[:, None] * frames[:, 1]
+
