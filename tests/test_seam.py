@@ -1,0 +1,103 @@
+"""Tests of refit3d.seam: Darboux frames, frame motions, ranking, circle deviation, edges."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from refit3d import seam
+
+
+def _disc(n=4000, radius=20.0, seed=0):
+    """A planar disc sampled on a jittered grid, and its boundary circle as a contour."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(-radius, radius, 0.5)
+    x, y = np.meshgrid(g, g)
+    p = np.column_stack([x.ravel(), y.ravel()]) + rng.uniform(-0.1, 0.1, (x.size, 2))
+    p = p[np.linalg.norm(p, axis=1) < radius]
+    pts = np.column_stack([p, np.zeros(len(p))])
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    r_in = radius - 0.25
+    stations = np.column_stack([r_in * np.cos(t), r_in * np.sin(t), 0 * t])
+    tangents = np.column_stack([-np.sin(t), np.cos(t), 0 * t])
+    normals = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    return pts, normals, stations, tangents
+
+
+def test_frames_point_into_the_fragment_and_are_orthonormal():
+    pts, nrm, st, tg = _disc()
+    f = seam.station_frames(st, tg, pts, nrm, radius=2.0)
+    np.testing.assert_allclose(np.einsum("mij,mkj->mik", f, f), np.broadcast_to(np.eye(3), f.shape),
+                               atol=1e-9)
+    # w points to the disc's centre (into the fragment)
+    inward = -st / np.linalg.norm(st, axis=1, keepdims=True)
+    assert np.all(np.einsum("mj,mj->m", f[:, 1], inward) > 0.99)
+    assert np.all(np.linalg.det(f) > 0)
+
+
+def test_frames_do_not_depend_on_the_normals_sign():
+    pts, nrm, st, tg = _disc()
+    sign = np.where(np.random.default_rng(1).random(len(nrm)) < 0.5, -1.0, 1.0)
+    a = seam.station_frames(st, tg, pts, nrm, radius=2.0)
+    b = seam.station_frames(st, tg, pts, nrm * sign[:, None], radius=2.0)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_frame_motion_puts_the_mate_across_the_seam():
+    # fragment A: the disc; fragment B: its complement ring seen through a random motion.
+    pts, nrm, st, tg = _disc()
+    fa = seam.station_frames(st, tg, pts, nrm, radius=2.0)
+    rng = np.random.default_rng(2)
+    t = np.linspace(0, 2 * np.pi, 2000)
+    ring = np.column_stack([np.cos(t), np.sin(t), 0 * t])
+    ring = np.vstack([ring * r for r in np.arange(20.25, 26, 0.5)])
+    st_b = st / np.linalg.norm(st, axis=1, keepdims=True) * 20.25
+    R, d = Rotation.random(random_state=3).as_matrix(), rng.normal(size=3) * 30
+    move = lambda p: p @ R.T + d  # noqa: E731
+    fb = seam.station_frames(move(st_b), tg @ R.T, move(ring), np.tile(R[:, 2], (len(ring), 1)),
+                             radius=2.0)
+    T = seam.frame_motions(fa, st, fb, move(st_b), np.array([[10, 10]]))
+    # one of the two candidates maps B back where it came from (up to the station offset)
+    back = [np.linalg.norm(move(st_b) @ Tk[:3, :3].T + Tk[:3, 3] - st_b, axis=1).max()
+            for Tk in T]
+    assert min(back) < 0.6
+    for Tk in T:
+        np.testing.assert_allclose(Tk[:3, :3] @ Tk[:3, :3].T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(Tk[:3, :3]) == pytest.approx(1.0)
+
+
+def test_rank_motions_prefers_the_motion_that_lays_the_contours_together():
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    a = np.column_stack([10 * np.cos(t) + np.cos(5 * t), 10 * np.sin(t), np.sin(3 * t)])
+    good = np.eye(4)
+    bad = np.eye(4)
+    bad[:3, 3] = [0.0, 0.0, 5.0]
+    near = np.eye(4)
+    near[:3, 3] = [0.0, 0.0, 0.05]
+    order, support = seam.rank_motions(np.stack([bad, good, near]), a, a, tol=0.5, top=3,
+                                       min_separation=0.5)
+    assert order[0] == 1 and support[0] == len(a)
+    assert 2 not in order  # a near duplicate of the best is suppressed
+
+
+def test_circle_deviation_of_a_circle_a_line_and_a_wiggle():
+    t = np.linspace(0, 1.5, 80)
+    circle = np.column_stack([30 * np.cos(t), 30 * np.sin(t), np.full_like(t, 4.0)])
+    assert seam.circle_deviation(circle) < 1e-8
+    line = np.column_stack([t, 2 * t, -t])
+    assert seam.circle_deviation(line) < 1e-8
+    wiggle = circle + np.column_stack([np.zeros_like(t), np.zeros_like(t), np.sin(20 * t)])
+    assert seam.circle_deviation(wiggle) == pytest.approx(np.sqrt(0.5), rel=0.15)
+    batch = seam.circle_deviation(np.stack([circle, wiggle]))
+    assert batch.shape == (2,) and batch[0] < 1e-8 < batch[1]
+
+
+def test_edge_stations_move_out_to_where_the_surface_ends():
+    pts, nrm, st, tg = _disc(radius=20.0)
+    f = seam.station_frames(st, tg, pts, nrm, radius=2.0)
+    edge = seam.edge_stations(st, f, pts, spacing=0.5, radius=2.0)
+    r = np.linalg.norm(edge, axis=1)
+    # the outermost points lie within 0.5 of the rim; the edge lands half a spacing beyond them
+    assert np.all(r > np.linalg.norm(st, axis=1))
+    assert np.median(r) == pytest.approx(20.0, abs=0.3)
