@@ -185,11 +185,19 @@ AMP, FREQ = 0.06, 9.0
 
 
 def cap_points(n: int, rng) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform samples of a spherical cap of the unit sphere, polar angle <= CAP_THETA."""
-    u = rng.uniform(np.cos(CAP_THETA), 1, n)
-    phi = rng.uniform(0, 2 * np.pi, n)
-    s = np.sqrt(1 - u**2)
-    p = np.c_[s * np.cos(phi), s * np.sin(phi), u]
+    """About `n` near-uniform samples of a spherical cap of the unit sphere (polar angle <=
+    CAP_THETA): a Fibonacci lattice, jittered by a fifth of its spacing, as a scanner's
+    regular grid rather than independent random points."""
+    area_frac = (1 - np.cos(CAP_THETA)) / 2
+    m = int(n / area_frac)
+    k = np.arange(m) + 0.5
+    z = 1 - 2 * k / m
+    phi = np.pi * (1 + 5**0.5) * k
+    s = np.sqrt(1 - z**2)
+    p = np.c_[s * np.cos(phi), s * np.sin(phi), z]
+    p = p[z >= np.cos(CAP_THETA)]
+    p += rng.normal(scale=0.2 * np.sqrt(4 * np.pi / m) / 2, size=p.shape)
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
     return p, p.copy()
 
 
@@ -201,13 +209,19 @@ def split_curve() -> np.ndarray:
     return np.c_[x, y, z][z > np.cos(CAP_THETA)]
 
 
-def seam_stations(pts: np.ndarray, h: float) -> np.ndarray:
-    """Ordered points of `pts` nearest the split curve (the fragment's contour there)."""
-    c = split_curve()[::50]
-    d, i = cKDTree(pts).query(c)
-    idx = i[d < h]
-    _, first = np.unique(idx, return_index=True)
-    return pts[idx[np.sort(first)]]
+def seam_stations(h: float, side: float) -> np.ndarray:
+    """Stations of a fragment's contour along the split curve, like the pipeline's: evenly
+    spaced (h / 2 apart) and 0.35 h inside the fragment (`side` -1 for A, x < f(y); +1
+    for B), as a contour through the fragment's outermost points runs."""
+    c = split_curve()
+    step = np.r_[0, np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))]
+    keep = np.searchsorted(step, np.arange(0, step[-1], h / 2))
+    c = c[keep]
+    fp = AMP * FREQ * np.cos(FREQ * c[:, 1])
+    u = np.c_[np.ones(len(c)), -fp, np.zeros(len(c))]     # towards x > f(y), i.e. into B
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    p = c + side * 0.35 * h * u
+    return p / np.linalg.norm(p, axis=1, keepdims=True)   # back onto the sphere
 
 
 def make_halves() -> dict:
@@ -216,7 +230,7 @@ def make_halves() -> dict:
     m = p[:, 0] < AMP * np.sin(FREQ * p[:, 1])
     h = point_spacing(p)
     A, NA, Bw, NBw = p[m], n[m], p[~m], n[~m]
-    SA, SBw = seam_stations(A, h), seam_stations(Bw, h)
+    SA, SBw = seam_stations(h, -1.0), seam_stations(h, 1.0)
     G = rigid(5, scale=2.0)                      # B's own frame
     B, NB, SB = apply_transform(G, Bw), NBw @ G[:3, :3].T, apply_transform(G, SBw)
     return dict(A=A, NA=NA, SA=SA, B=B, NB=NB, SB=SB, T=inv(G), h=h)
@@ -306,9 +320,14 @@ def test_verify_side_test_catches_folded_mate(halves):
 
 
 def plane_halves(seed=0):
+    """A square split along x = 0, sampled on a jittered grid; contours: the points of each
+    half nearest the split line."""
     rng = np.random.default_rng(seed)
-    p = np.c_[rng.uniform(-1, 1, (5000, 2)), np.zeros(5000)]
-    n = np.tile([0.0, 0, 1], (5000, 1))
+    g = np.arange(-1, 1, 2 / 70) + 1 / 70
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    xy += rng.uniform(-0.3, 0.3, xy.shape) * (2 / 70)
+    p = np.c_[xy, np.zeros(len(xy))]
+    n = np.tile([0.0, 0, 1], (len(p), 1))
     h = point_spacing(p)
     m = p[:, 0] < 0
     A, B = p[m], p[~m]
@@ -327,8 +346,14 @@ def test_verify_rejects_hinged_mate(deg):
     W = about_axis(np.radians(deg), [0, 1, 0], np.zeros(3))
     v = verify_join(A, NA, SA, B, NB, SB, W, h=h)
     assert not v.accepted
-    assert "normals" in v.reason
+    assert "normals" in v.reason or "do not fit" in v.reason
+    assert v.evidence["normal_angle_deg"] > deg - 10
+    assert v.evidence["bend_excess_deg"] > 25
     assert v.evidence["seam_fraction_a"] > 0.9
+    # with the fit test off, the normals reject it
+    v = verify_join(A, NA, SA, B, NB, SB, W, h=h,
+                    thresholds=VerifyThresholds(max_fill_error=9.0, min_fill_ok=0.0))
+    assert not v.accepted and "normals" in v.reason
 
 
 def test_verify_rejects_short_seam():

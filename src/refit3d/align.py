@@ -448,15 +448,26 @@ def refine_join(
     NA = _as_normals(normals_a, len(A), name="normals_a")
     gate = 3.0 * h
     tree_sa = cKDTree(SA)
-    n1, n2 = _line_normals(_tangents(SA))
+    tree_a = cKDTree(A)
+    NA = _pca_normals(A, tree=tree_a) if NA is None else NA
+    # At each station of a: the surface normal n and the outward direction u in the tangent
+    # plane (away from A's points nearby); point-to-line rows use n and u.
+    n2, cen, cnt = _local_frames(SA, A, NA, tree_a, 3.0 * h)
+    u = SA - cen
+    u -= np.einsum("ij,ij->i", u, n2)[:, None] * n2
+    lu = np.linalg.norm(u, axis=1)
+    t1, _ = _line_normals(_tangents(SA))
+    n1 = np.where((lu > 1e-9 * h)[:, None] & (cnt >= 3)[:, None],
+                  u / np.where(lu > 0, lu, 1.0)[:, None], t1)
     scale = max(_extent(SB), 1e-300)
 
     def seam_rms(T: np.ndarray) -> tuple[float, int]:
         si, _, d = _matches(apply_transform(T, SB), tree_sa, max_dist=gate, trim=trim)
         return (float(np.sqrt(np.mean(d**2))) if si.size else float("inf")), int(si.size)
 
-    def solve(T: np.ndarray, surf: tuple | None) -> np.ndarray:
-        for _ in range(int(iterations)):
+    def solve(T: np.ndarray, surf: tuple | None, gap: float = 0.0,
+              iters: int = int(iterations)) -> np.ndarray:
+        for _ in range(iters):
             cs = apply_transform(T, SB)
             si, ti, _ = _matches(cs, tree_sa, max_dist=gate, trim=trim)
             if si.size < 3:
@@ -466,6 +477,7 @@ def refine_join(
             nrm = [np.zeros((si.size, 3)), n1[ti], n2[ti]]
             w_pt = [np.full(si.size, 0.05), np.zeros(si.size), np.zeros(si.size)]
             w_pl = [np.zeros(si.size), np.ones(si.size), np.ones(si.size)]
+            off = [np.zeros(si.size), np.full(si.size, gap), np.zeros(si.size)]
             if surf is not None:
                 Bn, An, NAn, tree_an = surf
                 cb = apply_transform(T, Bn)
@@ -476,8 +488,11 @@ def refine_join(
                     nrm.append(NAn[ai])
                     w_pt.append(np.zeros(bi.size))
                     w_pl.append(np.full(bi.size, 2.0 * si.size / bi.size))
+                    off.append(np.zeros(bi.size))
+            w_pl_all = np.concatenate(w_pl)
             dT = _weighted_increment(np.vstack(p), np.vstack(q), np.vstack(nrm),
-                                     np.concatenate(w_pt), np.concatenate(w_pl))
+                                     np.concatenate(w_pt), w_pl_all,
+                                     offset=np.concatenate(off))
             T = dT @ T
             if np.abs(apply_transform(dT, cs) - cs).max() <= 1e-7 * scale:
                 break
@@ -498,59 +513,63 @@ def refine_join(
     if near_a.sum() < 10 or near_b.sum() < 10:
         return T1, rms1
     An = A[near_a]
-    NAn = NA[near_a] if NA is not None else _pca_normals(A)[near_a]
-    T2 = solve(T1, (B[near_b], An, NAn, cKDTree(An)))
+    NAn = NA[near_a]
+    surf = (B[near_b], An, NAn, cKDTree(An))
+    T2 = solve(T1, surf)
     rms2, n2_in = seam_rms(T2)
     if not (n2_in >= 3 and rms2 <= max(1.1 * rms1, rms1 + 0.1 * h)):
-        T2, rms2 = T1, rms1
-    T3 = _open_gap(A, SA, B, SB, T2, h=h)
-    return T3, seam_rms(T3)[0]
+        return T1, rms1
 
-
-def _open_gap(A: np.ndarray, SA: np.ndarray, B: np.ndarray, SB: np.ndarray, T: np.ndarray,
-              *, h: float, seam_tol: float = 2.5, fill_radius: float = 2.0) -> np.ndarray:
-    """Stage 3 of :func:`refine_join`: undo the pull of contour ICP across the seam.
-
-    Each fragment's contour runs about half a spacing inside its own surface, so ICP that
-    makes the two contours coincide pushes B about one spacing into A. Translate B along
-    the mean outward direction of A's surface at the seam, by -1.5 h .. 1.5 h in steps of
-    0.1 h, and keep the offset at which A and B best fill the discs at the seam stations
-    (median ``|fill - 1|``, see :class:`_SeamFill`), if that improves on no offset.
-    """
-    tree_a = cKDTree(A)
-    Bt = apply_transform(T, B)
-    SBt = apply_transform(T, SB)
-    on = np.flatnonzero(cKDTree(SBt).query(SA, k=1, workers=-1)[0] <= seam_tol * h)
-    if on.size < 3:
-        return T
-    lists = tree_a.query_ball_point(SA[on], r=4 * h, workers=-1)
-    out = np.array([SA[on][m] - A[x].mean(axis=0) if len(x) else np.zeros(3)
-                    for m, x in enumerate(lists)])
-    d = out.sum(axis=0)
-    if np.linalg.norm(d) < 1e-12 * h:
-        return T
-    d /= np.linalg.norm(d)
-    filler = _SeamFill(A, tree_a, SA, Bt, cKDTree(Bt), SBt, h=h, r=fill_radius * h)
-    best, best_err = T, float(np.median(np.abs(filler(np.eye(4), on) - 1.0)))
-    for off in np.round(np.arange(-15, 16) / 10.0, 1):
-        if off == 0:
-            continue
-        S = np.eye(4)
-        S[:3, 3] = off * h * d
-        err = float(np.median(np.abs(filler(S, on) - 1.0)))
+    # Stage 3: the gap between the contours. Each runs about half a spacing inside its own
+    # fragment, so making them coincide pushes B into A. Solve again with b's stations held
+    # at a distance g outside a's contour (along u), g = 0 .. 1.2 h, and keep the g at which
+    # A and B best fill the discs along the seam (the jigsaw fit of verify_join).
+    filler = _SeamFill(A, tree_a, SA, B, cKDTree(B), SB, h=h, r=2.0 * h)
+    best_T, best_err = T2, _fill_error(filler, T2, SA, SB, h=h)
+    for g in np.arange(1, 7) * 0.2 * h:
+        Tg = solve(T2, surf, gap=float(g), iters=15)
+        err = _fill_error(filler, Tg, SA, SB, h=h)
         if err < best_err - 1e-12:
-            best, best_err = S @ T, err
-    return best
+            best_T, best_err = Tg, err
+    return best_T, seam_rms(best_T)[0]
+
+
+def _fill_error(filler: _SeamFill, T: np.ndarray, SA: np.ndarray, SB: np.ndarray, *,
+                h: float, seam_tol: float = 2.5, window: float = 3.0) -> float:
+    """Median ``|fill - 1|`` over a's seam stations, the fill averaged along the seam over
+    ``window h`` (see :func:`verify_join`); 1 when there is no seam."""
+    q, _ = _seam_fill_profile(filler, T, SA, SB, h=h, seam_tol=seam_tol, window=window)
+    return float(np.median(np.abs(q - 1.0))) if q.size else 1.0
+
+
+def _seam_fill_profile(filler: _SeamFill, T: np.ndarray, SA: np.ndarray, SB: np.ndarray, *,
+                       h: float, seam_tol: float, window: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Fill at a's seam stations (within ``seam_tol h`` of b's), averaged over the seam
+    stations within ``window h`` (sampling noise of single discs averages out; a gap or
+    overlap a few h long does not). Returns (fill, indices of the seam stations)."""
+    on = np.flatnonzero(cKDTree(apply_transform(T, SB)).query(SA, k=1, workers=-1)[0]
+                        <= seam_tol * h)
+    if on.size == 0:
+        return np.zeros(0), on
+    q = filler(T, on)
+    lists = cKDTree(SA[on]).query_ball_point(SA[on], r=window * h, workers=-1)
+    cnt = np.array([len(x) for x in lists])
+    flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    sm = np.bincount(np.repeat(np.arange(on.size), cnt), weights=q[flat],
+                     minlength=on.size) / cnt
+    return sm, on
 
 
 def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np.ndarray,
-                        w_plane: np.ndarray) -> np.ndarray:
+                        w_plane: np.ndarray, offset: np.ndarray | None = None) -> np.ndarray:
     """Linearised least-squares step for ``R p + t ~ q`` (small angles), as a (4, 4).
 
     Unknowns ``x = (omega, t)`` with ``R ~ I + [omega]x``. Per pair, point-to-point rows
     ``-[p]x omega + t = q - p`` with weight `w_point`, and one point-to-plane row
     ``(p x n) . omega + n . t = (q - p) . n`` with weight `w_plane` (Chen & Medioni's
-    metric; a zero normal gives an empty row). The rotation of the step is
+    metric; a zero normal gives an empty row), whose target is ``(R p + t - q) . n =
+    offset`` when `offset` is given. The rotation of the step is
     ``exp([omega]x)``, so the result is exactly rigid.
     """
     d = q - p
@@ -566,7 +585,10 @@ def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np
     b1 = (d * sw[:, None]).reshape(-1)
     sp = np.sqrt(w_plane)
     A2 = np.hstack([np.cross(p, n), n]) * sp[:, None]
-    b2 = np.einsum("ij,ij->i", d, n) * sp
+    b2 = np.einsum("ij,ij->i", d, n)
+    if offset is not None:
+        b2 = b2 + offset
+    b2 = b2 * sp
     M = np.vstack([A1, A2])
     b = np.concatenate([b1, b2])
     AtA = M.T @ M
@@ -623,19 +645,24 @@ class VerifyThresholds:
     fill_radius : float
         Radius, in h, of the discs at the seam stations in which A's and B's points are
         counted, each in units of its own full-disc count (2).
+    fill_window : float
+        The fill is averaged over the seam stations within ``fill_window h`` (3): the
+        sampling noise of single discs averages out, a gap or overlap a few h long does
+        not.
     fill_tol : float
-        A station fits when that fill is within ``1 +- (fill_tol + noise)`` (0.25), where
-        ``noise`` is the sampling noise of the disc counts measured on the fragments' own
-        interiors (median ``|count / typical - 1|``: 0.04 for the generator's stratified
-        samples, 0.17 for independent uniform samples).
+        A station fits when its fill is within ``1 +- (fill_tol + noise)`` (0.15), where
+        ``noise`` is the sampling noise of single-disc counts measured on the fragments'
+        own interiors (median ``|count / typical - 1|``: 0.04-0.07 for the generator's
+        stratified samples, 0.17 for independent uniform samples).
     max_fill_error : float
-        Largest median ``|fill - 1|`` over the seam stations, plus ``noise`` (0.08).
+        Largest median ``|fill - 1|`` over the seam stations, plus ``noise / 2`` (0.04).
     min_fill_ok : float
-        Smallest fraction of seam stations that fit (0.7). Measured on the synthetic vessels
-        (noise 0.1-0.2 % of D, 6 pieces, ground-truth boundary points as contours): true
-        joins have median error 0.07 (90th percentile 0.09, larger only on seams under
-        ~10 h); wrong poses that ICP made coincide with a stretch of A's outline (no overlap,
-        agreeing normals) have 0.15 or more, and at most 79 % fitting stations.
+        Smallest fraction of seam stations that fit (0.9). Measured on the synthetic vessels
+        (5 shapes, noise 0.2 % of D, 6 pieces, ground-truth boundary points as contours,
+        3 h window, 450 random starts refined by :func:`refine_join`): true joins at the
+        true pose have median error 0.03 (95th percentile 0.045) and 105 / 108 pass;
+        refined from the true pose 84 / 108 pass; of the wrong poses refined from random
+        starts, 3 / 450 pass (the others are rejected by one of the tests).
     min_side_fraction : float
         Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
         sides of the station (in-plane offsets with a negative cosine) (0.7). True joins:
@@ -654,9 +681,10 @@ class VerifyThresholds:
     local_radius: float = 4.0
     max_normal_angle: float = 25.0
     fill_radius: float = 2.0
-    fill_tol: float = 0.25
-    max_fill_error: float = 0.08
-    min_fill_ok: float = 0.7
+    fill_window: float = 3.0
+    fill_tol: float = 0.15
+    max_fill_error: float = 0.04
+    min_fill_ok: float = 0.9
     bend_allowance: float = 1.5
     min_side_fraction: float = 0.7
 
@@ -717,14 +745,27 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
 def _full_disc_count(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *, h: float,
                      r: float) -> tuple[float, float]:
     """Typical number of a fragment's points in a ball of radius `r` around one of its
-    points away from its contour (a whole disc of the surface), and the sampling noise of
-    that count: the median of ``|count / typical - 1|`` over those points."""
-    far = cKDTree(stations).query(pts, k=1, workers=-1)[0] > r + 2 * h
-    enough = far.sum() >= 20
-    sample = pts[far] if enough else pts
-    cnt = tree.query_ball_point(sample, r=r, workers=-1, return_length=True)
-    c = max(float(np.median(cnt)) if enough else float(np.percentile(cnt, 90)), 1.0)
-    return c, float(np.median(np.abs(cnt / c - 1.0))) if enough else 0.0
+    points inside the surface (a whole disc), and the sampling noise of that count: the
+    median of ``|count / typical - 1|``.
+
+    "Inside": farther than ``r + 2 h`` from the given contour stations and farther than
+    `r` from any *edge* point, a point whose neighbours' centroid is more than ``0.35 r``
+    away (at an edge, a rim the stations do not cover, the half disc's centroid is
+    ``4 r / (3 pi) ~ 0.42 r`` away; inside, about ``0.1 r``).
+    """
+    lists = tree.query_ball_point(pts, r=r, workers=-1)
+    cnt = np.array([len(x) for x in lists], dtype=np.int64)
+    flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    cen = np.zeros((len(pts), 3))
+    np.add.at(cen, np.repeat(np.arange(len(pts)), cnt), pts[flat])
+    cen /= np.maximum(cnt, 1)[:, None]
+    edge = np.linalg.norm(cen - pts, axis=1) > 0.35 * r
+    keep = cKDTree(stations).query(pts, k=1, workers=-1)[0] > r + 2 * h
+    if edge.any():
+        keep &= cKDTree(pts[edge]).query(pts, k=1, workers=-1)[0] > r
+    use = cnt[keep] if keep.sum() >= 20 else cnt[~edge] if (~edge).sum() >= 20 else cnt
+    c = max(float(np.median(use)), 1.0)
+    return c, float(np.median(np.abs(use / c - 1.0)))
 
 
 class _SeamFill:
@@ -790,12 +831,13 @@ def verify_join(
        fraction ``>= min_side_fraction`` of the stations.
 
     4. *Jigsaw fit*: at each seam station, A's and B's points within ``fill_radius h``,
-       each counted in units of its own full-disc count, add up to about 1 (no gap opens
-       between the outlines and they do not overlap): median ``|fill - 1| <=
-       max_fill_error`` and a fraction ``>= min_fill_ok`` of the stations within
-       ``fill_tol``. This is what separates a true fracture seam, whose two outlines
-       follow each other's jags, from a wrong pose that ICP made coincide with a stretch
-       of A's outline only to within a couple of h.
+       each counted in units of its own full-disc count and averaged along the seam over
+       ``fill_window h``, add up to about 1 (no gap opens between the outlines and they do
+       not overlap): median ``|fill - 1| <= max_fill_error + noise / 2`` and a fraction
+       ``>= min_fill_ok`` of the stations within ``fill_tol + noise``. This is what
+       separates a true fracture seam, whose two outlines follow each other's jags, from
+       a wrong pose that ICP made coincide with a stretch of A's outline only to within a
+       couple of h.
 
     The tests are applied in the order 1 (seam length, then residual), 2, 4, 3; the first
     that fails gives `reason`. Fill assumes each fragment is sampled about uniformly.
@@ -933,27 +975,22 @@ def verify_join(
             cos = np.einsum("ij,ij->i", oa, ob) / np.where(den > 0, den, 1.0)
             side_fraction = float(np.mean((cos < 0.0) & (den > 0)))
     ev["continuity_stations"] = n_valid
+    ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
     # (iv) fit along the seam: A and B together fill the disc around each seam station
     filler = _SeamFill(A, tree_a, SA, B0, cKDTree(B0), SB0, h=h, r=th.fill_radius * h)
-    fit_q = filler(T, np.flatnonzero(on_a))
+    fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
+                                  window=th.fill_window)
     fill_noise = filler.noise
     fill_tol = th.fill_tol + fill_noise
-    max_fill_error = th.max_fill_error + fill_noise
+    max_fill_error = th.max_fill_error + 0.5 * fill_noise
     if fit_q.size:
-        on_idx = np.flatnonzero(on_a)
-        for w in (2.0, 3.0, 5.0):
-            nb_lists = cKDTree(SA[on_idx]).query_ball_point(SA[on_idx], r=w * h)
-            sm = np.array([fit_q[x].mean() for x in nb_lists])
-            ev[f"fill_smooth{w:g}_error"] = float(np.median(np.abs(sm - 1.0)))
-            ev[f"fill_smooth{w:g}_p90"] = float(np.percentile(np.abs(sm - 1.0), 90))
         ev.update({"fill_median": float(np.median(fit_q)),
                    "fill_error": float(np.median(np.abs(fit_q - 1.0))),
                    "fill_ok_fraction": float(np.mean(np.abs(fit_q - 1.0) <= fill_tol))})
     else:
         ev.update({"fill_median": 0.0, "fill_error": 1.0, "fill_ok_fraction": 0.0})
     ev.update({"fill_noise": fill_noise, "max_fill_error": max_fill_error})
-    ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
     # verdict -------------------------------------------------------------------------------
     if n_seam == 0:
