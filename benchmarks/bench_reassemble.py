@@ -6,8 +6,9 @@
 For every setting: part accuracy (fraction of fragments within 1% of the diameter after the
 best-anchor alignment, unplaced counted wrong), median and RMSE of the rotation error
 (degrees) and translation error of the placed fragments, the joins used and how many of them
-are false (their relative transform is off the truth by more than 5 degrees or 1% of the
-diameter), and the wall time.
+are false (a wrong placement: under the join's transform the moving fragment's points land
+more than 5% of the diameter, RMS, from where the truth puts them; a correct pairing that is
+merely imprecise is not counted), and the wall time.
 """
 
 from __future__ import annotations
@@ -23,19 +24,17 @@ from refit3d.io import Fragment
 
 
 def false_joins(result: pipeline.Reassembly, gt: dict) -> int:
-    """Used joins whose transform is off the ground truth by > 5 deg or > 1% of D."""
+    """Used joins that misplace the moving fragment by more than 5% of D (RMS)."""
     pose = {p["name"]: np.asarray(p["pose"], dtype=float) for p in gt["pieces"]}
     pts = {p["name"]: np.asarray(p["sample_points"], dtype=float) for p in gt["pieces"]}
     bad = 0
     for j in result.joins:
         na, nb = result.names[j.a], result.names[j.b]
         true = np.linalg.inv(pose[na]) @ pose[nb]
-        r = j.transform[:3, :3].T @ true[:3, :3]
-        ang = np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
         p = pts[nb]
         d = np.linalg.norm(p @ (j.transform[:3, :3] - true[:3, :3]).T
                            + (j.transform[:3, 3] - true[:3, 3]), axis=1)
-        if ang > 5.0 or np.sqrt(np.mean(d**2)) > 0.01 * gt["diameter"]:
+        if np.sqrt(np.mean(d**2)) > 0.05 * gt["diameter"]:
             bad += 1
     return bad
 
