@@ -415,3 +415,59 @@ def test_verify_rejects_gap_or_push_across_the_seam(shift):
     assert "do not fit" in v.reason or "residual" in v.reason
     assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
     assert v.evidence["seam_fraction_a"] > 0.5
+
+
+# ---------------------------------------------------------------------------- generator
+
+@pytest.fixture(scope="module")
+def vessel():
+    synth = pytest.importorskip("refit3d.synth")
+    v = synth.make_broken_vessel(shape="bowl", pieces=6, noise=0.001, points=15000, seed=3)
+    gt = v.ground_truth
+    pts = [p for _, p in v.pieces]
+    seams = [pts[k][np.setdiff1d(r["boundary_indices"], r["rim_indices"])]
+             for k, r in enumerate(gt["pieces"])]
+    poses = [np.array(r["pose"]) for r in gt["pieces"]]
+    h = float(np.median([point_spacing(p) for p in pts]))
+    return pts, seams, poses, gt, h
+
+
+def test_verify_on_generated_vessel_true_poses(vessel):
+    """With the true poses, adjacent pieces (seam >= 20 h) are accepted and non-adjacent
+    ones rejected; the seams are the (unordered) ground-truth boundary points."""
+    pts, seams, poses, gt, h = vessel
+    adj = {(i, j): s for i, j, s in gt["adjacency"]}
+    n = len(pts)
+    n_checked = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            T = np.linalg.inv(poses[i]) @ poses[j]
+            v = verify_join(pts[i], None, seams[i], pts[j], None, seams[j], T, h=h)
+            if (i, j) in adj and adj[(i, j)] >= 20 * h:
+                assert v.accepted, (i, j, v.reason)
+                assert v.rms < 1.25 * h
+                n_checked += 1
+            elif (i, j) not in adj:
+                assert not v.accepted, (i, j, v.reason)
+    assert n_checked >= 4
+
+
+def test_verify_on_generated_vessel_rejects_displaced_mates(vessel):
+    """A true neighbour turned 180 deg about A's seam normal and re-fitted on the contours,
+    or slid 3 h along the seam, is rejected."""
+    pts, seams, poses, gt, h = vessel
+    i, j, _ = max(gt["adjacency"], key=lambda r: r[2])
+    T = np.linalg.inv(poses[i]) @ poses[j]
+    Sb = apply_transform(T, seams[j])
+    on = seams[i][cKDTree(Sb).query(seams[i])[0] < 2 * h]
+    c = on.mean(axis=0)
+    nrm = np.linalg.svd(pts[i][cKDTree(pts[i]).query(c, k=30)[1]] - c)[2][-1]
+    W = about_axis(np.pi, nrm, c)
+    T1, _ = refine_join(pts[i], seams[i], pts[j], seams[j], W @ T, h=h)
+    v = verify_join(pts[i], None, seams[i], pts[j], None, seams[j], T1, h=h)
+    assert not v.accepted, v.reason
+    tan = np.linalg.svd(on - on.mean(axis=0))[2][0]
+    S = np.eye(4)
+    S[:3, 3] = 3 * h * tan
+    v = verify_join(pts[i], None, seams[i], pts[j], None, seams[j], S @ T, h=h)
+    assert not v.accepted, v.reason

@@ -219,3 +219,32 @@ def test_accepts_join_like_objects_and_validates():
         assemble(2, [(0, 1, 2 * np.eye(4), 1.0)])
     with pytest.raises(InputError, match=r"clouds: expected 2 point clouds"):
         assemble(2, [], clouds=[np.zeros((5, 3))])
+
+
+def test_generated_vessel_true_joins_do_not_collide():
+    """Joins between true neighbours of a generated vessel (seams of real, jagged fracture
+    lines) pass the collision check; the poses agree with the ground truth; a piece laid
+    onto another is refused."""
+    synth = pytest.importorskip("refit3d.synth")
+    v = synth.make_broken_vessel(shape="jar", pieces=8, noise=0.001, points=16000, seed=4)
+    gt = v.ground_truth
+    P = np.array([r["pose"] for r in gt["pieces"]])   # file coords -> object
+    clouds = [p[::2] for _, p in v.pieces]
+    edges = [(i, j, inv(P[i]) @ P[j], float(s)) for i, j, s in gt["adjacency"]]
+    asm = assemble(len(clouds), edges, clouds=clouds)
+    assert asm.placed.all() and asm.n_components == 1
+    assert sorted(asm.used) == list(range(len(edges))), asm.rejected
+    anchor = int(np.flatnonzero(np.all(np.isclose(asm.poses, np.eye(4)), axis=(1, 2)))[0])
+    for f in range(len(clouds)):
+        np.testing.assert_allclose(asm.poses[f], inv(P[anchor]) @ P[f], atol=1e-6)
+    # a wrong join: piece b laid onto piece a (centroids coincide), with the best score
+    a, b = gt["adjacency"][0][:2]
+    ca = apply_transform(P[a], clouds[a]).mean(axis=0)
+    cb = apply_transform(P[b], clouds[b]).mean(axis=0)
+    S = np.eye(4)
+    S[:3, 3] = ca - cb
+    wrong = (a, b, inv(P[a]) @ S @ P[b], 1e9)
+    asm2 = assemble(len(clouds), [wrong, *edges], clouds=clouds)
+    assert 0 in dict(asm2.rejected)
+    assert "collision" in dict(asm2.rejected)[0]
+    np.testing.assert_allclose(asm2.poses, asm.poses, atol=1e-9)

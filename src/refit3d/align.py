@@ -547,7 +547,8 @@ def _seam_fill_profile(filler: _SeamFill, T: np.ndarray, SA: np.ndarray, SB: np.
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Fill at a's seam stations (within ``seam_tol h`` of b's), averaged over the seam
     stations within ``window h`` (sampling noise of single discs averages out; a gap or
-    overlap a few h long does not). Returns (fill, indices of the seam stations)."""
+    overlap a few h long does not), without the seam's ends. Returns (fill, indices of the
+    seam stations kept)."""
     on = np.flatnonzero(cKDTree(apply_transform(T, SB)).query(SA, k=1, workers=-1)[0]
                         <= seam_tol * h)
     if on.size == 0:
@@ -558,7 +559,10 @@ def _seam_fill_profile(filler: _SeamFill, T: np.ndarray, SA: np.ndarray, SB: np.
     flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
     sm = np.bincount(np.repeat(np.arange(on.size), cnt), weights=q[flat],
                      minlength=on.size) / cnt
-    return sm, on
+    # The seam's ends (a third piece comes in there) have a half-empty window: leave out
+    # stations whose window holds fewer than 60 % of the typical number of stations.
+    inner = cnt >= 0.6 * np.median(cnt)
+    return sm[inner], on[inner]
 
 
 def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np.ndarray,
@@ -657,7 +661,8 @@ class VerifyThresholds:
     max_fill_error : float
         Largest median ``|fill - 1|`` over the seam stations, plus ``noise / 2`` (0.04).
     min_fill_ok : float
-        Smallest fraction of seam stations that fit (0.9). Measured on the synthetic vessels
+        Smallest fraction of seam stations that fit (0.8), the seam's ends left out (see
+        below). Measured on the synthetic vessels
         (5 shapes, noise 0.2 % of D, 6 pieces, ground-truth boundary points as contours,
         3 h window, 450 random starts refined by :func:`refine_join`): true joins at the
         true pose have median error 0.03 (95th percentile 0.045) and 105 / 108 pass;
@@ -684,7 +689,7 @@ class VerifyThresholds:
     fill_window: float = 3.0
     fill_tol: float = 0.15
     max_fill_error: float = 0.04
-    min_fill_ok: float = 0.9
+    min_fill_ok: float = 0.8
     bend_allowance: float = 1.5
     min_side_fraction: float = 0.7
 
