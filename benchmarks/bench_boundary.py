@@ -259,9 +259,10 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--no-open3d", action="store_true")
     ap.add_argument("--sizes", default="100000,1000000")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating timed runs")
     a = ap.parse_args(argv)
     if not a.no_sweep:
         _run_sweep(a.quick)
     _run_defaults(a.quick)
     if not a.no_open3d:
-        _open3d_compare([int(s) for s in a.sizes.split(",")])
+        _open3d_compare([int(s) for s in a.sizes.split(",")], repeats=a.repeats)

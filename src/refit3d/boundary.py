@@ -43,10 +43,10 @@ METHODS = ("paper", "magnitude", "gap", "magnitude-depth", "gap-depth")
 #: Default test; chosen by the sweep in BENCHMARKS.md ("boundary: method sweep").
 DEFAULT_METHOD = "gap"
 #: Default neighbourhood size per method (the best of each method in the sweep).
-DEFAULT_K = {"paper": 30, "magnitude": 30, "gap": 40, "magnitude-depth": 20, "gap-depth": 20}
+DEFAULT_K = {"paper": 30, "magnitude": 60, "gap": 40, "magnitude-depth": 60, "gap-depth": 60}
 #: Default threshold per method, in the unit of that method's score (chosen by the sweep).
 DEFAULT_SIGMA = {"paper": 0.25, "magnitude": 0.3, "gap": 0.2, "magnitude-depth": 0.2,
-                 "gap-depth": 0.2}
+                 "gap-depth": 0.15}
 #: Neighbours farther than this (units of h) do not count for the tests other than "paper".
 RADIUS_FACTOR = 3.0
 #: Half width of the strip ahead of a point in which its depth is measured, units of h.
@@ -210,23 +210,27 @@ def _chunk_statistics(
 
 def neighbourhoods(
     points: np.ndarray, k: int, *, chunk: int = 65536, tree: cKDTree | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """The k nearest neighbours of every point with the point itself: ``(dist, idx)``.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The k nearest neighbours of every point with the point itself: ``(dist, idx, order)``.
 
     Column 0 is the point itself (or an exact duplicate of it, at distance 0), so
-    ``dist[:, 1:]`` are the distances of :func:`refit3d.neighbors.knn`. Queried in chunks
-    on all cores; `idx` is int32 when N allows it (memory: ``N (k + 1) 12`` bytes).
+    ``dist[:, 1:]`` are the distances of :func:`refit3d.neighbors.knn`. Rows are in input
+    order; `order` is a spatially coherent permutation of the rows (the kd-tree's leaf
+    order): querying and processing in that order keeps memory access local, about three
+    times faster on shuffled clouds than input order. Queried in chunks on all cores; `idx`
+    is int32 when N allows it (memory: ``N (k + 1) 12`` bytes).
     """
     pts = np.asarray(points, dtype=np.float64)
     n_pts = len(pts)
     k = int(min(k, n_pts - 1))
     tree = cKDTree(pts) if tree is None else tree
+    order = np.asarray(tree.indices, dtype=np.int64)
     dist = np.empty((n_pts, k + 1))
     idx = np.empty((n_pts, k + 1), dtype=np.int32 if n_pts < 2**31 else np.int64)
     for start in range(0, n_pts, chunk):
-        stop = min(start + chunk, n_pts)
-        dist[start:stop], idx[start:stop] = tree.query(pts[start:stop], k=k + 1, workers=-1)
-    return dist, idx
+        rows = order[start : start + chunk]
+        dist[rows], idx[rows] = tree.query(pts[rows], k=k + 1, workers=-1)
+    return dist, idx, order
 
 
 def spacing_from_neighbourhoods(dist: np.ndarray) -> float:
@@ -251,7 +255,7 @@ def local_statistics(
     strip: float | None = None,
     need: tuple[str, ...] = ("paper", "magnitude", "gap", "depth"),
     chunk: int = 16384,
-    neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+    neighbours: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     workers: int = -1,
 ) -> LocalStatistics:
     """Per-point normals and boundary statistics of the projected k-neighbourhoods.
@@ -273,7 +277,7 @@ def local_statistics(
     chunk : int
         Points processed at once by one thread; memory about ``chunk * (k + 1) * 150``
         bytes per thread.
-    neighbours : (dist, idx), optional
+    neighbours : (dist, idx, order), optional
         The result of :func:`neighbourhoods` for these points and k.
     workers : int
         Threads for the per-point statistics (-1: all cores). The result does not depend
@@ -291,14 +295,14 @@ def local_statistics(
     n_pts = len(pts)
     k = int(min(k, n_pts - 1))
     need_set = frozenset(need)
-    dist, idx = neighbourhoods(pts, k) if neighbours is None else neighbours
+    dist, idx, order = neighbourhoods(pts, k) if neighbours is None else neighbours
     if strip is None and "depth" in need_set:
         strip = STRIP_FACTOR * point_spacing(pts)
     out: dict = {"normals": np.empty((n_pts, 3))}
     out.update({key: np.empty(n_pts) for key in need_set})
 
     def run(start: int) -> None:
-        rows = np.arange(start, min(start + chunk, n_pts))
+        rows = order[start : start + chunk]  # spatially coherent rows: local memory access
         res = _chunk_statistics(pts, idx[rows], dist[rows], rows, radius=radius,
                                 strip=strip or 0.0, need=need_set)
         for key in out:
@@ -405,7 +409,7 @@ def detect_boundary(
     nbh = neighbourhoods(pts, max(k, SPACING_K))
     h = spacing_from_neighbourhoods(nbh[0])
     if k < SPACING_K:
-        nbh = nbh[0][:, : k + 1], nbh[1][:, : k + 1]
+        nbh = nbh[0][:, : k + 1], nbh[1][:, : k + 1], nbh[2]
     if method == "paper":
         radius = np.inf
     elif radius is None:
