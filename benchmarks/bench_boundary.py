@@ -167,28 +167,39 @@ def _run_sweep(quick: bool) -> None:
                  + markdown_table(header, base))
     record("boundary: method sweep (synthetic shapes x noise, bunny)", body,
            notes="F1 = mean over pieces of boundary_prf(tol = ground-truth h); noise as a "
-                 "fraction of the diameter; 5 shapes x 6 pieces x 30000 points, seed 1"
+                 "fraction of the diameter; 5 shapes, each a 30000-point vessel in 6 pieces, "
+                 "seed 1"
                  + (" (quick: bowl and lobed only)" if quick else "") + ".")
 
 
 def _run_defaults(quick: bool) -> None:
     from refit3d.boundary import detect_boundary
+    from refit3d.contour import order_contours
 
     syn = synthetic_cases(shapes=["bowl", "lobed"] if quick else None)
-    rows = []
     per: dict = {}
     for shape, noise, pts, t, h in syn:
         r = detect_boundary(pts)
-        per.setdefault((shape, noise), []).append(_f1(r.mask, t, pts, h))
-        per.setdefault(("all", noise), []).append(_f1(r.mask, t, pts, h))
-    for (shape, noise), v in per.items():
-        a = np.asarray(v)
-        rows.append([shape, noise, *a.mean(axis=0), float(a[:, 2].min())])
+        loops = order_contours(pts, r.indices, h=r.h)
+        closed = bool(loops) and loops[0].closed
+        for key in ((shape, noise), ("all shapes", noise)):
+            per.setdefault(key, []).append([*_f1(r.mask, t, pts, h), closed])
+    rows = []
+    for (shape, noise), v in sorted(per.items(), key=lambda kv: (kv[0][0] == "all shapes",
+                                                                 kv[0][0], kv[0][1])):
+        a = np.asarray(v, dtype=float)
+        rows.append([shape, noise, *a[:, :3].mean(axis=0), float(a[:, 2].min()),
+                     f"{int(a[:, 3].sum())}/{len(a)}"])
     for name, pts, t, h in _bunny_cases():
         r = detect_boundary(pts)
-        rows.append([name, "real", *_f1(r.mask, t, pts, h), float("nan")])
+        rows.append([name, "real scan", *_f1(r.mask, t, pts, h), float("nan"), "-"])
     record("boundary: defaults (detect_boundary())", markdown_table(
-        ["shape", "noise", "precision", "recall", "F1", "worst piece F1"], rows))
+        ["shape", "noise", "precision", "recall", "F1", "worst piece F1",
+         "pieces whose longest contour is closed"], rows),
+        notes="Synthetic: one vessel of 30000 points in 6 pieces per shape and noise, seed 1, "
+              "mean over pieces, "
+              "tolerance = ground-truth h. Bunny: true boundary from the range grid, "
+              "tolerance = h of the scan. Contours: refit3d.contour.order_contours defaults.")
 
 
 def _open3d_run(o3d, pts: np.ndarray, radius: float, max_nn: int, angle: float):

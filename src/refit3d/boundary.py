@@ -1,12 +1,28 @@
-"""Boundary points of a scanned surface: the projected-neighbour force test of paper 2.1.1.
+"""Boundary points of a scanned surface: the projected-neighbour test of paper 2.1.1.
 
 Every point gets a k-neighbourhood from a kd-tree, a least-squares tangent plane (eq 1-2),
 the projection of its neighbours onto that plane (eq 3-4), and the normalized projected
 vectors (eq 5). A point whose neighbours are spread evenly around it is interior; one whose
 neighbours sit on one side is a boundary point. The paper measures that by the components
 of the summed unit vectors in a local frame (eq 6-7) against a threshold sigma; this module
-implements that test exactly (``method="paper"``) and rotation-invariant alternatives that
-are measured against it in ``benchmarks/bench_boundary.py`` (see BENCHMARKS.md).
+implements that test exactly (``method="paper"``) and rotation-invariant alternatives:
+
+- ``"magnitude"``: the length of the summed unit vector (no frame);
+- ``"gap"`` (default): the largest angle between angularly consecutive projected
+  neighbours, as a fraction of the full turn;
+- ``"magnitude-depth"``, ``"gap-depth"``: the same, keeping only points with no surface
+  ahead of them (the outermost row of the band).
+
+All but "paper" ignore neighbours farther than ``RADIUS_FACTOR * h`` (3 h): a gap wider
+than that counts as open, which is what finds the slits and depth jumps of real range
+scans. The default was chosen by the sweep in ``benchmarks/bench_boundary.py`` (methods x
+k x radius x sigma over 5 shapes x 4 noise levels and the two bunny scans, BENCHMARKS.md):
+``gap``, k = 40, radius 3 h, sigma = 0.2 had the best worst-case F1 (0.990 / 0.990 / 0.988 /
+0.976 at noise 0 / 0.05 / 0.1 / 0.2 % of the diameter, 0.912 on the bunny), against
+0.920 / 0.917 / 0.915 / 0.904 and 0.779 for the paper's test with k = 60, sigma = 0.4.
+
+Everything is vectorized over chunks of points (batched 3x3 eigen-decompositions, matmul
+projections), processed in the kd-tree's leaf order for memory locality, on all cores.
 """
 
 from __future__ import annotations
