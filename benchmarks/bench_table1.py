@@ -142,8 +142,11 @@ def _join_cells(j, rot_err: float | None, neighbour: bool) -> list:
     return [j.m, j.n, j.lcs_length, j.similarity, verdict, correct]
 
 
-def table1(res: dict) -> tuple[str, str]:
-    """Table 1: the piece with most neighbours (and >= 3 non-neighbours) of one vessel."""
+def table1(res: dict) -> tuple[str, str, list[dict]]:
+    """Table 1: the piece with most neighbours (and >= 3 non-neighbours) of one vessel.
+
+    Returns the title, the markdown table and the rows shown (true neighbour first).
+    """
     n, adj = res["n"], res["adj"]
     nbrs = [{j for i, j in adj if i == p} | {i for i, j in adj if j == p} for p in range(n)]
     cand = [p for p in range(n) if n - 1 - len(nbrs[p]) >= 3] or list(range(n))
@@ -158,11 +161,12 @@ def table1(res: dict) -> tuple[str, str]:
     true_q = max(nbrs[p], key=lambda q: (res["seams"][(min(p, q), max(p, q))], -q)) \
         if nbrs[p] else None
     names = res["names"]
-    out = []
+    out, shown = [], []
     for q in ([true_q] if true_q is not None else []) + others:
         r = row_of(q)
         if r is None:
             continue
+        shown.append(r)
         pl = r["plain"]
         flip = r["a"] != p  # rows are stored as (a < b); show p as curve 1
         m_pl, n_pl = (pl["n"], pl["m"]) if flip else (pl["m"], pl["n"])
@@ -180,7 +184,7 @@ def table1(res: dict) -> tuple[str, str]:
     title = (f"{res['shape']}, seed {res['seed']}, noise {res['noise']}, {n} pieces: "
              f"{names[p]} ({len(nbrs[p])} neighbours, contour stations "
              f"{res['stations'][p]})")
-    return title, markdown_table(header, out)
+    return title, markdown_table(header, out), shown
 
 
 def _source_state() -> str:
@@ -256,6 +260,96 @@ def statistics(runs: list[dict]) -> dict:
     )
 
 
+def findings(runs: dict, t1_rows: list[dict]) -> str:
+    """What the numbers show, in words computed from them (the notes of the record)."""
+    stats = {k: statistics(v) for k, v in runs.items()}
+    n = len(stats)
+
+    def rng(key: str) -> str:
+        x = [st[key] for st in stats.values()]
+        return f"{min(x):.2f}-{max(x):.2f}" if n > 1 else f"{x[0]:.2f}"
+
+    out = []
+    if t1_rows:
+        tr = [r for r in t1_rows if r["neighbour"]]
+        nr = [r for r in t1_rows if not r["neighbour"]]
+        for tag, get in (("(a) plain", lambda r: r["plain"]["xi"]),
+                         ("(b) seam", lambda r: r["join"].similarity if r["join"] else 0.0)):
+            xt = [get(r) for r in tr]
+            xn = [get(r) for r in nr]
+            sep = bool(xt) and bool(xn) and min(xt) > max(xn)
+            out.append(f"Table 1, {tag}: true neighbour xi {', '.join(f'{x:.3f}' for x in xt)}"
+                       f" vs non-neighbours <= {max(xn):.3f} "
+                       f"({'separated' if sep else 'NOT separated'}; paper: 0.823 vs <= 0.325; "
+                       f"goal > {XI_TRUE} vs < {XI_FALSE}: "
+                       f"{'met' if xt and min(xt) > XI_TRUE and max(xn) < XI_FALSE else 'not met'}"
+                       ").")
+    out.append(f"Over {n} setting(s): (a) plain segment LCS, median xi of true neighbours "
+               f"{rng('a_med_true')} vs non-neighbours {rng('a_med_false')}; true > {XI_TRUE}: "
+               f"{rng('a_true_hi')}, non < {XI_FALSE}: {rng('a_false_lo')}; rank-1 by xi "
+               f"{rng('a_first')}. (b) xi along the aligned seam: median true "
+               f"{rng('b_med_true')} vs non {rng('b_med_false')}; true > {XI_TRUE}: "
+               f"{rng('b_true_hi')}, non < {XI_FALSE}: {rng('b_false_lo')}.")
+    met = sum(st["b_first"] >= 0.9 for st in stats.values())
+    out.append(f"Rank-1 by score (b): {rng('b_first')} ({met} of {n} settings reach the "
+               f"90% goal). A join is accepted for {rng('b_true_accepted')} of the true-neighbour "
+               f"pairs, {rng('b_true_correct')} of those with the right rotation (< 5 deg), and "
+               f"for {rng('b_false_accepted')} of the non-neighbour pairs (false accepts).")
+    a_sep = all(st["a_true_hi"] >= 0.9 and st["a_false_lo"] >= 0.9 for st in stats.values())
+    b_sep = all(st["b_true_hi"] >= 0.9 and st["b_false_lo"] >= 0.9 for st in stats.values())
+    out.append("Reading: " + (
+        "the plain (kappa, tau) LCS separates neighbours as in the paper. " if a_sep else
+        "the plain (kappa, tau) LCS does not reproduce the paper's separation on these "
+        "vessels: true neighbours score no higher than non-neighbours, so the feature strings "
+        "alone cannot pick the mate. ") + (
+        "The seam xi separates them. " if b_sep else
+        "Along the aligned seam xi stays low for true joins too (mating stations' features "
+        "differ by more than eps), so xi is not what identifies a join in refit3d: the joins "
+        "come from the geometric stages (frame proposals, contour ICP, verification) and the "
+        "ranking by score is dominated by the seam length. ") + (
+        "The issue's xi goal (true > 0.8, non < 0.3) is not met by either method"
+        if not (a_sep or b_sep) else "The xi goal is met") + "; the rank-1 goal "
+        + ("is met in every setting." if met == n else f"is met in {met} of {n} settings."))
+    return " ".join(out)
+
+
+def _render(runs: dict, a: argparse.Namespace, source: str, wall: float) -> tuple[str, str]:
+    t1_res = runs[(a.table_shape, a.table_noise)][0]
+    t1_title, t1_body, t1_rows = table1(t1_res)
+    header = ["shape", "noise / D", "vessels", "true pairs", "non-nbr pairs",
+              "(a) med xi true", "(a) med xi non", "(a) true > 0.8", "(a) non < 0.3",
+              "(a) rank-1 by xi",
+              "(b) med xi true", "(b) med xi non", "(b) true > 0.8", "(b) non < 0.3",
+              "(b) rank-1 by score", "(b) true accepted", "(b) accepted correct",
+              "(b) non accepted", "s / pair"]
+    rows = []
+    for (shape, noise), vs in runs.items():
+        st = statistics(vs)
+        rows.append([shape, noise, len(vs), st["n_true"], st["n_false"],
+                     st["a_med_true"], st["a_med_false"], st["a_true_hi"], st["a_false_lo"],
+                     st["a_first"],
+                     st["b_med_true"], st["b_med_false"], st["b_true_hi"], st["b_false_lo"],
+                     st["b_first"], st["b_true_accepted"], st["b_true_correct"],
+                     st["b_false_accepted"], st["sec_per_pair"]])
+    pieces = runs[(a.table_shape, a.table_noise)][0]["n"]
+    body = (f"**Table 1** — {t1_title}\n\n{t1_body}\n\n"
+            f"**Statistics** over all piece pairs of each setting ({pieces} pieces, "
+            f"{a.points} points per vessel)\n\n{markdown_table(header, rows)}")
+    notes = (findings(runs, t1_rows) + "\n\n"
+             f"Library measured: {source}. Wall time {wall:.0f} s ({a.jobs} worker "
+             "processes, machine shared with other jobs). (a) = plain segment LCS of the "
+             "scaled (kappa, tau) strings (`match.match_features`, default windows, eps = "
+             "match.DEFAULT_EPS, fuzzy 2, best over curve pairs), m, n = segment lengths; "
+             "(b) = best accepted (else best) join of `pipeline._match_curves`, xi = fuzzy LCS "
+             "along the aligned seam, m, n = seam stations. Rank-1: fraction of pieces (with "
+             "at least one true neighbour) whose top-ranked other piece is a true neighbour; "
+             "(b) ranks by the best accepted join's score per pair before the pipeline's "
+             "exclusivity step, no accepted join = miss. 'accepted correct': rotation within "
+             "5 deg of inv(pose_a) @ pose_b. 'true accepted', 'non accepted': fractions of "
+             "the pairs with an accepted join.")
+    return body, notes
+
+
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m benchmarks table1")
     ap.add_argument("--shapes", nargs="+", default=["bowl", "jar"], choices=list(synth.SHAPES))
@@ -270,67 +364,46 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--table-noise", type=float, default=0.0005)
     ap.add_argument("--no-record", action="store_true", help="print only")
     ap.add_argument("--dump", default=None, help="also pickle the raw per-pair results here")
+    ap.add_argument("--from-dump", default=None,
+                    help="re-render a --dump file (no matching) with its stored settings")
     a = ap.parse_args(argv)
-    t_start = time.perf_counter()
-
-    settings = [(s, nz) for s in a.shapes for nz in a.noise]
-    if (a.table_shape, a.table_noise) not in settings:
-        settings.insert(0, (a.table_shape, a.table_noise))
-    runs: dict[tuple[str, float], list[dict]] = {}
-    for shape, noise in settings:
-        vs: list[dict] = []
-        for seed in range(a.max_seeds):
-            v = run_vessel(shape, noise, seed, a.pieces, a.points, a.jobs)
-            vs.append(v)
-            nt = sum(r["neighbour"] for w in vs for r in w["rows"])
-            nf = sum(not r["neighbour"] for w in vs for r in w["rows"])
-            print(f"{shape} noise {noise} seed {seed}: {v['n_pairs']} pairs, features "
-                  f"{v['t_feat']:.1f} s, pairs {v['t_pairs']:.1f} s", flush=True)
-            if nt >= a.pairs and nf >= a.pairs:
-                break
-        runs[(shape, noise)] = vs
-
-    if a.dump:
+    if a.from_dump:
         import pickle
 
-        with open(a.dump, "wb") as fh:
-            pickle.dump(runs, fh)
-    t1_res = runs[(a.table_shape, a.table_noise)][0]
-    t1_title, t1_body = table1(t1_res)
+        with open(a.from_dump, "rb") as fh:
+            d = pickle.load(fh)
+        runs, source, wall = d["runs"], d["source"], d["wall"]
+        command = d.get("command", "python -m benchmarks table1") + \
+            f" (rendered later from its dump, --from-dump {a.from_dump})"
+    else:
+        t_start = time.perf_counter()
+        source = _source_state()  # before the run: workers import the stages from the tree
+        command = "python -m benchmarks table1 " + " ".join(argv)
+        settings = [(s, nz) for s in a.shapes for nz in a.noise]
+        runs = {}
+        for shape, noise in settings:
+            vs: list[dict] = []
+            for seed in range(a.max_seeds):
+                v = run_vessel(shape, noise, seed, a.pieces, a.points, a.jobs)
+                vs.append(v)
+                nt = sum(r["neighbour"] for w in vs for r in w["rows"])
+                nf = sum(not r["neighbour"] for w in vs for r in w["rows"])
+                print(f"{shape} noise {noise} seed {seed}: {v['n_pairs']} pairs, features "
+                      f"{v['t_feat']:.1f} s, pairs {v['t_pairs']:.1f} s", flush=True)
+                if nt >= a.pairs and nf >= a.pairs:
+                    break
+            runs[(shape, noise)] = vs
+        wall = time.perf_counter() - t_start
+        if a.dump:
+            import pickle
 
-    header = ["shape", "noise / D", "vessels", "true pairs", "non-nbr pairs",
-              "(a) med xi true", "(a) med xi non", "(a) true > 0.8", "(a) non < 0.3",
-              "(a) rank-1 by xi",
-              "(b) med xi true", "(b) med xi non", "(b) true > 0.8", "(b) non < 0.3",
-              "(b) rank-1 by score", "(b) true accepted", "(b) accepted correct",
-              "(b) non accepted", "s / pair"]
-    rows = []
-    for (shape, noise), vs in runs.items():
-        if (shape, noise) not in [(s, nz) for s in a.shapes for nz in a.noise]:
-            continue
-        st = statistics(vs)
-        rows.append([shape, noise, len(vs), st["n_true"], st["n_false"],
-                     st["a_med_true"], st["a_med_false"], st["a_true_hi"], st["a_false_lo"],
-                     st["a_first"],
-                     st["b_med_true"], st["b_med_false"], st["b_true_hi"], st["b_false_lo"],
-                     st["b_first"], st["b_true_accepted"], st["b_true_correct"],
-                     st["b_false_accepted"], st["sec_per_pair"]])
-    body = (f"**Table 1** — {t1_title}\n\n{t1_body}\n\n"
-            f"**Statistics** over all piece pairs of each setting ({a.pieces} pieces, "
-            f"{a.points} points per vessel)\n\n{markdown_table(header, rows)}")
-    wall = time.perf_counter() - t_start
-    notes = (f"Library measured: {_source_state()}. Total wall time {wall:.0f} s ({a.jobs} worker "
-             "processes). (a) = plain segment LCS of the scaled (kappa, tau) strings "
-             "(`match.match_features`, default windows, eps = match.DEFAULT_EPS, fuzzy 2), "
-             "m, n = window lengths; (b) = best accepted (else best) join of "
-             "`pipeline._match_curves`, xi = fuzzy LCS along the aligned seam, m, n = seam "
-             "stations. Rank-1: fraction of pieces (with at least one true neighbour) whose "
-             "top-ranked other piece is a true neighbour; (b) ranks by the best accepted "
-             "join's score per pair before the pipeline's exclusivity step, no accepted join "
-             "= miss. 'accepted correct': rotation within 5 deg of inv(pose_a) @ pose_b.")
+            with open(a.dump, "wb") as fh:
+                pickle.dump(dict(runs=runs, source=source, wall=wall, command=command), fh)
+    if (a.table_shape, a.table_noise) not in runs:
+        a.table_shape, a.table_noise = next(iter(runs))
+    body, notes = _render(runs, a, source, wall)
     if a.no_record:
-        print(body)
-        print(notes)
+        print(body + "\n\n" + notes)
     else:
         record("Table 1 (paper 2.2) on generated data, and xi / rank-1 statistics (issue 5)",
-               body, notes=notes)
+               body, command=command, notes=notes)
