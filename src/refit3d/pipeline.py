@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from refit3d.align import VerifyThresholds
 from refit3d.colors import palette
 from refit3d.errors import InputError
 from refit3d.io import Fragment
@@ -286,8 +287,15 @@ def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndar
 PAIR_EPS = 2.0
 #: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
 MAX_STATION_PAIRS = 4000
+#: Verification thresholds (:class:`refit3d.align.VerifyThresholds`), with the jigsaw-fill
+#: tolerance widened to what true joins of the synthetic vessels show after alignment
+#: (median fill error 0.05-0.10 at noise 0.05% of the diameter).
+VERIFY_THRESHOLDS = VerifyThresholds(max_fill_error=0.12, min_fill_ok=0.7)
 #: Frame motions per curve pair refined by contour ICP; the best distinct of them verified.
 MOTIONS_PER_CURVE_PAIR = 40
+#: After contour ICP, proposals rank by the number of stations that coincide within this
+#: many h (tighter than the ICP gate: slid, wrong alignments coincide only loosely).
+RANK_TOL_H = 1.0
 #: Points of the moving fragment probed for overlap while ranking proposals; a proposal
 #: with this fraction of its away-from-seam probes on the other surface ranks last.
 PROBE_POINTS = 400
@@ -456,7 +464,7 @@ def _match_curves(da: _MatchData, db: _MatchData, a: int, b: int, scale: np.ndar
                 r = align.icp(eb, ea, init=motions[o], max_dist=tol, iterations=20, trim=0.7)
                 moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
                 d, _ = cKDTree(moved).query(ea)
-                on = d < tol
+                on = d < RANK_TOL_H * h
                 dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
                 count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
                 if count:
@@ -490,9 +498,10 @@ def _verified_join(da: _MatchData, db: _MatchData, a: int, b: int, ia: int, ib: 
 
     ca, cb = da.curves[ia], db.curves[ib]
     ea, eb = da.edges[ia], db.edges[ib]
-    T, _ = align.refine_join(da.points, ea, db.points, eb, T0, h=h)
-    v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb,
-                          T, h=h)
+    T = seam.polish_join(da.points, da.normals, ea, db.points, db.normals, eb, T0, h=h)
+    v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
+                          thresholds=VERIFY_THRESHOLDS)
+
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
     accepted, reason = v.accepted, v.reason

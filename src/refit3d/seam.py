@@ -266,3 +266,94 @@ def edge_stations(
     out = np.where(ok, -w, 0.0).max(axis=1)  # how far the outermost points lie outside
     return stations - (np.maximum(out, 0.0) + 0.5 * spacing)[:, None] * frames[:, 1]
 
+
+
+
+def _small_motion(x: np.ndarray) -> np.ndarray:
+    """The rigid motion of a rotation vector ``x[:3]`` and a translation ``x[3:]``."""
+    w, v = x[:3], x[3:]
+    th = float(np.linalg.norm(w))
+    R = np.eye(3)
+    if th > 0:
+        k = w / th
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    D = np.eye(4)
+    D[:3, :3], D[:3, 3] = R, v
+    return D
+
+
+def polish_join(
+    points_a: np.ndarray,
+    normals_a: np.ndarray,
+    edge_a: np.ndarray,
+    points_b: np.ndarray,
+    normals_b: np.ndarray,
+    edge_b: np.ndarray,
+    transform: np.ndarray,
+    *,
+    h: float,
+    iterations: int = 15,
+    surface_radius: float = 5.0,
+    surface_weight: float = 3.0,
+) -> np.ndarray:
+    """Refine a join so that the edges meet and each surface continues the other.
+
+    A seam that is nearly straight leaves the hinge angle about itself free; only the
+    surfaces fix it. Each Gauss-Newton step (small-angle linearisation) minimises
+
+    * the distances of b's edge stations to the nearest of a's (within ``1.5 h``), and
+    * ``surface_weight`` times (in total, relative to the seam) the distances of the points
+      of each fragment within ``surface_radius * h`` of the other's edge to the other's
+      nearest tangent plane (within ``3 h``): the two thin shells continue each other.
+
+    Parameters
+    ----------
+    points_a, normals_a, points_b, normals_b : ndarray of shape (N, 3)
+        Points and unit normals of each fragment, own frames.
+    edge_a, edge_b : ndarray of shape (M, 3)
+        Edge stations (:func:`edge_stations`) of the two contours.
+    transform : ndarray of shape (4, 4)
+        Starting motion, b into a.
+    h : float
+        Point spacing.
+
+    Returns
+    -------
+    transform : ndarray of shape (4, 4)
+        The refined motion, b into a.
+    """
+    T = np.asarray(transform, dtype=np.float64).copy()
+    tree_ea, tree_a = cKDTree(edge_a), cKDTree(points_a)
+    for _ in range(iterations):
+        R, t = T[:3, :3], T[:3, 3]
+        eb, pb, nb = edge_b @ R.T + t, points_b @ R.T + t, normals_b @ R.T
+        d, i = tree_ea.query(eb, distance_upper_bound=1.5 * h)
+        ok = np.isfinite(d)
+        src, dst = eb[ok], edge_a[i[ok]]
+        if len(src) < 3:
+            break
+        rows = [np.hstack([np.cross(src, np.eye(3)[k]), np.tile(np.eye(3)[k], (len(src), 1))])
+                for k in range(3)]
+        rhs = [dst[:, k] - src[:, k] for k in range(3)]
+        planes = []
+        near_b = np.isfinite(tree_ea.query(pb, distance_upper_bound=surface_radius * h)[0])
+        da, ia = tree_a.query(pb[near_b], distance_upper_bound=3 * h)
+        oka = np.isfinite(da)
+        planes.append((pb[near_b][oka], points_a[ia[oka]], normals_a[ia[oka]]))
+        near_a = cKDTree(eb).query(points_a, distance_upper_bound=surface_radius * h)[0]
+        near_a = np.isfinite(near_a)
+        db, ib = cKDTree(pb).query(points_a[near_a], distance_upper_bound=3 * h)
+        okb = np.isfinite(db)
+        planes.append((pb[ib[okb]], points_a[near_a][okb], nb[ib[okb]]))
+        n_plane = sum(len(p[0]) for p in planes)
+        ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
+        for x, q, n in planes:
+            if len(x):
+                rows.append(ws * np.hstack([np.cross(x, n), n]))
+                rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
+        step, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
+        T = _small_motion(step) @ T
+        if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
+            break
+    return T
