@@ -665,9 +665,10 @@ class VerifyThresholds:
         below). Measured on the synthetic vessels
         (5 shapes, noise 0.2 % of D, 6 pieces, ground-truth boundary points as contours,
         3 h window, 450 random starts refined by :func:`refine_join`): true joins at the
-        true pose have median error 0.03 (95th percentile 0.045) and 105 / 108 pass;
-        refined from the true pose 84 / 108 pass; of the wrong poses refined from random
-        starts, 3 / 450 pass (the others are rejected by one of the tests).
+        true pose have median error 0.03 (95th percentile 0.045) and 106 / 108 pass all
+        tests; refined from the true pose 86 / 108 pass; of the wrong poses refined from
+        random starts, 12 / 450 pass all tests (with ``min_fill_ok = 0.9``: 3 / 450, but
+        long true seams fail at their ends).
     min_side_fraction : float
         Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
         sides of the station (in-plane offsets with a negative cosine) (0.7). True joins:
@@ -754,21 +755,20 @@ def _full_disc_count(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *, h:
     median of ``|count / typical - 1|``.
 
     "Inside": farther than ``r + 2 h`` from the given contour stations and farther than
-    `r` from any *edge* point, a point whose neighbours' centroid is more than ``0.35 r``
-    away (at an edge, a rim the stations do not cover, the half disc's centroid is
-    ``4 r / (3 pi) ~ 0.42 r`` away; inside, about ``0.1 r``).
+    `r` from any *edge* point, a point whose 12 nearest neighbours have their centroid
+    more than 0.3 times the 12th neighbour's distance away (at an edge, a rim the stations
+    do not cover, the half disc's centroid is about 0.42 of its radius away; inside, about
+    0.1).
     """
-    lists = tree.query_ball_point(pts, r=r, workers=-1)
-    cnt = np.array([len(x) for x in lists], dtype=np.int64)
-    flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
-    cen = np.zeros((len(pts), 3))
-    np.add.at(cen, np.repeat(np.arange(len(pts)), cnt), pts[flat])
-    cen /= np.maximum(cnt, 1)[:, None]
-    edge = np.linalg.norm(cen - pts, axis=1) > 0.35 * r
+    k = int(min(13, len(pts)))
+    dist, idx = tree.query(pts, k=k, workers=-1)
+    off = np.linalg.norm(pts[idx[:, 1:]].mean(axis=1) - pts, axis=1)
+    edge = off > 0.3 * np.maximum(dist[:, -1], 1e-300)
     keep = cKDTree(stations).query(pts, k=1, workers=-1)[0] > r + 2 * h
     if edge.any():
         keep &= cKDTree(pts[edge]).query(pts, k=1, workers=-1)[0] > r
-    use = cnt[keep] if keep.sum() >= 20 else cnt[~edge] if (~edge).sum() >= 20 else cnt
+    sel = keep if keep.sum() >= 20 else ~edge if (~edge).sum() >= 20 else np.ones(len(pts), bool)
+    use = tree.query_ball_point(pts[sel], r=r, workers=-1, return_length=True)
     c = max(float(np.median(use)), 1.0)
     return c, float(np.median(np.abs(use / c - 1.0)))
 
@@ -834,7 +834,6 @@ def verify_join(
        the centroids of A's and B's local points lie on opposite sides of the station
        (their offsets from it, projected on A's tangent plane, have a negative cosine) at a
        fraction ``>= min_side_fraction`` of the stations.
-
     4. *Jigsaw fit*: at each seam station, A's and B's points within ``fill_radius h``,
        each counted in units of its own full-disc count and averaged along the seam over
        ``fill_window h``, add up to about 1 (no gap opens between the outlines and they do
