@@ -409,7 +409,8 @@ def refine_join(
     Stage 3: the contours run about half a spacing inside their own fragments, so making
     them coincide pushes B into A; B is moved back along A's outward direction at the seam
     by the offset (within +-1.5 h) at which A and B best fill the discs along the seam
-    (the "jigsaw fit" of :func:`verify_join`).
+    (the "jigsaw fit" of :func:`verify_join`). If the start fits better than the result,
+    the start is returned.
 
     Parameters
     ----------
@@ -531,6 +532,10 @@ def refine_join(
         err = _fill_error(filler, Tg, SA, SB, h=h)
         if err < best_err - 1e-12:
             best_T, best_err = Tg, err
+    # Never return something that fits worse than the start (a short seam can let ICP
+    # slide along it).
+    if _fill_error(filler, T0, SA, SB, h=h) < best_err - 1e-12 and n0 >= 3:
+        return T0, rms0
     return best_T, seam_rms(best_T)[0]
 
 
