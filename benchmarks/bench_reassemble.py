@@ -44,7 +44,7 @@ def run_one(shape: str, pieces: int, noise: float, points: int, seed: int, jobs:
                                  seed=seed)
     frags = [Fragment(name=n, file=f"{n}.ply", points=p) for n, p in v.pieces]
     t0 = time.perf_counter()
-    res = pipeline.reassemble(frags, params=pipeline.Params(jobs=jobs, seed=seed))
+    res = pipeline.reassemble(frags, params=pipeline.Params(jobs=jobs))
     dt = time.perf_counter() - t0
     sc = metrics.score_assembly(v.ground_truth, res.transforms_dict(), source="benchmark")
     rot = sc.rotation_error_deg[np.isfinite(sc.rotation_error_deg)]

@@ -33,7 +33,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("in_dir", metavar="IN_DIR")
     p.add_argument("-o", "--out", required=True, metavar="OUT_DIR")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (0: all cores)")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--k", type=int, default=None, help="neighbours of the boundary test")
     p.add_argument("--sigma", type=float, default=None, help="boundary threshold")
     p.add_argument("--ground-truth", default=None, metavar="JSON",
@@ -211,7 +210,7 @@ def _cmd_reassemble(a: argparse.Namespace) -> int:
     if out_dir == in_dir:
         raise InputError(f"{a.out}: the output folder must not be the input folder")
     frags = io.read_folder(in_dir, min_fragments=2)
-    params = pipeline.Params(k=a.k, sigma=a.sigma, jobs=a.jobs, seed=a.seed)
+    params = pipeline.Params(k=a.k, sigma=a.sigma, jobs=a.jobs)
     t0 = time.perf_counter()
     result = pipeline.reassemble(frags, params=params, verbose=a.verbose)
     score = None
@@ -240,7 +239,7 @@ def _cmd_demo(a: argparse.Namespace) -> int:
                                   points=a.points, seed=a.seed)
         gt = _read_json(str(Path(tmp) / "ground_truth.json"))
         frags = io.read_folder(tmp, min_fragments=2)
-    result = pipeline.reassemble(frags, params=pipeline.Params(jobs=a.jobs, seed=a.seed),
+    result = pipeline.reassemble(frags, params=pipeline.Params(jobs=a.jobs),
                                  verbose=a.verbose)
     score = metrics.score_assembly(gt, result.transforms_dict(), source="demo")
     report.write_outputs(out_dir, frags, result, score=score, ground_truth=gt)

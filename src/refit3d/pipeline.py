@@ -33,12 +33,24 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Params:
-    """Every parameter of a run. ``None`` means: derive it from the data (multiples of h)."""
+    """The user's parameters of a run. ``None`` means: derive it from the data.
+
+    The pipeline has no random step, so a run needs no seed: the same fragments give the
+    same result in any file, name or point order, and with any number of ``jobs``.
+
+    Attributes
+    ----------
+    k : int, optional
+        Neighbours of the boundary test (paper 2.1.1); default from :mod:`refit3d.boundary`.
+    sigma : float, optional
+        Threshold of the boundary test; default from :mod:`refit3d.boundary`.
+    jobs : int
+        Worker processes; 0 uses every core, 1 runs in this process.
+    """
 
     k: int | None = None
     sigma: float | None = None
     jobs: int = 0
-    seed: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
