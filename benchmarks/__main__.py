@@ -14,7 +14,8 @@ from pathlib import Path
 
 def _names() -> list[str]:
     here = Path(__file__).resolve().parent
-    return sorted(m.name[6:] for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
+    mods = pkgutil.iter_modules([str(here)])
+    return sorted(m.name[6:] for m in mods if m.name.startswith("bench_"))
 
 
 def main(argv: list[str]) -> int:

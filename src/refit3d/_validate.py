@@ -37,7 +37,9 @@ def as_points(x: object, *, name: str = "points", min_points: int = 1, dim: int 
     try:
         a = np.array(x, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected numeric coordinates, got {type(x).__name__} ({exc})")
+        raise InputError(
+            f"{name}: expected numeric coordinates, got {type(x).__name__} ({exc})"
+        ) from None
     if a.ndim != 2 or a.shape[1] != dim:
         raise InputError(f"{name}: expected an array of shape (N, {dim}), got {a.shape}")
     if a.shape[0] == 0:

@@ -244,7 +244,8 @@ def _cmd_demo(a: argparse.Namespace) -> int:
     score = metrics.score_assembly(gt, result.transforms_dict(), source="demo")
     report.write_outputs(out_dir, frags, result, score=score, ground_truth=gt)
     dt = time.perf_counter() - t0
-    print(f"refit3d demo: a {a.shape} broken into {len(frags)} pieces, noise {a.noise:g} x diameter")
+    print(f"refit3d demo: a {a.shape} broken into {len(frags)} pieces, "
+          f"noise {a.noise:g} x diameter")
     print(f"{'pieces':>8} {'placed':>8} {'part acc':>9} {'rot err (deg)':>14} {'time (s)':>9}")
     print(f"{len(frags):8d} {int(result.placed.sum()):8d} {score.part_accuracy:9.3f} "
           f"{score.median_rotation_error:14.3f} {dt:9.1f}")
