@@ -401,16 +401,18 @@ def refine_join(
     fraction of closest pairs), point to *line* — the distance to the tangent line of a's
     contour at the matched station, plus 0.05 times point to point — so that neither the
     station spacing along the curves nor the unmatched part of each outline (a rim, another
-    seam) pulls. Stage 2: the same seam pairs plus point-to-plane pairs from B's points near
-    the seam (within ``4 h``) to A's tangent planes, with the same total weight as the seam:
-    this fixes the tilt about the seam, which a nearly straight seam leaves free, without
-    pulling B on top of A (a point-to-point surface term would). The stage-2 result is kept
-    only if the seam residual does not grow by more than 10 % (and 0.1 h): "if it helps".
+    seam) pulls. Stage 2: the same seam pairs (gate ``2 h``) plus point-to-plane pairs from
+    B's points near the seam (within ``4 h``) to A's tangent planes, with twice the seam's
+    total weight: this fixes the tilt about the seam, which a nearly straight seam leaves
+    free, without pulling B on top of A (a point-to-point surface term would). The stage-2
+    result is kept only if the seam residual does not grow by more than 10 % (and 0.1 h):
+    "if it helps".
     Stage 3: the contours run about half a spacing inside their own fragments, so making
-    them coincide pushes B into A; B is moved back along A's outward direction at the seam
-    by the offset (within +-1.5 h) at which A and B best fill the discs along the seam
-    (the "jigsaw fit" of :func:`verify_join`). If the start fits better than the result,
-    the start is returned.
+    them coincide pushes B into A; stage 2 is solved again with b's stations held a gap
+    ``g`` outside a's contour (along A's outward direction at each station), for
+    ``g = 0.2 h .. 1.2 h``, and the ``g`` at which A and B best fill the discs along the
+    seam (the "jigsaw fit" of :func:`verify_join`) is kept. If the start fits better than
+    the result, the start is returned.
 
     Parameters
     ----------
@@ -447,7 +449,8 @@ def refine_join(
     T0 = _as_transform(transform, name="transform")
     h = _positive(h, name="h")
     NA = _as_normals(normals_a, len(A), name="normals_a")
-    gate = 3.0 * h
+    gate = 3.0 * h       # stage 1: catch a start a few h off
+    fine_gate = 2.0 * h  # stages 2-3: only the seam itself, not stations next to it
     tree_sa = cKDTree(SA)
     tree_a = cKDTree(A)
     NA = _pca_normals(A, tree=tree_a) if NA is None else NA
@@ -467,10 +470,10 @@ def refine_join(
         return (float(np.sqrt(np.mean(d**2))) if si.size else float("inf")), int(si.size)
 
     def solve(T: np.ndarray, surf: tuple | None, gap: float = 0.0,
-              iters: int = int(iterations)) -> np.ndarray:
+              iters: int = int(iterations), gate_s: float = gate) -> np.ndarray:
         for _ in range(iters):
             cs = apply_transform(T, SB)
-            si, ti, _ = _matches(cs, tree_sa, max_dist=gate, trim=trim)
+            si, ti, _ = _matches(cs, tree_sa, max_dist=gate_s, trim=trim)
             if si.size < 3:
                 break
             p = [cs[si], cs[si], cs[si]]
@@ -516,7 +519,7 @@ def refine_join(
     An = A[near_a]
     NAn = NA[near_a]
     surf = (B[near_b], An, NAn, cKDTree(An))
-    T2 = solve(T1, surf)
+    T2 = solve(T1, surf, gate_s=fine_gate)
     rms2, n2_in = seam_rms(T2)
     if not (n2_in >= 3 and rms2 <= max(1.1 * rms1, rms1 + 0.1 * h)):
         return T1, rms1
@@ -528,7 +531,7 @@ def refine_join(
     filler = _SeamFill(A, tree_a, SA, B, cKDTree(B), SB, h=h, r=2.0 * h)
     best_T, best_err = T2, _fill_error(filler, T2, SA, SB, h=h)
     for g in np.arange(1, 7) * 0.2 * h:
-        Tg = solve(T2, surf, gap=float(g), iters=15)
+        Tg = solve(T2, surf, gap=float(g), iters=15, gate_s=fine_gate)
         err = _fill_error(filler, Tg, SA, SB, h=h)
         if err < best_err - 1e-12:
             best_T, best_err = Tg, err
