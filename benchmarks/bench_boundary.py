@@ -172,6 +172,24 @@ def _run_sweep(quick: bool) -> None:
                  + (" (quick: bowl and lobed only)" if quick else "") + ".")
 
 
+def _run_fine_sweep() -> None:
+    """The default method near its optimum, with a finer sigma grid."""
+    syn = synthetic_cases()
+    cases = [(noise, pts, t, h) for _, noise, pts, t, h in syn]
+    cases += [("bunny", p, t, h) for _, p, t, h in _bunny_cases()]
+    res = sweep(cases, ks=[40, 60], radii=[3.0],
+                sigmas={"gap": [0.15, 0.1625, 0.175, 0.1875, 0.2, 0.2125, 0.225]})
+    groups = [*NOISES, "bunny"]
+    rows = []
+    for (method, k, rf, sig), d in res.items():
+        means = [float(np.mean(d[g])) for g in groups]
+        rows.append([method, k, rf, sig, *means, min(means)])
+    header = ["method", "k", "radius / h", "sigma", *[f"F1 noise {g}" for g in NOISES],
+              "F1 bunny", "min"]
+    record("boundary: fine sweep of the default method", markdown_table(header, rows),
+           notes="As the method sweep, gap test only, radius 3 h, finer sigma.")
+
+
 def _run_defaults(quick: bool) -> None:
     from refit3d.boundary import detect_boundary
     from refit3d.contour import order_contours
@@ -269,11 +287,14 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--quick", action="store_true", help="two shapes, fewer k")
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--no-open3d", action="store_true")
+    ap.add_argument("--fine", action="store_true", help="also a fine sigma sweep of gap")
     ap.add_argument("--sizes", default="100000,1000000")
     ap.add_argument("--repeats", type=int, default=3, help="alternating timed runs")
     a = ap.parse_args(argv)
     if not a.no_sweep:
         _run_sweep(a.quick)
+    if a.fine:
+        _run_fine_sweep()
     _run_defaults(a.quick)
     if not a.no_open3d:
         _open3d_compare([int(s) for s in a.sizes.split(",")], repeats=a.repeats)

@@ -59,9 +59,9 @@ METHODS = ("paper", "magnitude", "gap", "magnitude-depth", "gap-depth")
 #: Default test; chosen by the sweep in BENCHMARKS.md ("boundary: method sweep").
 DEFAULT_METHOD = "gap"
 #: Default neighbourhood size per method (the best of each method in the sweep).
-DEFAULT_K = {"paper": 30, "magnitude": 60, "gap": 40, "magnitude-depth": 60, "gap-depth": 60}
+DEFAULT_K = {"paper": 30, "magnitude": 60, "gap": 60, "magnitude-depth": 60, "gap-depth": 60}
 #: Default threshold per method, in the unit of that method's score (chosen by the sweep).
-DEFAULT_SIGMA = {"paper": 0.25, "magnitude": 0.3, "gap": 0.2, "magnitude-depth": 0.2,
+DEFAULT_SIGMA = {"paper": 0.25, "magnitude": 0.3, "gap": 0.1875, "magnitude-depth": 0.2,
                  "gap-depth": 0.15}
 #: Neighbours farther than this (units of h) do not count for the tests other than "paper".
 RADIUS_FACTOR = 3.0
