@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from _helpers import rigid
 from refit3d.align import (
     IcpResult,
     VerifyThresholds,
@@ -18,14 +19,6 @@ from refit3d.align import (
 )
 from refit3d.errors import InputError
 from refit3d.neighbors import point_spacing
-
-
-def rigid(seed: int, scale: float = 1.0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.random(random_state=seed).as_matrix()
-    T[:3, 3] = rng.normal(scale=scale, size=3)
-    return T
 
 
 def inv(T: np.ndarray) -> np.ndarray:

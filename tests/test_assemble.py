@@ -8,17 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from _helpers import rigid as _rigid
 from refit3d.align import apply_transform
 from refit3d.assemble import Assembly, assemble
 from refit3d.errors import InputError
 
 
 def rigid(seed: int, scale: float = 3.0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.random(random_state=seed).as_matrix()
-    T[:3, 3] = rng.normal(scale=scale, size=3)
-    return T
+    return _rigid(seed, scale)
 
 
 def inv(T):

@@ -389,6 +389,24 @@ def lcs_fuzzy(
         return np.empty((0, 2), dtype=np.int64)
     return _lcs_fuzzy_kernel(e, w, f)
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ring_best(buf, i, j, p, r):  # pragma: no cover - compiled
+    """Largest chain length among the ``p x p`` predecessors of cell (i, j) in the ring buffer.
+
+    ``buf`` holds the last ``r`` DP rows, offset by ``p`` columns; row ``i - di`` lives at
+    ``(i - di) % r``. The fuzzy recursion: ``C[i, j] = 1 + max C[i - di, j - dj]``,
+    ``1 <= di, dj <= p`` (``p = fuzzy + 1``).
+    """
+    prev = 0
+    for di in range(1, min(p, i) + 1):
+        row = (i - di) % r
+        for dj in range(1, p + 1):
+            v = buf[row, j + p - dj]
+            if v > prev:
+                prev = v
+    return prev
+
+
 @numba.njit(cache=True, nogil=True)
 def _segment_lcs(fa, fb, sa, sb, wa, wb, eps, f, buf):  # pragma: no cover - compiled
     """L of the fuzzy LCS of fa[sa:sa+wa] vs fb[sb:sb+wb], distances on the fly.
@@ -409,13 +427,7 @@ def _segment_lcs(fa, fb, sa, sb, wa, wb, eps, f, buf):  # pragma: no cover - com
             d0 = a0 - fb[sb + j, 0]
             d1 = a1 - fb[sb + j, 1]
             if np.sqrt(d0 * d0 + d1 * d1) < eps:  # eq 14 below the threshold
-                prev = 0
-                for di in range(1, min(p, i) + 1):
-                    row = (i - di) % r
-                    for dj in range(1, p + 1):
-                        v = buf[row, j + p - dj]
-                        if v > prev:
-                            prev = v
+                prev = _ring_best(buf, i, j, p, r)
                 buf[cur, j + p] = prev + 1
                 if prev + 1 > best:
                     best = prev + 1
@@ -559,13 +571,7 @@ def _segment_lcs_sparse(indptr, cols, sa, sb, wa, wb, f, buf, lo, hi):  # pragma
         hi[cur] = k1
         for k in range(k0, k1):
             j = cols[k] - sb
-            prev = 0
-            for di in range(1, min(p, i) + 1):
-                rr = (i - di) % r
-                for dj in range(1, p + 1):
-                    v = buf[rr, j + p - dj]
-                    if v > prev:
-                        prev = v
+            prev = _ring_best(buf, i, j, p, r)
             buf[cur, j + p] = prev + 1
             if prev + 1 > best:
                 best = prev + 1
