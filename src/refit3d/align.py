@@ -667,16 +667,17 @@ class VerifyThresholds:
         own interiors (median ``|count / typical - 1|``: 0.04-0.07 for the generator's
         stratified samples, 0.17 for independent uniform samples).
     max_fill_error : float
-        Largest median ``|fill - 1|`` over the seam stations, plus ``noise / 2`` (0.04).
+        Largest median ``|fill - 1|`` over the seam stations, plus ``noise / 2`` (0.03).
     min_fill_ok : float
         Smallest fraction of seam stations that fit (0.8), the seam's ends left out (see
         below). Measured on the synthetic vessels
         (5 shapes, noise 0.2 % of D, 6 pieces, ground-truth boundary points as contours,
         3 h window, 450 random starts refined by :func:`refine_join`): true joins at the
-        true pose have median error 0.03 (95th percentile 0.045) and 106 / 108 pass all
-        tests; refined from the true pose 86 / 108 pass; of the wrong poses refined from
-        random starts, 12 / 450 pass all tests (with ``min_fill_ok = 0.9``: 3 / 450, but
-        long true seams fail at their ends).
+        true pose have median error 0.03 (95th percentile 0.045) and 101 / 108 pass all
+        tests; refined from the true pose 99 / 108 pass; of the wrong poses refined from
+        random starts (rotation >= 5 deg or a point >= 5 h off the truth), 14 / 450 pass
+        all tests (``max_fill_error`` 0.04: 104, 101 and 25; 0.03 with ``noise / 4``: 92,
+        92 and 6).
     min_side_fraction : float
         Smallest fraction of seam stations where A's and B's local surfaces lie on opposite
         sides of the station (in-plane offsets with a negative cosine) (0.7). True joins:
@@ -697,7 +698,7 @@ class VerifyThresholds:
     fill_radius: float = 2.0
     fill_window: float = 3.0
     fill_tol: float = 0.15
-    max_fill_error: float = 0.04
+    max_fill_error: float = 0.03
     min_fill_ok: float = 0.8
     bend_allowance: float = 1.5
     min_side_fraction: float = 0.7
