@@ -15,11 +15,14 @@ implements that test exactly (``method="paper"``) and rotation-invariant alterna
 
 All but "paper" ignore neighbours farther than ``RADIUS_FACTOR * h`` (3 h): a gap wider
 than that counts as open, which is what finds the slits and depth jumps of real range
-scans. The default was chosen by the sweep in ``benchmarks/bench_boundary.py`` (methods x
-k x radius x sigma over 5 shapes x 4 noise levels and the two bunny scans, BENCHMARKS.md):
-``gap``, k = 40, radius 3 h, sigma = 0.2 had the best worst-case F1 (0.990 / 0.990 / 0.988 /
-0.976 at noise 0 / 0.05 / 0.1 / 0.2 % of the diameter, 0.912 on the bunny), against
-0.920 / 0.917 / 0.915 / 0.904 and 0.779 for the paper's test with k = 60, sigma = 0.4.
+scans. The default was chosen by the sweeps in ``benchmarks/bench_boundary.py`` (methods x k x
+radius x sigma over 5 shapes x 4 noise levels and the two bunny scans, BENCHMARKS.md):
+``gap``, radius 3 h, sigma = 0.1875 (a gap wider than 67.5 degrees) had the best worst-case
+F1: 0.992 / 0.992 / 0.990 / 0.978 at noise 0 / 0.05 / 0.1 / 0.2 % of the diameter and 0.914
+on the bunny, against 0.920 / 0.917 / 0.915 / 0.904 and 0.779 for the paper's test with
+k = 60, sigma = 0.4. k = 40 and k = 60 tie there; k = 60 keeps the tangent planes stable
+on dense clouds whose noise is large relative to the spacing (the 10^6-point comparison
+with Open3D).
 
 Everything is vectorized over chunks of points (batched 3x3 eigen-decompositions, matmul
 projections), processed in the kd-tree's leaf order for memory locality, on all cores.
