@@ -318,6 +318,13 @@ VERIFIED_PER_CURVE_PAIR = 5
 #: Two contours coincide where they pass within this many h (mating contours lie about
 #: 1.2 h apart: each runs about half a spacing inside its own fragment).
 SEAM_TOL_H = 2.0
+#: A station is on a smooth stretch when the curve within ``SMOOTH_WINDOW_H * h`` of it on
+#: either side deviates from a circle by less than ``SMOOTH_DEV_H * h`` (measured on the synthetic
+#: vessels: about half of the rim stations, a tenth of the fracture stations); a seam with
+#: more than ``MAX_SMOOTH_SEAM`` of its stations on smooth stretches is ambiguous.
+SMOOTH_WINDOW_H = 15.0
+SMOOTH_DEV_H = 0.3
+MAX_SMOOTH_SEAM = 0.4
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
 
@@ -330,6 +337,7 @@ class _MatchData:
     curves: list
     frames: list  # per curve (M, 3, 3) Darboux frames (t, w, n), refit3d.seam
     edges: list  # per curve (M, 3) stations moved out onto the fragment's edge
+    smooth: list  # per curve (M,) bool: station on a smooth circular stretch (a rim?)
     points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
     normals: np.ndarray  # (P, 3)
 
@@ -367,9 +375,12 @@ def _match_data(fragment: Fragment, feats: FragmentFeatures) -> _MatchData:
     edges = [seam.edge_stations(c.points, f, fragment.points, spacing=spacing,
                                 radius=2 * feats.h, tree=tree)
              for c, f in zip(feats.curves, frames, strict=True)]
+    smooth = [seam.smooth_stations(c.points, closed=c.closed,
+                                   half_window=int(round(SMOOTH_WINDOW_H * feats.h / c.step)),
+                                   tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
     return _MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
-                      points=fragment.points[idx], normals=feats.normals[idx])
+                      smooth=smooth, points=fragment.points[idx], normals=feats.normals[idx])
 
 
 def _score(similarity: float, seam_length: float, rms: float, h: float) -> float:
@@ -516,13 +527,19 @@ def _verified_join(da: _MatchData, db: _MatchData, a: int, b: int, ia: int, ib: 
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    smooth = max(float(da.smooth[ia][seam_a].mean()) if len(seam_a) else 0.0,
+                 float(db.smooth[ib][seam_b].mean()) if len(seam_b) else 0.0)
     accepted, reason = v.accepted, v.reason
     if accepted and dev < MIN_SEAM_DEVIATION_H:
         accepted = False
         reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
                   "(a smooth stretch such as the rim slides along itself)")
+    elif accepted and smooth > MAX_SMOOTH_SEAM:
+        accepted = False
+        reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
+                  "stretches (a rim fits any other rim flipped over)")
     ev = dict(v.evidence)
-    ev["seam_circle_deviation_h"] = float(dev)
+    ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
                 score=_score(xi, v.seam_length, v.rms, h), lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
@@ -742,7 +759,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              min_curve_length_h=MIN_CURVE_LENGTH_H, pair_eps=PAIR_EPS,
              motions_per_curve_pair=MOTIONS_PER_CURVE_PAIR,
              verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
-             min_seam_deviation_h=MIN_SEAM_DEVIATION_H)
+             min_seam_deviation_h=MIN_SEAM_DEVIATION_H, smooth_window_h=SMOOTH_WINDOW_H,
+             smooth_dev_h=SMOOTH_DEV_H, max_smooth_seam=MAX_SMOOTH_SEAM)
     return Reassembly(names=names, files=[f.file for f in frags], poses=asm.poses,
                       placed=asm.placed, component=asm.component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings)

@@ -357,3 +357,39 @@ def polish_join(
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
+
+
+def smooth_stations(stations: np.ndarray, *, closed: bool, half_window: int,
+                    tol: float) -> np.ndarray:
+    """Stations on a smooth circular (or straight) stretch of the curve.
+
+    The stretch of ``2 half_window + 1`` stations around each station deviates from its
+    best-fitting circle by less than `tol` (:func:`circle_deviation`). A vessel's own rim is
+    such a stretch over its whole length; a fracture line only here and there.
+
+    Parameters
+    ----------
+    stations : ndarray of shape (M, 3)
+        Curve points at a uniform arc-length step.
+    closed : bool
+        Windows wrap around a closed curve, and are shifted inside an open one.
+    half_window : int
+    tol : float
+        Coordinate units.
+
+    Returns
+    -------
+    smooth : ndarray of shape (M,), bool
+    """
+    m = len(stations)
+    w = int(max(2, min(half_window, (m - 1) // 2)))
+    if m < 5:
+        return np.zeros(m, dtype=bool)
+    off = np.arange(-w, w + 1)
+    centres = np.arange(m)
+    if closed:
+        idx = (centres[:, None] + off) % m
+    else:
+        start = np.clip(centres - w, 0, m - 2 * w - 1)
+        idx = start[:, None] + (off + w)
+    return np.asarray(circle_deviation(stations[idx])) < tol
