@@ -51,7 +51,7 @@ MIN_STEP_FACTOR = 0.3
 #: Default largest gap bridged inside one contour, in units of h.
 GAP_FACTOR = 3.5
 #: Largest gap closed between the two ends of a long loop, in units of `max_gap`.
-CLOSE_FACTOR = 3.0
+CLOSE_FACTOR = 7.0
 #: Default fewest boundary points a contour must gather (fewer: stray points).
 MIN_POINTS = 10
 
