@@ -8,10 +8,10 @@ with the feature points of each, the LCS length and the similarity xi = L / min(
 best segment pair (the paper separates 0.823 from <= 0.325).  Two methods are reported:
 
 (a) *plain*: :func:`refit3d.match.match_features` on the two scaled (kappa, tau) strings
-    (scale :func:`refit3d.pipeline._feature_scale` over the whole vessel), best segment pair
+    (scale :func:`refit3d.joins.feature_scale` over the whole vessel), best segment pair
     over all curve pairs, no geometry.  m, n are the segment lengths in stations.
 (b) *refit3d*: the best accepted (else best) :class:`refit3d.pipeline.Join` of
-    ``pipeline._match_curves``; xi is the fuzzy LCS along the aligned seam, m, n the seam
+    ``refit3d.joins.candidate_joins``; xi is the fuzzy LCS along the aligned seam, m, n the seam
     stations of the two contours; with its verdict and whether its transform is the true
     relative pose ``inv(pose_a) @ pose_b`` (rotation error < 5 degrees).
 
@@ -34,6 +34,7 @@ import numpy as np
 from benchmarks._record import markdown_table, record
 from refit3d import match, pipeline, synth
 from refit3d.io import Fragment
+from refit3d.joins import content_key, feature_scale, match_data
 
 #: A join is correct when its rotation is within this many degrees of the true relative pose.
 MAX_ROTATION_ERROR_DEG = 5.0
@@ -45,7 +46,7 @@ _W: dict = {}  # worker state: match data, feature strings, keys, scale, params
 
 def _init(data: list, strings: list, closed: list, keys: list, scale: np.ndarray,
           params: pipeline.Params) -> None:
-    pipeline._init_shared(data, keys, scale, params)
+    pipeline._init_shared(data, keys, scale)
     _W.update(strings=strings, closed=closed)
 
 
@@ -94,11 +95,11 @@ def run_vessel(shape: str, noise: float, seed: int, pieces: int, points: int,
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=jobs) as ex:
         feats = list(ex.map(_features, frags, chunksize=1))
-    data = [pipeline._match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
-    scale = pipeline._feature_scale(feats)
+    data = [match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
+    scale = feature_scale(feats)
     strings = [[match.feature_string(c.kappa, c.tau, scale) for c in ft.curves] for ft in feats]
     closed = [[bool(c.closed) for c in ft.curves] for ft in feats]
-    keys = [pipeline._content_key(f.points) for f in frags]
+    keys = [content_key(f.points) for f in frags]
     t_feat = time.perf_counter() - t0
     ok = [i for i, ft in enumerate(feats) if ft.curves]
     pairs = [(a, b) for ai, a in enumerate(ok) for b in ok[ai + 1:]]
@@ -340,9 +341,10 @@ def _render(runs: dict, a: argparse.Namespace, source: str, wall: float) -> tupl
              "processes, machine shared with other jobs). (a) = plain segment LCS of the "
              "scaled (kappa, tau) strings (`match.match_features`, default windows, eps = "
              "match.DEFAULT_EPS, fuzzy 2, best over curve pairs), m, n = segment lengths; "
-             "(b) = best accepted (else best) join of `pipeline._match_curves`, xi = fuzzy LCS "
-             "along the aligned seam, m, n = seam stations. Rank-1: fraction of pieces (with "
-             "at least one true neighbour) whose top-ranked other piece is a true neighbour; "
+             "(b) = best accepted (else best) join of `refit3d.joins.candidate_joins`, "
+             "xi = fuzzy LCS along the aligned seam, m, n = seam stations. Rank-1: fraction "
+             "of pieces (with at least one true neighbour) whose top-ranked other piece is a "
+             "true neighbour; "
              "(b) ranks by the best accepted join's score per pair before the pipeline's "
              "exclusivity step, no accepted join = miss. 'accepted correct': rotation within "
              "5 deg of inv(pose_a) @ pose_b. 'true accepted', 'non accepted': fractions of "

@@ -1,0 +1,498 @@
+"""Candidate joins between two fragments: proposals, alignment, verification (paper 2.2).
+
+For every pair of contour curves of two fragments, station pairs whose (kappa, tau) are "the
+same character" (eq 14) propose rigid motions from their Darboux frames
+(:mod:`refit3d.seam`); the proposals are refined by ICP of the two contours' edges, ranked,
+polished so that the surfaces continue each other, and verified (:mod:`refit3d.align`). The
+fuzzy LCS of eq 15 of the two feature strings along each aligned seam gives the paper's L and
+xi. :func:`exclusive` then lets each stretch of a contour mate with one fragment only.
+
+Every length is a multiple of the point spacing ``h``; every transform maps the second
+fragment (b) into the frame of the first (a).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from refit3d.align import VerifyThresholds
+
+if TYPE_CHECKING:
+    from refit3d.io import Fragment
+    from refit3d.pipeline import FragmentFeatures
+
+__all__ = [
+    "Join",
+    "parameters",
+    "MatchData",
+    "candidate_joins",
+    "content_key",
+    "exclusive",
+    "feature_scale",
+    "match_data",
+    "swap",
+]
+
+#: Most points of a fragment used for the overlap and collision checks.
+MAX_CHECK_POINTS = 6000
+
+
+@dataclass(frozen=True, eq=False)
+class Join:
+    """A candidate join of fragment `b` onto fragment `a` along one curve pair.
+
+    Attributes
+    ----------
+    a, b : int
+        Fragment indices.
+    curve_a, curve_b : int
+        Curve indices within each fragment's features.
+    transform : ndarray of shape (4, 4)
+        Maps b's coordinates into a's: ``p_a = T @ [p_b, 1]``.
+    score : float
+        Ranking score, comparable across fragment pairs, higher is better.
+    lcs_length : int
+        Length L of the (fuzzy) longest common subsequence (paper eq 15).
+    similarity : float
+        xi = L / min(m, n) (paper 2.2).
+    m, n : int
+        Feature points (stations) of the two segments compared.
+    pairs : ndarray of shape (L, 2), int64
+        Matched station indices (into curve a, curve b).
+    rms : float
+        Seam residual after alignment, coordinate units.
+    seam_length : float
+        Length of the seam along which the two contours coincide, coordinate units.
+    accepted : bool
+        Whether the join passed verification.
+    reason : str
+        Why it was accepted or rejected.
+    evidence : dict
+        The numbers the verdict was drawn from.
+    seam : tuple of two ndarray of int64
+        Stations of curve a and of curve b that lie on the aligned seam.
+    """
+
+    a: int
+    b: int
+    curve_a: int
+    curve_b: int
+    transform: np.ndarray
+    score: float
+    lcs_length: int
+    similarity: float
+    m: int
+    n: int
+    pairs: np.ndarray
+    rms: float
+    seam_length: float
+    accepted: bool
+    reason: str
+    evidence: dict = field(default_factory=dict)
+    seam: tuple = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+
+    def to_dict(self, names: list[str] | None = None) -> dict:
+        d = {
+            "a": names[self.a] if names else self.a,
+            "b": names[self.b] if names else self.b,
+            "curve_a": self.curve_a,
+            "curve_b": self.curve_b,
+            "score": float(self.score),
+            "lcs_length": int(self.lcs_length),
+            "similarity": float(self.similarity),
+            "feature_points": [int(self.m), int(self.n)],
+            "matched_pairs": int(len(self.pairs)),
+            "rms": float(self.rms),
+            "seam_length": float(self.seam_length),
+            "accepted": bool(self.accepted),
+            "reason": self.reason,
+            "transform": np.asarray(self.transform, dtype=float).tolist(),
+            "evidence": {k: (float(v) if isinstance(v, (np.floating, float)) else v)
+                         for k, v in self.evidence.items()},
+        }
+        return d
+
+
+#: Station pairs are "the same character" below this similar distance (eq 14) of the
+#: scaled (kappa, tau) strings (:func:`refit3d.match.feature_scale`: robust spread = 1).
+#: Loose on purpose: on scanned contours the features of mating stations differ by about
+#: one spread (median, measured on the synthetic vessels), so the test only prunes pairs
+#: that are clearly different.
+PAIR_EPS = 2.0
+#: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
+MAX_STATION_PAIRS = 4000
+#: Verification thresholds (:class:`refit3d.align.VerifyThresholds`), with the jigsaw-fill
+#: tolerance widened to what true joins of the synthetic vessels show after alignment
+#: (median fill error 0.05-0.10 at noise 0.05% of the diameter).
+VERIFY_THRESHOLDS = VerifyThresholds(max_fill_error=0.12, min_fill_ok=0.7)
+#: Frame motions per curve pair refined by contour ICP; the best distinct of them verified.
+MOTIONS_PER_CURVE_PAIR = 40
+#: After contour ICP, proposals rank by the number of stations that coincide within this
+#: many h (tighter than the ICP gate: slid, wrong alignments coincide only loosely).
+RANK_TOL_H = 1.0
+#: Points of the moving fragment probed for overlap while ranking proposals; a proposal
+#: with this fraction of its away-from-seam probes on the other surface ranks last.
+PROBE_POINTS = 400
+MAX_PROBE_OVERLAP = 0.1
+#: Proposals closer than this many h (mean displacement of the moving contour) are one.
+MOTION_SEPARATION_H = 10.0
+VERIFIED_PER_CURVE_PAIR = 5
+#: Two contours coincide where they pass within this many h (mating contours lie about
+#: 1.2 h apart: each runs about half a spacing inside its own fragment).
+SEAM_TOL_H = 2.0
+#: A station is on a smooth stretch when the curve within ``SMOOTH_WINDOW_H * h`` of it on
+#: either side deviates from a circle by less than ``SMOOTH_DEV_H * h`` (measured on the synthetic
+#: vessels: about half of the rim stations, a tenth of the fracture stations); a seam with
+#: more than ``MAX_SMOOTH_SEAM`` of its stations on smooth stretches is ambiguous.
+SMOOTH_WINDOW_H = 15.0
+SMOOTH_DEV_H = 0.3
+MAX_SMOOTH_SEAM = 0.4
+#: A seam whose stations deviate from a circle by less than this many h is ambiguous.
+MIN_SEAM_DEVIATION_H = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class MatchData:
+    """What pairwise matching needs of one fragment: small enough to send to workers."""
+
+    h: float
+    curves: list
+    frames: list  # per curve (M, 3, 3) Darboux frames (t, w, n), refit3d.seam
+    edges: list  # per curve (M, 3) stations moved out onto the fragment's edge
+    smooth: list  # per curve (M,) bool: station on a smooth circular stretch (a rim?)
+    points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
+    normals: np.ndarray  # (P, 3)
+
+
+def _voxel_subsample(points: np.ndarray, size: float, max_points: int) -> np.ndarray:
+    """Indices of one point per voxel (the one nearest the voxel centre): order independent.
+
+    The voxel grows until at most `max_points` remain.
+    """
+    size = max(size, 1e-12)
+    lo = points.min(axis=0)
+    while True:
+        cell = np.floor((points - lo) / size)
+        off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
+        keys = np.ascontiguousarray(cell.astype(np.int64))
+        order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
+        k = keys[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = np.any(k[1:] != k[:-1], axis=1)
+        idx = np.sort(order[first])
+        if len(idx) <= max_points:
+            return idx
+        size *= 1.3
+
+
+def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
+    """What pairwise matching needs of one fragment: frames, edges, a subsampled cloud.
+
+    Parameters
+    ----------
+    fragment : refit3d.io.Fragment
+    feats : refit3d.pipeline.FragmentFeatures
+        Its curves, normals and spacing ``h``.
+
+    Returns
+    -------
+    MatchData
+        Per curve: Darboux frames (:func:`refit3d.seam.station_frames`), edge stations
+        (:func:`refit3d.seam.edge_stations`) and smooth-stretch flags; the fragment's points
+        and normals thinned to one per ``h`` voxel (at most ``MAX_CHECK_POINTS``).
+    """
+    from scipy.spatial import cKDTree
+
+    from refit3d import seam
+
+    tree = cKDTree(fragment.points)
+    frames = [seam.station_frames(c.points, c.tangent, fragment.points, feats.normals,
+                                  radius=4 * feats.h, tree=tree) for c in feats.curves]
+    spacing = float(np.median(tree.query(fragment.points, k=2, workers=-1)[0][:, 1]))
+    edges = [seam.edge_stations(c.points, f, fragment.points, spacing=spacing,
+                                radius=2 * feats.h, tree=tree)
+             for c, f in zip(feats.curves, frames, strict=True)]
+    smooth = [seam.smooth_stations(c.points, closed=c.closed,
+                                   half_window=int(round(SMOOTH_WINDOW_H * feats.h / c.step)),
+                                   tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
+    idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
+    return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
+                      smooth=smooth, points=fragment.points[idx], normals=feats.normals[idx])
+
+
+def _score(similarity: float, seam_length: float, rms: float, h: float) -> float:
+    """Ranking score of a join, comparable across fragment pairs (higher is better).
+
+    ``(seam / h) * (1 + xi) / 2 / (1 + (rms / h)^2)``: the length of the aligned seam in
+    spacings, weighted by the LCS similarity xi of the two contours' feature strings along it
+    (paper 2.2) and by how tightly the contours coincide.
+    """
+    return float(seam_length / h * 0.5 * (1.0 + similarity) / (1.0 + (rms / h) ** 2))
+
+
+def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
+    """Sorted station indices in traversal order, starting after the largest cyclic gap."""
+    idx = np.unique(idx)
+    if not closed or len(idx) < 2:
+        return idx
+    gaps = np.diff(np.concatenate([idx, idx[:1] + m]))
+    start = (int(np.argmax(gaps)) + 1) % len(idx)
+    return np.roll(idx, -start)
+
+
+def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.ndarray,
+              T: np.ndarray, tol: float):
+    """The LCS of the two feature strings along the aligned seam (paper eq 14-15).
+
+    Returns ``(pairs (L, 2), L, xi, m, n, seam stations of a, seam stations of b)``: the
+    seam is the stretch of a's stations whose edge points `ea` b's moved edge points `eb`
+    pass within `tol`; its counterpart on b is the stretch of b's stations within `tol` of
+    it, in matching direction.
+    """
+    from scipy.spatial import cKDTree
+
+    from refit3d import match
+
+    moved = eb @ T[:3, :3].T + T[:3, 3]
+    d_a, j_near = cKDTree(moved).query(ea)
+    on_a = np.flatnonzero(d_a < tol)
+    d_b, _ = cKDTree(ea).query(moved)
+    on_b = np.flatnonzero(d_b < tol)
+    if len(on_a) < 2 or len(on_b) < 2:
+        return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a, on_b
+    seg_a = _cyclic_run(on_a, len(ca.s), ca.closed)
+    seg_b = _cyclic_run(on_b, len(cb.s), cb.closed)
+    # Direction: does b run backwards while a runs forwards along the seam?
+    rank_b = {int(j): r for r, j in enumerate(seg_b)}
+    rb = np.array([rank_b.get(int(j_near[i]), -1) for i in seg_a])
+    ok = rb >= 0
+    if ok.sum() >= 2 and np.corrcoef(np.arange(len(seg_a))[ok], rb[ok])[0, 1] < 0:
+        seg_b = seg_b[::-1]
+    dist = match.similar_distance(fa[seg_a], fb[seg_b])
+    chain = match.lcs_fuzzy(dist < match.DEFAULT_EPS, fuzzy=match.DEFAULT_FUZZY, cost=dist)
+    pairs = np.column_stack([seg_a[chain[:, 0]], seg_b[chain[:, 1]]]) if len(chain) else \
+        np.empty((0, 2), dtype=np.int64)
+    m, n = len(seg_a), len(seg_b)
+    return pairs.astype(np.int64), len(chain), len(chain) / max(1, min(m, n)), m, n, on_a, on_b
+
+
+def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
+                    scale: np.ndarray) -> list[Join]:
+    """Candidate joins of fragment b onto fragment a, aligned and verified, best first.
+
+    For each pair of curves: the station pairs whose (kappa, tau) are "the same character"
+    (eq 14, similar distance below ``PAIR_EPS``) each propose the motion that lays their
+    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`); the
+    ``MOTIONS_PER_CURVE_PAIR`` proposals under which most edge stations coincide (distinct
+    ones only) are refined by trimmed ICP of the two edges (:func:`refit3d.align.icp`) and
+    ranked by how many stations then coincide within ``RANK_TOL_H * h`` (zero for a seam
+    along a smooth circular stretch, discounted when b lies on top of a); the best
+    ``VERIFIED_PER_CURVE_PAIR`` are polished (:func:`refit3d.seam.polish_join`) and
+    verified (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of the two feature
+    strings along each aligned seam gives the paper's L and xi.
+
+    Parameters
+    ----------
+    da, db : MatchData
+        The two fragments (:func:`match_data`).
+    a, b : int
+        Their indices, recorded in the joins.
+    scale : ndarray of shape (2,)
+        Feature scale of (kappa, tau) over the fragment set
+        (:func:`refit3d.match.feature_scale`).
+
+    Returns
+    -------
+    list of Join
+        Accepted joins first, each group by descending score; transforms map b into a.
+    """
+    from scipy.spatial import cKDTree
+
+    from refit3d import align, match, seam
+
+    h = 0.5 * (da.h + db.h)
+    tol = SEAM_TOL_H * h
+    joins: list[Join] = []
+    surf_a = cKDTree(da.points)
+    probe_b = db.points[:: max(1, len(db.points) // PROBE_POINTS)]
+    for ia, ca in enumerate(da.curves):
+        fa = match.feature_string(ca.kappa, ca.tau, scale)
+        ea = da.edges[ia]
+        tree_a = cKDTree(ea)
+        sa = np.arange(0, len(ca.s), 3)
+        for ib, cb in enumerate(db.curves):
+            fb = match.feature_string(cb.kappa, cb.tau, scale)
+            eb = db.edges[ib]
+            sb = np.arange(0, len(cb.s), 2)
+            pi, pj = np.nonzero(match.similar_distance(fa[sa], fb[sb]) < PAIR_EPS)
+            if len(pi) > MAX_STATION_PAIRS:
+                keep = np.linspace(0, len(pi) - 1, MAX_STATION_PAIRS).round().astype(int)
+                pi, pj = pi[keep], pj[keep]
+            if not len(pi):
+                continue
+            motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
+                                         np.column_stack([sa[pi], sb[pj]]))
+            order, _ = seam.rank_motions(motions, ea, eb[sb], tol=0.75 * tol,
+                                         top=MOTIONS_PER_CURVE_PAIR,
+                                         min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
+            # Contour ICP from each proposal; rank by how long the contours then coincide.
+            # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
+            refined = []
+            for o in order:
+                r = align.icp(eb, ea, init=motions[o], max_dist=tol, iterations=20, trim=0.7)
+                moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
+                d, _ = cKDTree(moved).query(ea)
+                on = d < RANK_TOL_H * h
+                dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
+                count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
+                if count:
+                    # thin shells meet along the seam; B lying on top of A is no join
+                    pb = probe_b @ r.transform[:3, :3].T + r.transform[:3, 3]
+                    near_a, _ = surf_a.query(pb, distance_upper_bound=2 * tol)
+                    near_seam, _ = tree_a.query(pb, distance_upper_bound=3 * tol)
+                    away = ~np.isfinite(near_seam)
+                    over = float(np.mean(near_a[away] < tol)) if away.any() else 1.0
+                    count = int(round(count * max(0.0, 1.0 - over / MAX_PROBE_OVERLAP)))
+                refined.append((count, int(o), r.transform))
+            refined.sort(key=lambda x: (-x[0], x[1]))
+            kept: list[np.ndarray] = []
+            for _, _, T0 in refined:
+                if len(kept) >= VERIFIED_PER_CURVE_PAIR:
+                    break
+                moved = eb @ T0[:3, :3].T + T0[:3, 3]
+                if any(np.mean(np.linalg.norm(moved - q, axis=1)) < 3 * h for q in kept):
+                    continue
+                kept.append(moved)
+                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol))
+    joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
+    return joins
+
+
+def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
+                   fa: np.ndarray, fb: np.ndarray, T0: np.ndarray, h: float,
+                   tol: float) -> Join:
+    """Refine one motion with the surfaces, verify it, and describe it as a :class:`Join`."""
+    from refit3d import align, seam
+
+    ca, cb = da.curves[ia], db.curves[ib]
+    ea, eb = da.edges[ia], db.edges[ib]
+    T = seam.polish_join(da.points, da.normals, ea, db.points, db.normals, eb, T0, h=h)
+    v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
+                          thresholds=VERIFY_THRESHOLDS)
+
+    pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
+    dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    smooth = max(float(da.smooth[ia][seam_a].mean()) if len(seam_a) else 0.0,
+                 float(db.smooth[ib][seam_b].mean()) if len(seam_b) else 0.0)
+    accepted, reason = v.accepted, v.reason
+    if accepted and dev < MIN_SEAM_DEVIATION_H:
+        accepted = False
+        reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
+                  "(a smooth stretch such as the rim slides along itself)")
+    elif accepted and smooth > MAX_SMOOTH_SEAM:
+        accepted = False
+        reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
+                  "stretches (a rim fits any other rim flipped over)")
+    ev = dict(v.evidence)
+    ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
+    return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
+                score=_score(xi, v.seam_length, v.rms, h), lcs_length=int(L),
+                similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
+                seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
+                evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64)))
+
+
+def feature_scale(features: Sequence[FragmentFeatures]) -> np.ndarray:
+    """The robust spread of (kappa, tau) over all curves of a fragment set, ``(2,)``.
+
+    One scale for the whole set (:func:`refit3d.match.feature_scale`), so that the feature
+    strings of all fragments are compared in the same units.
+    """
+    from refit3d import match
+
+    arrays = [np.column_stack([c.kappa, c.tau]) for f in features for c in f.curves]
+    if not arrays:
+        return np.ones(2)
+    return np.asarray(match.feature_scale(arrays), dtype=np.float64)
+
+
+def content_key(points: np.ndarray) -> tuple:
+    """A key of a fragment that depends on its points only, not on their order or its name."""
+    med = np.sort(points, axis=0)[len(points) // 2]
+    return (len(points), *np.round(med, 9).tolist())
+
+
+def swap(j: Join) -> Join:
+    """The same join seen from the other fragment."""
+    return replace(j, a=j.b, b=j.a, curve_a=j.curve_b, curve_b=j.curve_a,
+                   transform=np.linalg.inv(j.transform), pairs=j.pairs[:, ::-1].copy(),
+                   m=j.n, n=j.m, seam=(j.seam[1], j.seam[0]))
+
+
+#: Two accepted joins claim the same stretch of a contour when they share this fraction of
+#: the shorter claim's stations.
+CLAIM_OVERLAP = 0.5
+#: A claim is ambiguous when a rival claim on the same stretch, from another fragment, scores
+#: at least this fraction of it.
+AMBIGUITY_RATIO = 0.9
+
+
+def exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list[Join]]:
+    """Each stretch of a contour mates with at most one other fragment.
+
+    A fracture edge has one mate; a smooth stretch that several fragments fit about equally
+    well (the vessel's rim, which every rim sherd continues when flipped over) is evidence of
+    nothing. Accepted joins are taken by descending score; a join is rejected when a stretch
+    of one of its contours is already claimed by a join with another fragment, and that
+    claim is itself rejected as ambiguous when the rival scores at least
+    ``AMBIGUITY_RATIO`` of it.
+    """
+    order = sorted(((g, k) for g, joins in enumerate(cand) for k, j in enumerate(joins)
+                    if j.accepted),
+                   key=lambda gk: (-cand[gk[0]][gk[1]].score, keys[cand[gk[0]][gk[1]].a],
+                                   keys[cand[gk[0]][gk[1]].b]))
+    claims: dict[tuple[int, int], list[tuple[set, int, tuple[int, int]]]] = {}
+    verdict: dict[tuple[int, int], str] = {}
+    for gk in order:
+        j = cand[gk[0]][gk[1]]
+        sides = ((j.a, j.curve_a, set(j.seam[0].tolist()), j.b),
+                 (j.b, j.curve_b, set(j.seam[1].tolist()), j.a))
+        for frag, ci, st, other in sides:
+            for st2, other2, gk2 in claims.get((frag, ci), []):
+                if other2 == other or not st or not st2:
+                    continue
+                if len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2)):
+                    rival = cand[gk2[0]][gk2[1]]
+                    verdict[gk] = (f"that stretch of {names[frag]}'s contour already mates "
+                                   f"with {names[other2]}")
+                    if j.score >= AMBIGUITY_RATIO * rival.score and gk2 not in verdict:
+                        verdict[gk2] = (f"ambiguous: {names[other]} fits the same stretch of "
+                                        f"{names[frag]}'s contour almost as well (score "
+                                        f"{j.score:.1f} vs {rival.score:.1f})")
+                    break
+            if gk in verdict:
+                break
+        if gk in verdict:
+            continue
+        for frag, ci, st, other in sides:
+            claims.setdefault((frag, ci), []).append((st, other, gk))
+    return [[replace(j, accepted=False, reason=verdict[(g, k)]) if (g, k) in verdict else j
+             for k, j in enumerate(joins)] for g, joins in enumerate(cand)]
+
+
+def parameters() -> dict:
+    """The fixed settings of this stage, for the record of a run (all lengths in h)."""
+    return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
+                motions_per_curve_pair=MOTIONS_PER_CURVE_PAIR, rank_tol_h=RANK_TOL_H,
+                probe_points=PROBE_POINTS, max_probe_overlap=MAX_PROBE_OVERLAP,
+                motion_separation_h=MOTION_SEPARATION_H,
+                verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
+                smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
+                max_smooth_seam=MAX_SMOOTH_SEAM, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
+                claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
+                verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
+                verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok)
