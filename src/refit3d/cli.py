@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_common(p)
 
     p = sub.add_parser("demo", help="break a synthetic vessel, reassemble it, score it")
-    p.add_argument("--shape", default="bowl")
+    p.add_argument("--shape", default="vase", help="bowl, jar, vase, lobed or plate")
     p.add_argument("--pieces", type=int, default=6)
     p.add_argument("--noise", type=float, default=0.0005)
     p.add_argument("--points", type=int, default=30000)
