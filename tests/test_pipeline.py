@@ -170,3 +170,35 @@ def test_cli_match_lists_candidates(tmp_path, capsys):
         T = np.asarray(j["transform"])
         assert T.shape == (4, 4)
     assert all(np.isfinite(scores))
+
+
+def test_cli_boundary_json_contract_and_coloured_ply(tmp_path, capsys):
+    synth.write_broken_vessel(tmp_path / "v", shape="plate", pieces=2, noise=0.0, points=6000,
+                              seed=2)
+    f = sorted((tmp_path / "v").glob("piece_*.ply"))[0]
+    gt = json.loads((tmp_path / "v" / "ground_truth.json").read_text())
+    rc = cli.main(["boundary", str(f), "--json", "-o", str(tmp_path / "b.ply"), "--quiet"])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    n = gt["pieces"][0]["n_points"]
+    assert d["n_points"] == n
+    b = np.asarray(d["boundary_indices"])
+    assert np.all(np.diff(b) > 0) and b.max() < n
+    # every loop is made of boundary points, and the outer loop is closed
+    assert d["loops"] and d["closed"][0]
+    assert set(np.concatenate(d["loops"]).tolist()) <= set(b.tolist())
+    # most found boundary points are true ones (the generator's ground truth)
+    true = set(gt["pieces"][0]["boundary_indices"])
+    assert np.mean([i in true for i in b]) > 0.8
+    assert len(io.read_fragment(tmp_path / "b.ply").points) == len(b)
+
+
+def test_cli_boundary_of_a_closed_surface_is_bad_input(tmp_path, capsys):
+    n = 3000
+    i = np.arange(n) + 0.5
+    z, phi = 1 - 2 * i / n, np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z**2)
+    np.save(tmp_path / "ball.npy", 30 * np.column_stack([r * np.cos(phi), r * np.sin(phi), z]))
+    rc = cli.main(["boundary", str(tmp_path / "ball.npy")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "ball.npy" in err and "no boundary" in err

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from refit3d.errors import InputError
 
 __all__ = ["main"]
@@ -120,26 +122,27 @@ def _cmd_boundary(a: argparse.Namespace) -> int:
     from refit3d import io, pipeline
 
     frag = io.read_fragment(a.file)
-    params = pipeline.Params(k=a.k, sigma=a.sigma)
-    feats = pipeline.fragment_features(frag, params)
-    if not len(feats.boundary_indices):
-        raise InputError(f"{a.file}: no boundary points found (a closed surface?)")
+    br, loops = pipeline.fragment_contours(frag, pipeline.Params(k=a.k, sigma=a.sigma))
+    bidx = np.flatnonzero(br.mask)
+    if not len(bidx):
+        why = f" ({br.reason})" if br.reason else ""
+        raise InputError(f"{a.file}: no boundary points found (a closed surface?){why}")
     if a.out:
-        pipeline_out = pipeline.boundary_cloud(frag, feats)
-        io.write_ply(a.out, pipeline_out[0], colors=pipeline_out[1])
+        pts, cols = pipeline.boundary_cloud(frag, bidx, loops)
+        io.write_ply(a.out, pts, colors=cols)
     out = {
         "n_points": int(len(frag.points)),
-        "boundary_indices": [int(i) for i in feats.boundary_indices],
-        "loops": [[int(i) for i in c.indices] for c in feats.contours],
-        "closed": [bool(c.closed) for c in feats.contours],
-        "h": feats.h,
+        "boundary_indices": [int(i) for i in bidx],
+        "loops": [[int(i) for i in c.indices] for c in loops],
+        "closed": [bool(c.closed) for c in loops],
+        "h": float(br.h),
     }
     if a.json:
         _dump(out)
     else:
-        print(f"{frag.file}: {out['n_points']} points, h = {feats.h:.4g}, "
+        print(f"{frag.file}: {out['n_points']} points, h = {br.h:.4g}, "
               f"{len(out['boundary_indices'])} boundary points, {len(out['loops'])} loop(s)")
-        for i, c in enumerate(feats.contours):
+        for i, c in enumerate(loops):
             print(f"  loop {i}: {len(c.indices)} points, {'closed' if c.closed else 'open'}")
     return 0
 

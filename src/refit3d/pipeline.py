@@ -34,6 +34,7 @@ __all__ = [
     "Params",
     "Reassembly",
     "boundary_cloud",
+    "fragment_contours",
     "fragment_features",
     "match_pair",
     "reassemble",
@@ -147,8 +148,6 @@ class Reassembly:
 
 # ---------------------------------------------------------------------------- orchestration
 
-#: Smoothing length of the contour curves in h (None: chosen by the curve fit from the data).
-CURVE_SMOOTHING_H: float | None = None
 #: Curves shorter than this many spacings h are too short to match (noise-sized loops).
 MIN_CURVE_LENGTH_H = 15.0
 
@@ -167,6 +166,39 @@ def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str) -> list:
         return list(progress(ex.map(fn, items, chunksize=1), desc=desc, total=len(items)))
 
 
+def fragment_contours(fragment: Fragment, params: Params) -> tuple:
+    """Boundary points and ordered contour loops of one fragment (paper 2.1.1, 2.1.2).
+
+    Parameters
+    ----------
+    fragment : Fragment
+    params : Params
+        ``k`` and ``sigma`` of the boundary test; ``None`` takes the data-derived defaults.
+
+    Returns
+    -------
+    boundary : refit3d.boundary.BoundaryResult
+        The boundary mask, the normals and the spacing ``h``.
+    loops : list of refit3d.contour.Contour
+        Every loop found, longest first.
+
+    Raises
+    ------
+    InputError
+        Points the boundary test cannot use; the message names the fragment's file.
+    """
+    from refit3d import boundary, contour
+
+    kw = {k: v for k, v in (("k", params.k), ("sigma", params.sigma)) if v is not None}
+    try:
+        br = boundary.detect_boundary(fragment.points, **kw)
+    except InputError as exc:
+        raise InputError(f"{fragment.file}: {exc}") from None
+    bidx = np.flatnonzero(br.mask).astype(np.int64)
+    loops = contour.order_contours(fragment.points, bidx, h=br.h) if len(bidx) else []
+    return br, loops
+
+
 def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     """Boundary points, ordered contours and fitted curves of one fragment.
 
@@ -183,32 +215,27 @@ def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     FragmentFeatures
         Curves shorter than ``MIN_CURVE_LENGTH_H * h`` are dropped (with their contours).
     """
-    from refit3d import boundary, contour, curve
+    from refit3d import curve
 
+    br, loops = fragment_contours(fragment, params)
     pts = fragment.points
-    kw = {k: v for k, v in (("k", params.k), ("sigma", params.sigma)) if v is not None}
-    try:
-        br = boundary.detect_boundary(pts, **kw)
-    except InputError as exc:
-        raise InputError(f"{fragment.file}: {exc}") from None
-    bidx = np.flatnonzero(br.mask).astype(np.int64)
-    loops = contour.order_contours(pts, bidx, h=br.h) if len(bidx) else []
     contours, curves = [], []
     for c in loops:
         if len(c.indices) < 8:
             continue
-        sm = None if CURVE_SMOOTHING_H is None else CURVE_SMOOTHING_H * br.h
-        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h, smoothing=sm)
+        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
         if cv.length < MIN_CURVE_LENGTH_H * br.h:
             continue
         contours.append(c)
         curves.append(cv)
     return FragmentFeatures(name=fragment.name, h=float(br.h), normals=br.normals,
-                            boundary_indices=bidx, contours=contours, curves=curves)
+                            boundary_indices=np.flatnonzero(br.mask).astype(np.int64),
+                            contours=contours, curves=curves)
 
 
-def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndarray, np.ndarray]:
-    """Boundary points of a fragment coloured by contour (grey: on no contour).
+def boundary_cloud(fragment: Fragment, boundary_indices: np.ndarray,
+                   loops: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary points of a fragment coloured by contour loop (grey: on no loop).
 
     Returns
     -------
@@ -216,10 +243,10 @@ def boundary_cloud(fragment: Fragment, feats: FragmentFeatures) -> tuple[np.ndar
     colors : ndarray of shape (B, 3), uint8
     """
     col = np.full((len(fragment.points), 3), 160, dtype=np.uint8)
-    pal = palette(max(1, len(feats.contours)))
-    for i, c in enumerate(feats.contours):
+    pal = palette(max(1, len(loops)))
+    for i, c in enumerate(loops):
         col[c.indices] = pal[i]
-    return fragment.points[feats.boundary_indices], col[feats.boundary_indices]
+    return fragment.points[boundary_indices], col[boundary_indices]
 
 
 def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> list[Join]:
