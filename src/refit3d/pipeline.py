@@ -157,12 +157,20 @@ def _workers(jobs: int, n_tasks: int) -> int:
     return max(1, min(n, n_tasks))
 
 
-def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str) -> list:
-    """``[fn(x) for x in items]``, in worker processes when ``jobs != 1``; order kept."""
+def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str,
+              initializer: Callable | None = None, initargs: tuple = ()) -> list:
+    """``[fn(x) for x in items]``, in worker processes when ``jobs != 1``; order kept.
+
+    `initializer(*initargs)` runs once per worker (or once here, when serial): it hands the
+    workers data that every task needs without sending it with every task.
+    """
     workers = _workers(jobs, len(items))
     if workers == 1:
+        if initializer is not None:
+            initializer(*initargs)
         return [fn(x) for x in progress(items, desc=desc, total=len(items))]
-    with ProcessPoolExecutor(max_workers=workers) as ex:
+    with ProcessPoolExecutor(max_workers=workers, initializer=initializer,
+                             initargs=initargs) as ex:
         return list(progress(ex.map(fn, items, chunksize=1), desc=desc, total=len(items)))
 
 
@@ -348,15 +356,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     scale = feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
     keys = [content_key(f.points) for f in frags]
-    workers = _workers(params.jobs, len(pairs))
-    if workers == 1:
-        _init_shared(data, keys, scale)
-        cand = [_pair_task(p) for p in progress(pairs, desc="matching pairs", total=len(pairs))]
-    else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_shared,
-                                 initargs=(data, keys, scale)) as ex:
-            cand = list(progress(ex.map(_pair_task, pairs, chunksize=1),
-                                 desc="matching pairs", total=len(pairs)))
+    cand = _pool_map(_pair_task, pairs, jobs=params.jobs, desc="matching pairs",
+                     initializer=_init_shared, initargs=(data, keys, scale))
     _SHARED.clear()
     t = lap("match, align, verify", t)
 
@@ -380,7 +381,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
         if e not in used:
             why = reasons.get(e, "redundant")
             rejected.append(replace(j, accepted=False, reason=f"not used by the assembly: {why}"))
-    rejected.sort(key=lambda j: (-j.score, j.a, j.b))
+    rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     t = lap("assemble", t)
 
     p = params.to_dict()
