@@ -107,7 +107,7 @@ def _pca_normals(points: np.ndarray, *, k: int = 12, tree: cKDTree | None = None
     if k < 3:
         return np.tile([0.0, 0.0, 1.0], (n, 1))
     tree = cKDTree(points) if tree is None else tree
-    _, idx = tree.query(points, k=k, workers=-1)
+    _, idx = tree.query(points, k=k)
     nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nb, nb)
     _, vec = np.linalg.eigh(cov)
@@ -142,7 +142,7 @@ def _curve_length(stations: np.ndarray, *, h: float, max_gap: float) -> float:
     pts = stations[order]
     tree = cKDTree(pts)
     keep = np.ones(len(pts), dtype=bool)
-    nbrs = tree.query_ball_point(pts, r=h * (1 - 1e-9), workers=-1)
+    nbrs = tree.query_ball_point(pts, r=h * (1 - 1e-9))
     for i in range(len(pts)):
         if keep[i]:
             for j in nbrs[i]:
@@ -256,7 +256,7 @@ def _matches(src_cur: np.ndarray, tree: cKDTree, *, max_dist: float,
     Returns (source indices, target indices, distances), the source indices ascending.
     """
     ub = max_dist if np.isfinite(max_dist) else np.inf
-    dist, idx = tree.query(src_cur, k=1, distance_upper_bound=ub, workers=-1)
+    dist, idx = tree.query(src_cur, k=1, distance_upper_bound=ub)
     ok = np.flatnonzero(np.isfinite(dist))
     if ok.size == 0:
         return ok, ok, np.empty(0)
@@ -369,7 +369,7 @@ def icp(
 def _tangents(stations: np.ndarray, *, k: int = 7) -> np.ndarray:
     """Unit tangent of a curve at each station: principal direction of its k nearest."""
     k = int(min(k, len(stations)))
-    _, idx = cKDTree(stations).query(stations, k=k, workers=-1)
+    _, idx = cKDTree(stations).query(stations, k=k)
     nb = stations[idx] - stations[idx].mean(axis=1, keepdims=True)
     _, vec = np.linalg.eigh(np.einsum("mki,mkj->mij", nb, nb))
     return vec[:, :, -1]
@@ -511,9 +511,8 @@ def refine_join(
         return T0, rms0
 
     # Stage 2: add point-to-plane pairs of B's near-seam points on A's near-seam surface.
-    near_a = np.isfinite(tree_sa.query(A, k=1, distance_upper_bound=4 * h, workers=-1)[0])
-    near_b = np.isfinite(cKDTree(SB).query(B, k=1, distance_upper_bound=4 * h,
-                                           workers=-1)[0])
+    near_a = np.isfinite(tree_sa.query(A, k=1, distance_upper_bound=4 * h)[0])
+    near_b = np.isfinite(cKDTree(SB).query(B, k=1, distance_upper_bound=4 * h)[0])
     if near_a.sum() < 10 or near_b.sum() < 10:
         return T1, rms1
     An = A[near_a]
@@ -557,12 +556,12 @@ def _seam_fill_profile(filler: _SeamFill, T: np.ndarray, SA: np.ndarray, SB: np.
     stations within ``window h`` (sampling noise of single discs averages out; a gap or
     overlap a few h long does not), without the seam's ends. Returns (fill, indices of the
     seam stations kept)."""
-    on = np.flatnonzero(cKDTree(apply_transform(T, SB)).query(SA, k=1, workers=-1)[0]
+    on = np.flatnonzero(cKDTree(apply_transform(T, SB)).query(SA, k=1)[0]
                         <= seam_tol * h)
     if on.size == 0:
         return np.zeros(0), on
     q = filler(T, on)
-    lists = cKDTree(SA[on]).query_ball_point(SA[on], r=window * h, workers=-1)
+    lists = cKDTree(SA[on]).query_ball_point(SA[on], r=window * h)
     cnt = np.array([len(x) for x in lists])
     flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
     sm = np.bincount(np.repeat(np.arange(on.size), cnt), weights=q[flat],
@@ -741,7 +740,7 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
                   r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per center: principal direction of `nrm` within `r` (unoriented mean normal), the
     centroid of those points, and their count."""
-    lists = tree.query_ball_point(centers, r=r, workers=-1)
+    lists = tree.query_ball_point(centers, r=r)
     cnt = np.array([len(x) for x in lists], dtype=np.int64)
     m = len(centers)
     cen = np.zeros((m, 3))
@@ -770,14 +769,14 @@ def _full_disc_count(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *, h:
     0.1).
     """
     k = int(min(13, len(pts)))
-    dist, idx = tree.query(pts, k=k, workers=-1)
+    dist, idx = tree.query(pts, k=k)
     off = np.linalg.norm(pts[idx[:, 1:]].mean(axis=1) - pts, axis=1)
     edge = off > 0.3 * np.maximum(dist[:, -1], 1e-300)
-    keep = cKDTree(stations).query(pts, k=1, workers=-1)[0] > r + 2 * h
+    keep = cKDTree(stations).query(pts, k=1)[0] > r + 2 * h
     if edge.any():
-        keep &= cKDTree(pts[edge]).query(pts, k=1, workers=-1)[0] > r
+        keep &= cKDTree(pts[edge]).query(pts, k=1)[0] > r
     sel = keep if keep.sum() >= 20 else ~edge if (~edge).sum() >= 20 else np.ones(len(pts), bool)
-    use = tree.query_ball_point(pts[sel], r=r, workers=-1, return_length=True)
+    use = tree.query_ball_point(pts[sel], r=r, return_length=True)
     c = max(float(np.median(use)), 1.0)
     return c, float(np.median(np.abs(use / c - 1.0)))
 
@@ -797,14 +796,14 @@ class _SeamFill:
         self.ea, na = _full_disc_count(A, tree_a, SA, h=h, r=r)
         self.eb, nb = _full_disc_count(B0, tree_b0, SB0, h=h, r=r)
         self.noise = max(na, nb)
-        self.ca = tree_a.query_ball_point(SA, r=r, workers=-1, return_length=True) / self.ea
+        self.ca = tree_a.query_ball_point(SA, r=r, return_length=True) / self.ea
 
     def __call__(self, T: np.ndarray, sel: np.ndarray) -> np.ndarray:
         """Fill at the stations `sel` (indices into SA), B moved into A's frame by `T`."""
         if len(sel) == 0:
             return np.zeros(0)
         st_b = apply_transform(np.linalg.inv(T), self.SA[sel])  # stations in B's frame
-        cb = self.tree_b0.query_ball_point(st_b, r=self.r, workers=-1, return_length=True)
+        cb = self.tree_b0.query_ball_point(st_b, r=self.r, return_length=True)
         return self.ca[sel] + cb / self.eb
 
 
@@ -908,9 +907,9 @@ def verify_join(
                 "n_stations_a": len(SA), "n_stations_b": len(SB)}
 
     # (i) coinciding contours ---------------------------------------------------------------
-    d_ab, _ = cKDTree(SB).query(SA, k=1, workers=-1)
+    d_ab, _ = cKDTree(SB).query(SA, k=1)
     on_a = d_ab <= th.seam_tol * h
-    d_ba, _ = cKDTree(SA).query(SB, k=1, workers=-1)
+    d_ba, _ = cKDTree(SA).query(SB, k=1)
     on_b = d_ba <= th.seam_tol * h
     n_seam = int(on_a.sum())
     # Residual over the closest `rms_quantile` of the seam stations: where b's contour
@@ -931,11 +930,11 @@ def verify_join(
     # (ii) overlap away from the seam -------------------------------------------------------
     seam_pts = np.vstack([SA[on_a], SB[on_b]]) if n_seam else np.vstack([SA, SB])
     tree_s = cKDTree(seam_pts)
-    far_a = tree_s.query(A, k=1, workers=-1)[0] > th.away * h
-    far_b = tree_s.query(B, k=1, workers=-1)[0] > th.away * h
-    ov_b = tree_a.query(B[far_b], k=1, workers=-1)[0] <= th.overlap_dist * h if far_b.any() \
+    far_a = tree_s.query(A, k=1)[0] > th.away * h
+    far_b = tree_s.query(B, k=1)[0] > th.away * h
+    ov_b = tree_a.query(B[far_b], k=1)[0] <= th.overlap_dist * h if far_b.any() \
         else np.zeros(0, bool)
-    ov_a = tree_b.query(A[far_a], k=1, workers=-1)[0] <= th.overlap_dist * h if far_a.any() \
+    ov_a = tree_b.query(A[far_a], k=1)[0] <= th.overlap_dist * h if far_a.any() \
         else np.zeros(0, bool)
     frac_b = float(ov_b.mean()) if ov_b.size else 0.0
     frac_a = float(ov_a.mean()) if ov_a.size else 0.0
