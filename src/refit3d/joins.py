@@ -270,7 +270,7 @@ def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.nda
     rank_b = {int(j): r for r, j in enumerate(seg_b)}
     rb = np.array([rank_b.get(int(j_near[i]), -1) for i in seg_a])
     ok = rb >= 0
-    if ok.sum() >= 2 and np.corrcoef(np.arange(len(seg_a))[ok], rb[ok])[0, 1] < 0:
+    if ok.sum() >= 2 and np.cov(np.arange(len(seg_a))[ok], rb[ok])[0, 1] < 0:
         seg_b = seg_b[::-1]
     dist = match.similar_distance(fa[seg_a], fb[seg_b])
     chain = match.lcs_fuzzy(dist < match.DEFAULT_EPS, fuzzy=match.DEFAULT_FUZZY, cost=dist)
