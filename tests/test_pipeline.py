@@ -202,3 +202,39 @@ def test_cli_boundary_of_a_closed_surface_is_bad_input(tmp_path, capsys):
     rc = cli.main(["boundary", str(tmp_path / "ball.npy")])
     err = capsys.readouterr().err
     assert rc == 2 and "ball.npy" in err and "no boundary" in err
+
+
+@pytest.fixture(scope="module")
+def vase():
+    return synth.make_broken_vessel(shape="vase", pieces=4, noise=0.0005, points=16000, seed=1)
+
+
+def _relative_error_deg(res, gt, i, j):
+    """Rotation error (degrees) of the relative pose of fragments i and j against the truth."""
+    pose = {p["name"]: np.asarray(p["pose"]) for p in gt["pieces"]}
+    ni, nj = res.names[i], res.names[j]
+    rel = np.linalg.inv(res.poses[i]) @ res.poses[j]
+    true = np.linalg.inv(pose[ni]) @ pose[nj]
+    r = rel[:3, :3].T @ true[:3, :3]
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+
+
+def test_a_stray_fragment_from_another_vessel_stays_unplaced(vase):
+    plate = synth.make_broken_vessel(shape="plate", pieces=3, noise=0.0005, points=10000, seed=2)
+    frags = _fragments(vase) + [Fragment("stray", "stray.ply", plate.pieces[0][1])]
+    res = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+    k = res.names.index("stray")
+    assert not res.placed[k]
+    np.testing.assert_array_equal(res.poses[k], np.eye(4))
+    assert all(k not in (j.a, j.b) for j in res.joins)
+    assert res.transforms_dict()["fragments"][k]["placed"] is False
+
+
+def test_a_missing_piece_does_not_stop_the_rest(vase):
+    frags = _fragments(vase)[1:]
+    res = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+    assert res.placed.all()
+    gt = vase.ground_truth
+    gt = dict(gt, pieces=[p for p in gt["pieces"] if p["name"] != vase.pieces[0][0]])
+    for j in res.joins:  # every join used is a true one
+        assert _relative_error_deg(res, gt, j.a, j.b) < 5.0
