@@ -483,6 +483,13 @@ def _match_columns(fa, fb, eps, indptr):  # pragma: no cover - compiled
     return cols, dists
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row_span(indptr, cols, row, sb, wb):  # pragma: no cover - compiled
+    """CSR entries ``k0:k1`` of `row` whose columns fall in the segment ``[sb, sb + wb)``."""
+    seg = cols[indptr[row]:indptr[row + 1]]
+    return indptr[row] + np.searchsorted(seg, sb), indptr[row] + np.searchsorted(seg, sb + wb)
+
+
 @numba.njit(cache=True, nogil=True)
 def _segment_chain_sparse(indptr, cols, dists, sa, sb, wa, wb, f):  # pragma: no cover
     """The chain of :func:`lcs_fuzzy` (cost = similar distance) of one segment pair, sparse.
@@ -508,9 +515,7 @@ def _segment_chain_sparse(indptr, cols, dists, sa, sb, wa, wb, f):  # pragma: no
         if i >= r:
             for k in range(lo[cur], hi[cur]):
                 bc[cur, cols[k] - sb + p] = 0
-        seg = cols[indptr[row]:indptr[row + 1]]
-        k0 = indptr[row] + np.searchsorted(seg, sb)
-        k1 = indptr[row] + np.searchsorted(seg, sb + wb)
+        k0, k1 = _row_span(indptr, cols, row, sb, wb)
         lo[cur] = k0
         hi[cur] = k1
         for k in range(k0, k1):
@@ -564,9 +569,7 @@ def _segment_lcs_sparse(indptr, cols, sa, sb, wa, wb, f, buf, lo, hi):  # pragma
         if i >= r:  # reuse the ring slot of row i - r: clear what it holds
             for k in range(lo[cur], hi[cur]):
                 buf[cur, cols[k] - sb + p] = 0
-        seg = cols[indptr[row]:indptr[row + 1]]
-        k0 = indptr[row] + np.searchsorted(seg, sb)
-        k1 = indptr[row] + np.searchsorted(seg, sb + wb)
+        k0, k1 = _row_span(indptr, cols, row, sb, wb)
         lo[cur] = k0
         hi[cur] = k1
         for k in range(k0, k1):
