@@ -34,11 +34,15 @@ __all__ = [
     "exclusive",
     "feature_scale",
     "match_data",
+    "polish_assembly",
     "swap",
 ]
 
 #: Most points of a fragment used for the overlap and collision checks.
 MAX_CHECK_POINTS = 6000
+#: Sweeps and polish iterations per fragment of :func:`polish_assembly`.
+POLISH_SWEEPS = 3
+POLISH_ITERATIONS = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -494,5 +498,58 @@ def parameters() -> dict:
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
                 max_smooth_seam=MAX_SMOOTH_SEAM, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
+                polish_sweeps=POLISH_SWEEPS, polish_iterations=POLISH_ITERATIONS,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
                 verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok)
+
+
+def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData],
+                    order: Sequence[int], *, sweeps: int = POLISH_SWEEPS) -> np.ndarray:
+    """Refine the poses of an assembly against all of each fragment's mates at once.
+
+    Pairwise joins each carry a small error (about a degree); along a chain of joins the
+    errors add up. Here every joined fragment in turn is polished
+    (:func:`refit3d.seam.polish_join`: edges meet, surfaces continue) against the union of
+    its mates as they are currently placed, for a few sweeps (Gauss-Seidel), so that loops
+    of joins close and each seam fits in the assembled frame.
+
+    Parameters
+    ----------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> assembled frame, from :func:`refit3d.assemble.assemble`.
+    used : sequence of Join
+        The joins of the assembly.
+    data : sequence of MatchData
+    order : sequence of int
+        The order in which fragments are visited (fixed by their content, not their index).
+    sweeps : int
+
+    Returns
+    -------
+    poses : ndarray of shape (F, 4, 4)
+        A new array; fragments without a join keep their pose.
+    """
+    from refit3d import seam
+
+    out = np.array(poses, dtype=np.float64, copy=True)
+    mates: dict[int, list[tuple[int, int, int]]] = {}
+    for j in used:
+        mates.setdefault(j.a, []).append((j.b, j.curve_b, j.curve_a))
+        mates.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
+    for _ in range(sweeps):
+        for i in order:
+            if i not in mates:
+                continue
+            inv = np.linalg.inv(out[i])
+            pts, nrm, edge, own = [], [], [], []
+            for k, ck, ci in mates[i]:
+                M = inv @ out[k]  # mate k in i's own frame
+                pts.append(data[k].points @ M[:3, :3].T + M[:3, 3])
+                nrm.append(data[k].normals @ M[:3, :3].T)
+                edge.append(data[k].edges[ck] @ M[:3, :3].T + M[:3, 3])
+                own.append(data[i].edges[ci])
+            D = seam.polish_join(np.vstack(pts), np.vstack(nrm), np.vstack(edge),
+                                 data[i].points, data[i].normals, np.vstack(own), np.eye(4),
+                                 h=data[i].h, iterations=POLISH_ITERATIONS)
+            out[i] = out[i] @ D
+    return out

@@ -23,6 +23,7 @@ from refit3d.joins import (
     exclusive,
     feature_scale,
     match_data,
+    polish_assembly,
     swap,
 )
 from refit3d.joins import parameters as join_parameters
@@ -377,6 +378,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     used = set(asm.used)
     reasons = dict(asm.rejected)
     joins = [j for e, j in enumerate(best) if e in used]
+    by_content = sorted(range(len(frags)), key=lambda i: keys[i])
+    poses = polish_assembly(asm.poses, joins, data, by_content)
     for e, j in enumerate(best):
         if e not in used:
             why = reasons.get(e, "redundant")
@@ -387,6 +390,6 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     p = params.to_dict()
     p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
              min_curve_length_h=MIN_CURVE_LENGTH_H, **join_parameters())
-    return Reassembly(names=names, files=[f.file for f in frags], poses=asm.poses,
+    return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
                       placed=asm.placed, component=asm.component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings)
