@@ -271,15 +271,11 @@ def edge_stations(
 
 def _small_motion(x: np.ndarray) -> np.ndarray:
     """The rigid motion of a rotation vector ``x[:3]`` and a translation ``x[3:]``."""
-    w, v = x[:3], x[3:]
-    th = float(np.linalg.norm(w))
-    R = np.eye(3)
-    if th > 0:
-        k = w / th
-        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    from scipy.spatial.transform import Rotation
+
     D = np.eye(4)
-    D[:3, :3], D[:3, 3] = R, v
+    D[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+    D[:3, 3] = x[3:]
     return D
 
 
