@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from refit3d.align import VerifyThresholds
+from refit3d.neighbors import plane_normals
 
 if TYPE_CHECKING:
     from refit3d.io import Fragment
@@ -142,6 +143,9 @@ RANK_TOL_H = 1.0
 #: with this fraction of its away-from-seam probes on the other surface ranks last.
 PROBE_POINTS = 400
 MAX_PROBE_OVERLAP = 0.1
+#: A proposal's support counts b's stations within this many stations (spacings) of the
+#: station that proposed it (:func:`refit3d.seam.rank_motions`).
+SUPPORT_WINDOW_H = 15
 #: Proposals closer than this many h (mean displacement of the moving contour) are one.
 MOTION_SEPARATION_H = 10.0
 VERIFIED_PER_CURVE_PAIR = 5
@@ -157,6 +161,11 @@ SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
+RANK_SKIP_SMOOTH = False
+CONTOUR_ICP = True
+NORMAL_K = 0
+SCORE_V2 = False
+RMS_SCALE_H = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,17 +233,24 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
                                    half_window=int(round(SMOOTH_WINDOW_H * feats.h / c.step)),
                                    tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
+    if NORMAL_K:
+        normals = plane_normals(fragment.points, fragment.points[idx], NORMAL_K, tree=tree)
+    else:
+        normals = feats.normals[idx]
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
-                      smooth=smooth, points=fragment.points[idx], normals=feats.normals[idx])
+                      smooth=smooth, points=fragment.points[idx], normals=normals)
 
 
-def _score(similarity: float, seam_length: float, rms: float, h: float) -> float:
+def _score(similarity: float, seam_length: float, rms: float, h: float,
+           fill_ok: float = 1.0) -> float:
     """Ranking score of a join, comparable across fragment pairs (higher is better).
 
     ``(seam / h) * (1 + xi) / 2 / (1 + (rms / h)^2)``: the length of the aligned seam in
     spacings, weighted by the LCS similarity xi of the two contours' feature strings along it
     (paper 2.2) and by how tightly the contours coincide.
     """
+    if SCORE_V2:
+        return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2))
     return float(seam_length / h * 0.5 * (1.0 + similarity) / (1.0 + (rms / h) ** 2))
 
 
@@ -340,19 +356,23 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                 continue
             motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
-            order, _ = seam.rank_motions(motions, ea, eb[sb], tol=0.75 * tol,
-                                         top=MOTIONS_PER_CURVE_PAIR,
+            order, _ = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
+                                         scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
+                                         closed_b=cb.closed, top=MOTIONS_PER_CURVE_PAIR,
                                          min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
             # Contour ICP from each proposal; rank by how long the contours then coincide.
             # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
             refined = []
-            for o in order:
+            for o in (order if CONTOUR_ICP else []):
                 r = align.icp(eb, ea, init=motions[o], max_dist=tol, iterations=20, trim=0.7)
                 moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
                 d, _ = cKDTree(moved).query(ea)
                 on = d < RANK_TOL_H * h
-                dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
-                count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
+                if RANK_SKIP_SMOOTH:
+                    count = int((on & ~da.smooth[ia]).sum())
+                else:
+                    dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
+                    count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
                 if count:
                     # thin shells meet along the seam; B lying on top of A is no join
                     pb = probe_b @ r.transform[:3, :3].T + r.transform[:3, 3]
@@ -362,6 +382,8 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                     over = float(np.mean(near_a[away] < tol)) if away.any() else 1.0
                     count = int(round(count * max(0.0, 1.0 - over / MAX_PROBE_OVERLAP)))
                 refined.append((count, int(o), r.transform))
+            if not CONTOUR_ICP:
+                refined = [(0, r, motions[o]) for r, o in enumerate(order)]
             refined.sort(key=lambda x: (-x[0], x[1]))
             kept: list[np.ndarray] = []
             for _, _, T0 in refined:
@@ -404,7 +426,9 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
-                score=_score(xi, v.seam_length, v.rms, h), lcs_length=int(L),
+                score=_score(xi, v.seam_length, v.rms, h,
+                             float(v.evidence.get("fill_ok_fraction", 0.0))),
+                lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
                 seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
                 evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64)))
@@ -492,6 +516,7 @@ def parameters() -> dict:
     """The fixed settings of this stage, for the record of a run (all lengths in h)."""
     return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
                 motions_per_curve_pair=MOTIONS_PER_CURVE_PAIR, rank_tol_h=RANK_TOL_H,
+                support_window_h=SUPPORT_WINDOW_H,
                 probe_points=PROBE_POINTS, max_probe_overlap=MAX_PROBE_OVERLAP,
                 motion_separation_h=MOTION_SEPARATION_H,
                 verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
@@ -532,11 +557,17 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
     from refit3d import seam
 
     out = np.array(poses, dtype=np.float64, copy=True)
-    mates: dict[int, list[tuple[int, int, int]]] = {}
+    joined: dict[int, list[tuple[int, int, int]]] = {}
     for j in used:
-        mates.setdefault(j.a, []).append((j.b, j.curve_b, j.curve_a))
-        mates.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
+        joined.setdefault(j.a, []).append((j.b, j.curve_b, j.curve_a))
+        joined.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
     for _ in range(sweeps):
+        mates = {i: list(v) for i, v in joined.items()}
+        if CONTACTS:
+            for i, k, ci, ck in _contacts(out, used, data):
+                if not any(m == k and c == ci for m, _, c in mates.get(i, [])):
+                    mates.setdefault(i, []).append((k, ck, ci))
+                    mates.setdefault(k, []).append((i, ci, ck))
         for i in order:
             if i not in mates:
                 continue
@@ -552,4 +583,52 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
                                  data[i].points, data[i].normals, np.vstack(own), np.eye(4),
                                  h=data[i].h, iterations=POLISH_ITERATIONS)
             out[i] = out[i] @ D
+    return out
+
+
+#: In the assembled frame, two fragments of one component that no join links are also in
+#: contact where at least this many stations (spacings) of their edges lie within
+#: ``SEAM_TOL_H * h`` of each other (:func:`polish_assembly`).
+MIN_CONTACT_H = 10
+CONTACTS = True
+
+
+def _contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]) -> list:
+    """Edge contacts ``(i, k, curve_i, curve_k)`` between fragments of one component.
+
+    Fragments a join links already touch; these are the further seams the assembly closed
+    (the loops of a jigsaw), found where the placed edges run together.
+    """
+    from scipy.spatial import cKDTree
+
+    root = list(range(len(poses)))
+
+    def find(x: int) -> int:
+        while root[x] != x:
+            root[x] = root[root[x]]
+            x = root[x]
+        return x
+
+    linked = set()
+    for j in used:
+        root[find(j.a)] = find(j.b)
+        linked.add((min(j.a, j.b), max(j.a, j.b)))
+    members = sorted({j.a for j in used} | {j.b for j in used})
+    placed_edges = {i: [e @ poses[i][:3, :3].T + poses[i][:3, 3] for e in data[i].edges]
+                    for i in members}
+    out = []
+    for x, i in enumerate(members):
+        for k in members[x + 1:]:
+            if find(i) != find(k) or (i, k) in linked:
+                continue
+            tol = SEAM_TOL_H * 0.5 * (data[i].h + data[k].h)
+            best = None
+            for ck, ek in enumerate(placed_edges[k]):
+                tree = cKDTree(ek)
+                for ci, ei in enumerate(placed_edges[i]):
+                    n = int(np.isfinite(tree.query(ei, distance_upper_bound=tol)[0]).sum())
+                    if n >= MIN_CONTACT_H and (best is None or n > best[0]):
+                        best = (n, ci, ck)
+            if best is not None:
+                out.append((i, k, best[1], best[2]))
     return out

@@ -7,7 +7,7 @@ from scipy.spatial import cKDTree
 
 from refit3d._validate import as_points
 
-__all__ = ["SPACING_K", "knn", "point_spacing"]
+__all__ = ["SPACING_K", "knn", "plane_normals", "point_spacing"]
 
 #: The neighbour rank whose median distance defines the spacing ``h`` (DESIGN.md,
 #: "Units and scale"). Six neighbours make about one ring around a point on a surface.
@@ -73,3 +73,37 @@ def point_spacing(points: np.ndarray, *, k: int = SPACING_K) -> float:
         nz = dist[dist > 0]
         h = float(np.median(nz)) if nz.size else 0.0
     return h
+
+
+def plane_normals(points: np.ndarray, query: np.ndarray, k: int, *,
+                  tree: cKDTree | None = None) -> np.ndarray:
+    """Unit normals of the least-squares planes through the `k` points nearest each query.
+
+    The tangent plane of paper eq 1-2 on a small neighbourhood. Near a boundary every
+    neighbourhood is one-sided, and its plane is the tangent plane of a point further
+    inside, tilted by the surface's curvature times that distance: a small `k` keeps the
+    tilt small where a seam's surfaces must continue each other.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    query : ndarray of shape (Q, 3), float64
+    k : int
+        Points per plane (clipped to N; at least 3 are needed).
+    tree : cKDTree, optional
+        A tree already built on `points`.
+
+    Returns
+    -------
+    normals : ndarray of shape (Q, 3), float64
+        Sign arbitrary.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    q = np.asarray(query, dtype=np.float64).reshape(-1, 3)
+    k = int(min(k, len(pts)))
+    tree = cKDTree(pts) if tree is None else tree
+    _, idx = tree.query(q, k=k, workers=-1)
+    nb = pts[idx.reshape(len(q), k)]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("qki,qkj->qij", nb, nb))
+    return np.ascontiguousarray(vec[:, :, 0])
