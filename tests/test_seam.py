@@ -121,3 +121,20 @@ def test_edge_stations_move_out_to_where_the_surface_ends():
     # the outermost points lie within 0.5 of the rim; the edge lands half a spacing beyond them
     assert np.all(r > np.linalg.norm(st, axis=1))
     assert np.median(r) == pytest.approx(20.0, abs=0.3)
+
+
+def test_geodesic_curvature_of_a_disc_rim_and_of_a_hole():
+    # the rim of a disc of radius r turns into the disc: kappa_g = +1/r; the same circle
+    # bounding a plate with a hole (the fragment outside) turns away from it: -1/r
+    pts, nrm, st, tg = _disc()
+    r = np.linalg.norm(st[0])
+    kappa = np.full(len(st), 1.0 / r)
+    normal = -st / r  # the principal normal points to the centre
+    kg = seam.geodesic_curvature(kappa, normal, seam.station_frames(st, tg, pts, nrm,
+                                                                    radius=2.0))
+    np.testing.assert_allclose(kg, 1.0 / r, rtol=1e-6)
+    ring = np.vstack([pts * 0.4, 1.6 * pts[np.linalg.norm(pts, axis=1) > 12.5]])
+    ring = ring[np.linalg.norm(ring, axis=1) > r + 0.25]
+    kg_out = seam.geodesic_curvature(kappa, normal, seam.station_frames(
+        st, tg, ring, np.tile([0.0, 0.0, 1.0], (len(ring), 1)), radius=3.0))
+    np.testing.assert_allclose(kg_out, -1.0 / r, rtol=1e-6)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from refit3d.align import VerifyThresholds
-from refit3d.neighbors import plane_normals
+from refit3d.neighbors import plane_normals, surface_noise
 
 if TYPE_CHECKING:
     from refit3d.io import Fragment
@@ -134,21 +134,19 @@ MAX_STATION_PAIRS = 4000
 #: tolerance widened to what true joins of the synthetic vessels show after alignment
 #: (median fill error 0.05-0.10 at noise 0.05% of the diameter).
 VERIFY_THRESHOLDS = VerifyThresholds(max_fill_error=0.12, min_fill_ok=0.7)
-#: Frame motions per curve pair refined by contour ICP; the best distinct of them verified.
-MOTIONS_PER_CURVE_PAIR = 40
-#: After contour ICP, proposals rank by the number of stations that coincide within this
-#: many h (tighter than the ICP gate: slid, wrong alignments coincide only loosely).
+#: A proposal's local soft support (:func:`refit3d.seam.rank_motions`) weighs each of b's
+#: stations by ``exp(-(d / (RANK_TOL_H h))^2)``, d its distance to a's contour.
 RANK_TOL_H = 1.0
-#: Points of the moving fragment probed for overlap while ranking proposals; a proposal
-#: with this fraction of its away-from-seam probes on the other surface ranks last.
-PROBE_POINTS = 400
-MAX_PROBE_OVERLAP = 0.1
 #: A proposal's support counts b's stations within this many stations (spacings) of the
 #: station that proposed it (:func:`refit3d.seam.rank_motions`).
 SUPPORT_WINDOW_H = 15
 #: Proposals closer than this many h (mean displacement of the moving contour) are one.
 MOTION_SEPARATION_H = 10.0
-VERIFIED_PER_CURVE_PAIR = 5
+#: Proposals per curve pair, best support first, polished and verified. Each is polished
+#: straight from its frame motion: contour ICP first (the earlier design) pulled good
+#: proposals off as often as it improved them (12-piece bowl: a proposal within 3 % of the
+#: diameter of the truth for 18 of 20 true pairs; after contour ICP and re-ranking, for 11).
+VERIFIED_PER_CURVE_PAIR = 10
 #: Two contours coincide where they pass within this many h (mating contours lie about
 #: 1.2 h apart: each runs about half a spacing inside its own fragment).
 SEAM_TOL_H = 2.0
@@ -161,10 +159,7 @@ SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
-RANK_SKIP_SMOOTH = False
-CONTOUR_ICP = True
-NORMAL_K = 0
-SCORE_V2 = False
+#: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
 
 
@@ -233,25 +228,55 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
                                    half_window=int(round(SMOOTH_WINDOW_H * feats.h / c.step)),
                                    tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
-    if NORMAL_K:
-        normals = plane_normals(fragment.points, fragment.points[idx], NORMAL_K, tree=tree)
-    else:
-        normals = feats.normals[idx]
+    k = normal_neighbours(surface_noise(fragment.points, tree=tree), feats.h)
+    normals = plane_normals(fragment.points, fragment.points[idx], k, tree=tree)
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
                       smooth=smooth, points=fragment.points[idx], normals=normals)
 
 
-def _score(similarity: float, seam_length: float, rms: float, h: float,
-           fill_ok: float = 1.0) -> float:
+#: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
+NORMAL_K_MIN, NORMAL_K_MAX = 6, 60
+#: Noise (in h) up to which the smallest neighbourhood serves.
+NORMAL_NOISE_H = 0.05
+
+
+def normal_neighbours(sigma: float, h: float) -> int:
+    """How many neighbours the tangent planes of a join's surfaces take, from the noise.
+
+    Along a seam every neighbourhood is one-sided, so its plane is tilted by the surface's
+    curvature times a distance that grows with the neighbourhood (``~ h sqrt(k)``); the
+    noise's tilt shrinks as ``sigma / (h k)``. Balancing the two gives ``k ~ sigma^(2/3)``:
+    ``k = NORMAL_K_MIN * (sigma / (NORMAL_NOISE_H h))^(2/3)``, clipped to
+    [NORMAL_K_MIN, NORMAL_K_MAX]. Measured on 12-piece synthetic vessels (part accuracy,
+    BENCHMARKS.md): at noise 0.05 h, k = 6 / 9 / 14 / 60 gave 0.67 / 0.62 / 0.57 / 0.37; at
+    0.2 h, k = 6 / 9 / 20 / 60 gave 0.08 / 0.32 / 0.38 / 0.28.
+
+    Parameters
+    ----------
+    sigma : float
+        Surface noise (:func:`refit3d.neighbors.surface_noise`), coordinate units.
+    h : float
+        Point spacing.
+
+    Returns
+    -------
+    k : int
+    """
+    ratio = max(1.0, float(sigma) / max(NORMAL_NOISE_H * float(h), 1e-300))
+    return int(np.clip(round(NORMAL_K_MIN * ratio ** (2.0 / 3.0)), NORMAL_K_MIN, NORMAL_K_MAX))
+
+
+def _score(seam_length: float, rms: float, h: float, fill_ok: float) -> float:
     """Ranking score of a join, comparable across fragment pairs (higher is better).
 
-    ``(seam / h) * (1 + xi) / 2 / (1 + (rms / h)^2)``: the length of the aligned seam in
-    spacings, weighted by the LCS similarity xi of the two contours' feature strings along it
-    (paper 2.2) and by how tightly the contours coincide.
+    ``(seam / h) * fill_ok / (1 + (rms / (RMS_SCALE_H h))^2)``: the length of the aligned
+    seam in spacings, times the fraction of it where the two outlines fill each other
+    (:func:`refit3d.align.verify_join`), discounted by the seam residual. On the verified
+    candidates of two 12-piece vessels this ranked true joins above false ones with an AUC
+    of 0.88 and 0.98 (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and
+    0.90; xi along the seam lowered the AUC, so it is reported but not scored).
     """
-    if SCORE_V2:
-        return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2))
-    return float(seam_length / h * 0.5 * (1.0 + similarity) / (1.0 + (rms / h) ** 2))
+    return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2))
 
 
 def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
@@ -307,13 +332,11 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     For each pair of curves: the station pairs whose (kappa, tau) are "the same character"
     (eq 14, similar distance below ``PAIR_EPS``) each propose the motion that lays their
     Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`); the
-    ``MOTIONS_PER_CURVE_PAIR`` proposals under which most edge stations coincide (distinct
-    ones only) are refined by trimmed ICP of the two edges (:func:`refit3d.align.icp`) and
-    ranked by how many stations then coincide within ``RANK_TOL_H * h`` (zero for a seam
-    along a smooth circular stretch, discounted when b lies on top of a); the best
-    ``VERIFIED_PER_CURVE_PAIR`` are polished (:func:`refit3d.seam.polish_join`) and
-    verified (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of the two feature
-    strings along each aligned seam gives the paper's L and xi.
+    ``VERIFIED_PER_CURVE_PAIR`` distinct proposals with the best local soft support
+    (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
+    proposing station) are polished (:func:`refit3d.seam.polish_join`: edges meet, surfaces
+    continue) and verified (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of
+    the two feature strings along each aligned seam gives the paper's L and xi.
 
     Parameters
     ----------
@@ -332,13 +355,11 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     """
     from scipy.spatial import cKDTree
 
-    from refit3d import align, match, seam
+    from refit3d import match, seam
 
     h = 0.5 * (da.h + db.h)
     tol = SEAM_TOL_H * h
     joins: list[Join] = []
-    surf_a = cKDTree(da.points)
-    probe_b = db.points[:: max(1, len(db.points) // PROBE_POINTS)]
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         ea = da.edges[ia]
@@ -358,42 +379,10 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                                          np.column_stack([sa[pi], sb[pj]]))
             order, _ = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
                                          scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
-                                         closed_b=cb.closed, top=MOTIONS_PER_CURVE_PAIR,
+                                         closed_b=cb.closed, top=VERIFIED_PER_CURVE_PAIR,
                                          min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
-            # Contour ICP from each proposal; rank by how long the contours then coincide.
-            # A seam along a smooth circular stretch (the rim) is ambiguous and ranks last.
-            refined = []
-            for o in (order if CONTOUR_ICP else []):
-                r = align.icp(eb, ea, init=motions[o], max_dist=tol, iterations=20, trim=0.7)
-                moved = eb @ r.transform[:3, :3].T + r.transform[:3, 3]
-                d, _ = cKDTree(moved).query(ea)
-                on = d < RANK_TOL_H * h
-                if RANK_SKIP_SMOOTH:
-                    count = int((on & ~da.smooth[ia]).sum())
-                else:
-                    dev = seam.circle_deviation(ea[on]) if on.sum() >= 4 else 0.0
-                    count = int(on.sum()) if dev >= MIN_SEAM_DEVIATION_H * h else 0
-                if count:
-                    # thin shells meet along the seam; B lying on top of A is no join
-                    pb = probe_b @ r.transform[:3, :3].T + r.transform[:3, 3]
-                    near_a, _ = surf_a.query(pb, distance_upper_bound=2 * tol)
-                    near_seam, _ = tree_a.query(pb, distance_upper_bound=3 * tol)
-                    away = ~np.isfinite(near_seam)
-                    over = float(np.mean(near_a[away] < tol)) if away.any() else 1.0
-                    count = int(round(count * max(0.0, 1.0 - over / MAX_PROBE_OVERLAP)))
-                refined.append((count, int(o), r.transform))
-            if not CONTOUR_ICP:
-                refined = [(0, r, motions[o]) for r, o in enumerate(order)]
-            refined.sort(key=lambda x: (-x[0], x[1]))
-            kept: list[np.ndarray] = []
-            for _, _, T0 in refined:
-                if len(kept) >= VERIFIED_PER_CURVE_PAIR:
-                    break
-                moved = eb @ T0[:3, :3].T + T0[:3, 3]
-                if any(np.mean(np.linalg.norm(moved - q, axis=1)) < 3 * h for q in kept):
-                    continue
-                kept.append(moved)
-                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol))
+            for o in order:
+                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, motions[o], h, tol))
     joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
     return joins
 
@@ -426,7 +415,7 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
-                score=_score(xi, v.seam_length, v.rms, h,
+                score=_score(v.seam_length, v.rms, h,
                              float(v.evidence.get("fill_ok_fraction", 0.0))),
                 lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
@@ -515,9 +504,10 @@ def exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list
 def parameters() -> dict:
     """The fixed settings of this stage, for the record of a run (all lengths in h)."""
     return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
-                motions_per_curve_pair=MOTIONS_PER_CURVE_PAIR, rank_tol_h=RANK_TOL_H,
+                rank_tol_h=RANK_TOL_H, rms_scale_h=RMS_SCALE_H, min_contact_h=MIN_CONTACT_H,
+                normal_k_min=NORMAL_K_MIN, normal_k_max=NORMAL_K_MAX,
+                normal_noise_h=NORMAL_NOISE_H,
                 support_window_h=SUPPORT_WINDOW_H,
-                probe_points=PROBE_POINTS, max_probe_overlap=MAX_PROBE_OVERLAP,
                 motion_separation_h=MOTION_SEPARATION_H,
                 verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
@@ -536,7 +526,11 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
     errors add up. Here every joined fragment in turn is polished
     (:func:`refit3d.seam.polish_join`: edges meet, surfaces continue) against the union of
     its mates as they are currently placed, for a few sweeps (Gauss-Seidel), so that loops
-    of joins close and each seam fits in the assembled frame.
+    of joins close and each seam fits in the assembled frame. Its mates are the fragments a
+    join links it to and, found anew before each sweep, those of its component whose edges
+    now run along its own for at least ``MIN_CONTACT_H`` spacings (:func:`_contacts`): the
+    seams that the assembly closed without a join (on four 12-piece vessels, part accuracy
+    0.35 without them, 0.37 with; modest, but free).
 
     Parameters
     ----------
@@ -563,11 +557,10 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         joined.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
     for _ in range(sweeps):
         mates = {i: list(v) for i, v in joined.items()}
-        if CONTACTS:
-            for i, k, ci, ck in _contacts(out, used, data):
-                if not any(m == k and c == ci for m, _, c in mates.get(i, [])):
-                    mates.setdefault(i, []).append((k, ck, ci))
-                    mates.setdefault(k, []).append((i, ci, ck))
+        for i, k, ci, ck in _contacts(out, used, data):
+            if not any(m == k and c == ci for m, _, c in mates.get(i, [])):
+                mates.setdefault(i, []).append((k, ck, ci))
+                mates.setdefault(k, []).append((i, ci, ck))
         for i in order:
             if i not in mates:
                 continue
@@ -590,7 +583,6 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
 #: contact where at least this many stations (spacings) of their edges lie within
 #: ``SEAM_TOL_H * h`` of each other (:func:`polish_assembly`).
 MIN_CONTACT_H = 10
-CONTACTS = True
 
 
 def _contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]) -> list:

@@ -27,6 +27,7 @@ __all__ = [
     "circle_deviation",
     "edge_stations",
     "frame_motions",
+    "geodesic_curvature",
     "rank_motions",
     "station_frames",
 ]
@@ -79,6 +80,31 @@ def station_frames(
     w *= np.where(side < 0, -1.0, 1.0)[:, None]
     n = np.cross(t, w)
     return np.stack([t, w, n], axis=1)
+
+
+def geodesic_curvature(kappa: np.ndarray, normal: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Signed geodesic curvature of a contour on its fragment, positive turning inwards.
+
+    ``kappa_g = kappa N . w``: the part of the curvature vector in the tangent plane, along
+    the Darboux frame's inward direction ``w`` (:func:`station_frames`). It needs no oriented
+    normals and does not depend on the direction of traversal; across a true seam the two
+    contours are one curve with opposite insides, so ``kappa_g`` of one is minus that of the
+    other, while the normal curvature ``kappa N . n`` is shared up to sign.
+
+    Parameters
+    ----------
+    kappa : ndarray of shape (M,)
+        Curvature at the stations.
+    normal : ndarray of shape (M, 3)
+        Unit principal normals N (Frenet).
+    frames : ndarray of shape (M, 3, 3)
+        Darboux frames (rows t, w, n).
+
+    Returns
+    -------
+    kappa_g : ndarray of shape (M,)
+    """
+    return np.asarray(kappa) * np.einsum("mj,mj->m", np.asarray(normal), frames[:, 1])
 
 
 def frame_motions(
