@@ -756,8 +756,36 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
     return vec[:, :, -1], cen, cnt
 
 
+_DISC_CACHE: dict = {}
+_DISC_CACHE_SIZE = 64
+
+
 def _full_disc_count(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *, h: float,
                      r: float) -> tuple[float, float]:
+    """:func:`_full_disc_count_uncached`, remembered for the last few (points, stations).
+
+    The count is a property of one fragment and one of its contours; every candidate join
+    along that contour asks for it again. Keyed by a digest of the arrays' bytes.
+    """
+    import hashlib
+
+    dig = hashlib.blake2b(digest_size=16)
+    for arr in (pts, stations):
+        dig.update(np.ascontiguousarray(arr).tobytes())
+        dig.update(str(arr.shape).encode())
+    key = (dig.digest(), float(h), float(r))
+    hit = _DISC_CACHE.get(key)
+    if hit is not None:
+        return hit
+    out = _full_disc_count_uncached(pts, tree, stations, h=h, r=r)
+    if len(_DISC_CACHE) >= _DISC_CACHE_SIZE:
+        _DISC_CACHE.pop(next(iter(_DISC_CACHE)))
+    _DISC_CACHE[key] = out
+    return out
+
+
+def _full_disc_count_uncached(pts: np.ndarray, tree: cKDTree, stations: np.ndarray, *,
+                              h: float, r: float) -> tuple[float, float]:
     """Typical number of a fragment's points in a ball of radius `r` around one of its
     points inside the surface (a whole disc), and the sampling noise of that count: the
     median of ``|count / typical - 1|``.

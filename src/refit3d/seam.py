@@ -376,6 +376,11 @@ def polish_join(
         The refined motion, b into a.
     """
     T = np.asarray(transform, dtype=np.float64).copy()
+    # Only points near their own edge can come near the other's edge at a seam: keep the
+    # band within (surface_radius + 3) h of each edge (the trees are built once).
+    band = (surface_radius + 3.0) * h
+    points_a, normals_a = _near(points_a, normals_a, edge_a, band)
+    points_b, normals_b = _near(points_b, normals_b, edge_b, band)
     tree_ea, tree_a = cKDTree(edge_a), cKDTree(points_a)
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
@@ -409,6 +414,13 @@ def polish_join(
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
+
+
+def _near(points: np.ndarray, normals: np.ndarray, edge: np.ndarray,
+          radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The points (and their normals) within `radius` of the edge stations."""
+    near = np.isfinite(cKDTree(edge).query(points, distance_upper_bound=radius)[0])
+    return points[near], normals[near]
 
 
 def smooth_stations(stations: np.ndarray, *, closed: bool, half_window: int,
