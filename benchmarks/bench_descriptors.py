@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from benchmarks._record import markdown_table, record
-from refit3d import curve, pipeline, seam, synth
+from refit3d import curve, match, pipeline, seam, synth
 from refit3d.io import Fragment
 
 EPS = (0.25, 0.5, 1.0)
@@ -65,7 +65,7 @@ def run_vessel(shape: str, noise: float, seed: int, pieces: int, scales: list,
             per.append((c, _descriptors(c, fm)))
         for name in DESCRIPTORS:
             allf = np.concatenate([d[name][0] for _, d in per])
-            spread = 1.4826 * np.median(np.abs(allf - np.median(allf, axis=0)), axis=0)
+            spread = np.array([match.robust_spread(col) for col in allf.T])
             spread[spread == 0] = 1.0
             true_d, rand_d = [], []
             for a, b, _ in v.ground_truth["adjacency"]:

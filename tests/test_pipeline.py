@@ -238,3 +238,18 @@ def test_a_missing_piece_does_not_stop_the_rest(vase):
     gt = dict(gt, pieces=[p for p in gt["pieces"] if p["name"] != vase.pieces[0][0]])
     for j in res.joins:  # every join used is a true one
         assert _relative_error_deg(res, gt, j.a, j.b) < 5.0
+
+
+def test_two_vessels_mixed_in_one_folder_come_out_as_two_components(vase):
+    plate = synth.make_broken_vessel(shape="plate", pieces=3, noise=0.0005, points=12000, seed=2)
+    frags = _fragments(vase) + [Fragment(f"plate_{n}", f"plate_{n}.ply", p)
+                                for n, p in plate.pieces]
+    res = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+    is_plate = np.array([n.startswith("plate_") for n in res.names])
+    for j in res.joins:  # no join between the two vessels
+        assert is_plate[j.a] == is_plate[j.b]
+    comp_vase = set(res.component[~is_plate & res.placed].tolist())
+    comp_plate = set(res.component[is_plate & res.placed].tolist())
+    assert len(comp_vase) == 1 and len(comp_plate) == 1 and comp_vase != comp_plate
+    assert res.placed[~is_plate].all() and res.placed[is_plate].sum() >= 2
+    assert res.n_components == 2

@@ -122,12 +122,16 @@ class Join:
         return d
 
 
-#: Station pairs are "the same character" below this similar distance (eq 14) of the
-#: scaled (kappa, tau) strings (:func:`refit3d.match.feature_scale`: robust spread = 1).
-#: Loose on purpose: on scanned contours the features of mating stations differ by about
-#: one spread (median, measured on the synthetic vessels), so the test only prunes pairs
-#: that are clearly different.
-PAIR_EPS = 2.0
+#: Station pairs propose motions where they are "the same character" (eq 14) in the signed
+#: geodesic curvature kappa_g (:func:`refit3d.seam.geodesic_curvature`): across a seam
+#: ``kappa_g`` of one contour is minus the other's, so a pair qualifies when
+#: ``|kappa_g,a + kappa_g,b|`` is below this many robust spreads of kappa_g over the two
+#: fragments' contours. Of the per-station descriptors measured (``python -m benchmarks
+#: descriptors``), kappa_g agrees best across true seams: at 1 spread, 91 % of mating station
+#: pairs against 44 % of random ones (the paper's (kappa, tau) at 2 spreads, the earlier
+#: filter, keeps fewer mates for the same pruning). On 12-piece vessels (25 runs) it raised
+#: part accuracy from 0.46 to 0.49 and cut false joins from 40 to 31.
+PAIR_EPS = 1.0
 #: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
 MAX_STATION_PAIRS = 4000
 #: Verification thresholds (:class:`refit3d.align.VerifyThresholds`), with the jigsaw-fill
@@ -329,8 +333,9 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                     scale: np.ndarray) -> list[Join]:
     """Candidate joins of fragment b onto fragment a, aligned and verified, best first.
 
-    For each pair of curves: the station pairs whose (kappa, tau) are "the same character"
-    (eq 14, similar distance below ``PAIR_EPS``) each propose the motion that lays their
+    For each pair of curves: the station pairs whose signed geodesic curvatures are "the
+    same character" (eq 14 on ``kappa_g``, mates of opposite sign, ``PAIR_EPS``; the paper's
+    (kappa, tau) agree less across true seams) each propose the motion that lays their
     Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`); the
     ``VERIFIED_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
@@ -346,7 +351,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
         Their indices, recorded in the joins.
     scale : ndarray of shape (2,)
         Feature scale of (kappa, tau) over the fragment set
-        (:func:`refit3d.match.feature_scale`).
+        (:func:`refit3d.match.feature_scale`), for the paper's L and xi along each seam.
 
     Returns
     -------
@@ -362,6 +367,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     joins: list[Join] = []
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
+        kga = seam.geodesic_curvature(ca.kappa, ca.normal, da.frames[ia])
         ea = da.edges[ia]
         tree_a = cKDTree(ea)
         sa = np.arange(0, len(ca.s), 3)
@@ -369,7 +375,11 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             fb = match.feature_string(cb.kappa, cb.tau, scale)
             eb = db.edges[ib]
             sb = np.arange(0, len(cb.s), 2)
-            pi, pj = np.nonzero(match.similar_distance(fa[sa], fb[sb]) < PAIR_EPS)
+            kgb = seam.geodesic_curvature(cb.kappa, cb.normal, db.frames[ib])
+            both = np.concatenate([kga, kgb])
+            spread = max(match.robust_spread(both), 1e-300)
+            dk = np.abs(kga[sa][:, None] + kgb[sb][None, :]) / spread
+            pi, pj = np.nonzero(dk < PAIR_EPS)
             if len(pi) > MAX_STATION_PAIRS:
                 keep = np.linspace(0, len(pi) - 1, MAX_STATION_PAIRS).round().astype(int)
                 pi, pj = pi[keep], pj[keep]

@@ -78,6 +78,7 @@ __all__ = [
     "lcs_fuzzy_reference",
     "match_features",
     "match_matrix",
+    "robust_spread",
     "similar_distance",
     "similarity",
 ]
@@ -112,8 +113,18 @@ def _as_features(x: object, *, name: str) -> np.ndarray:
     return a
 
 
-def _robust_spread(x: np.ndarray) -> float:
-    """1.4826 MAD; IQR / 1.349 when the MAD vanishes; std after that; 0 if constant."""
+def robust_spread(x: np.ndarray) -> float:
+    """Robust standard deviation of a sample: 1.4826 MAD; IQR / 1.349 when the MAD
+    vanishes; the standard deviation after that; 0 if constant. Non-finite values ignored.
+
+    Parameters
+    ----------
+    x : ndarray of shape (N,)
+
+    Returns
+    -------
+    spread : float
+    """
     x = x[np.isfinite(x)]
     if x.size == 0:
         return 0.0
@@ -160,7 +171,7 @@ def feature_scale(feature_arrays: Sequence[np.ndarray]) -> np.ndarray:
     if not arrays:
         raise InputError("feature_arrays: need at least one feature string")
     pooled = np.concatenate(arrays, axis=0)
-    s = np.array([_robust_spread(pooled[:, 0]), _robust_spread(pooled[:, 1])])
+    s = np.array([robust_spread(pooled[:, 0]), robust_spread(pooled[:, 1])])
     if s.max() <= 0.0:
         return np.ones(2)
     tiny = 1e-12 * s.max()
