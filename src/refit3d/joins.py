@@ -251,9 +251,10 @@ def normal_neighbours(sigma: float, h: float) -> int:
     curvature times a distance that grows with the neighbourhood (``~ h sqrt(k)``); the
     noise's tilt shrinks as ``sigma / (h k)``. Balancing the two gives ``k ~ sigma^(2/3)``:
     ``k = NORMAL_K_MIN * (sigma / (NORMAL_NOISE_H h))^(2/3)``, clipped to
-    [NORMAL_K_MIN, NORMAL_K_MAX]. Measured on 12-piece synthetic vessels (part accuracy,
-    BENCHMARKS.md): at noise 0.05 h, k = 6 / 9 / 14 / 60 gave 0.67 / 0.62 / 0.57 / 0.37; at
-    0.2 h, k = 6 / 9 / 20 / 60 gave 0.08 / 0.32 / 0.38 / 0.28.
+    [NORMAL_K_MIN, NORMAL_K_MAX]. Measured on five 12-piece synthetic vessels (part
+    accuracy; BENCHMARKS.md, "Design measurements"): at noise 0.05 h, k = 6 / 9 / 14 / 60
+    gave 0.67 / 0.62 / 0.57 / 0.37; at 0.2 h, k = 6 / 9 / 20 / 60 gave 0.08 / 0.32 / 0.38 /
+    0.28.
 
     Parameters
     ----------
@@ -539,7 +540,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
     of joins close and each seam fits in the assembled frame. Its mates are the fragments a
     join links it to and, found anew before each sweep, those of its component whose edges
     now run along its own for at least ``MIN_CONTACT_H`` spacings (:func:`_contacts`): the
-    seams that the assembly closed without a join (on four 12-piece vessels, part accuracy
+    seams that the assembly closed without a join (on five 12-piece vessels, part accuracy
     0.35 without them, 0.37 with; modest, but free).
 
     Parameters
