@@ -306,7 +306,7 @@ def findings(runs: dict, t1_rows: list[dict]) -> str:
         "The seam xi separates them. " if b_sep else
         "Along the aligned seam xi stays low for true joins too (mating stations' features "
         "differ by more than eps), so xi is not what identifies a join in refit3d: the joins "
-        "come from the geometric stages (frame proposals, contour ICP, verification) and the "
+        "come from the geometric stages (frame proposals, polish, verification) and the "
         "ranking by score is dominated by the seam length. ") + (
         "The issue's xi goal (true > 0.8, non < 0.3) is not met by either method"
         if not (a_sep or b_sep) else "The xi goal is met") + "; the rank-1 goal "
