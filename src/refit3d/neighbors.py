@@ -98,6 +98,13 @@ def plane_normals(points: np.ndarray, query: np.ndarray, k: int, *,
     normals : ndarray of shape (Q, 3), float64
         Sign arbitrary.
     """
+    _, vec = _plane_fits(points, query, k, tree)
+    return np.ascontiguousarray(vec[:, :, 0])
+
+
+def _plane_fits(points: np.ndarray, query: np.ndarray, k: int,
+                tree: cKDTree | None) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors of the scatter of each query's k nearest."""
     pts = np.asarray(points, dtype=np.float64)
     q = np.asarray(query, dtype=np.float64).reshape(-1, 3)
     k = int(min(k, len(pts)))
@@ -105,8 +112,7 @@ def plane_normals(points: np.ndarray, query: np.ndarray, k: int, *,
     _, idx = tree.query(q, k=k, workers=-1)
     nb = pts[idx.reshape(len(q), k)]
     nb = nb - nb.mean(axis=1, keepdims=True)
-    _, vec = np.linalg.eigh(np.einsum("qki,qkj->qij", nb, nb))
-    return np.ascontiguousarray(vec[:, :, 0])
+    return np.linalg.eigh(np.einsum("qki,qkj->qij", nb, nb))
 
 
 def surface_noise(points: np.ndarray, *, k: int = 12, tree: cKDTree | None = None) -> float:
@@ -134,8 +140,5 @@ def surface_noise(points: np.ndarray, *, k: int = 12, tree: cKDTree | None = Non
     k = int(min(k, len(pts)))
     if k <= 3:
         return 0.0
-    tree = cKDTree(pts) if tree is None else tree
-    _, idx = tree.query(pts, k=k, workers=-1)
-    nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
-    lam = np.linalg.eigvalsh(np.einsum("qki,qkj->qij", nb, nb))[:, 0]
-    return float(np.median(np.sqrt(np.maximum(lam, 0.0) / (k - 3))))
+    lam, _ = _plane_fits(pts, pts, k, tree)
+    return float(np.median(np.sqrt(np.maximum(lam[:, 0], 0.0) / (k - 3))))
