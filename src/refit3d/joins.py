@@ -1,11 +1,12 @@
 """Candidate joins between two fragments: proposals, alignment, verification (paper 2.2).
 
-For every pair of contour curves of two fragments, station pairs whose (kappa, tau) are "the
-same character" (eq 14) propose rigid motions from their Darboux frames
-(:mod:`refit3d.seam`); the proposals are refined by ICP of the two contours' edges, ranked,
-polished so that the surfaces continue each other, and verified (:mod:`refit3d.align`). The
-fuzzy LCS of eq 15 of the two feature strings along each aligned seam gives the paper's L and
-xi. :func:`exclusive` then lets each stretch of a contour mate with one fragment only.
+For every pair of contour curves of two fragments, station pairs whose signed geodesic
+curvatures are "the same character" (eq 14 on kappa_g, which mates share with opposite
+signs) propose rigid motions from their Darboux frames (:mod:`refit3d.seam`); the proposals
+best supported near their station are polished so that the edges meet and the surfaces
+continue each other, and verified (:mod:`refit3d.align`). The fuzzy LCS of eq 15 of the two
+(kappa, tau) feature strings along each aligned seam gives the paper's L and xi.
+:func:`exclusive` then lets each stretch of a contour mate with one fragment only.
 
 Every length is a multiple of the point spacing ``h``; every transform maps the second
 fragment (b) into the frame of the first (a).

@@ -5,10 +5,11 @@ The paper (2.2) matches contour segments by the LCS of their (kappa, tau) string
 mating contours agree only loosely (each contour lies half a spacing inside its own fragment,
 and torsion is a third derivative of noisy data), so a chain of feature matches alone often
 pairs the wrong stretches. Here every station pair that the feature test of eq 14 calls "the
-same character" (distance below ``eps``) proposes the rigid motion that puts the two stations
-and their local frames on top of each other, and the proposals are ranked by how many stations
-of the two contours then coincide (a geometric LCS along the seam). The best proposals go on
-to ICP and verification (:mod:`refit3d.align`).
+same character" proposes the rigid motion that puts the two stations and their local frames
+on top of each other, and the proposals are ranked by how closely the two contours then
+follow each other near the proposing station (:func:`rank_motions`, a geometric LCS along the
+seam). The best proposals are polished (:func:`polish_join`, an ICP of the edges and the
+surfaces) and verified (:mod:`refit3d.align`).
 
 The local frame at a contour station is the Darboux frame of the contour on its surface:
 the curve tangent ``t``, the in-surface direction ``w`` pointing into the fragment, and
