@@ -128,10 +128,10 @@ class Join:
 #: ``kappa_g`` of one contour is minus the other's, so a pair qualifies when
 #: ``|kappa_g,a + kappa_g,b|`` is below this many robust spreads of kappa_g over the two
 #: fragments' contours. Of the per-station descriptors measured (``python -m benchmarks
-#: descriptors``), kappa_g agrees best across true seams: at 1 spread, 91 % of mating station
-#: pairs against 44 % of random ones (the paper's (kappa, tau) at 2 spreads, the earlier
-#: filter, keeps fewer mates for the same pruning). On 12-piece vessels (25 runs) it raised
-#: part accuracy from 0.46 to 0.49 and cut false joins from 40 to 31.
+#: descriptors``), kappa_g agrees best across true seams: at 1 spread it keeps 91 % of the
+#: mating station pairs and 44 % of random ones. Against the earlier filter (the paper's
+#: (kappa, tau) at 2 spreads), on 12-piece vessels (25 runs), it raised part accuracy from
+#: 0.46 to 0.49 and cut false joins from 40 to 31.
 PAIR_EPS = 1.0
 #: Most station pairs per curve pair that propose a motion (evenly thinned beyond).
 MAX_STATION_PAIRS = 4000
