@@ -367,6 +367,9 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     h = 0.5 * (da.h + db.h)
     tol = SEAM_TOL_H * h
     joins: list[Join] = []
+    strings_b = [match.feature_string(c.kappa, c.tau, scale) for c in db.curves]
+    kg_b = [seam.geodesic_curvature(c.kappa, c.normal, f)
+            for c, f in zip(db.curves, db.frames, strict=True)]
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         kga = seam.geodesic_curvature(ca.kappa, ca.normal, da.frames[ia])
@@ -374,10 +377,9 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
         tree_a = cKDTree(ea)
         sa = np.arange(0, len(ca.s), 3)
         for ib, cb in enumerate(db.curves):
-            fb = match.feature_string(cb.kappa, cb.tau, scale)
+            fb, kgb = strings_b[ib], kg_b[ib]
             eb = db.edges[ib]
             sb = np.arange(0, len(cb.s), 2)
-            kgb = seam.geodesic_curvature(cb.kappa, cb.normal, db.frames[ib])
             both = np.concatenate([kga, kgb])
             spread = max(match.robust_spread(both), 1e-300)
             dk = np.abs(kga[sa][:, None] + kgb[sb][None, :]) / spread
@@ -603,27 +605,22 @@ def _contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]
     Fragments a join links already touch; these are the further seams the assembly closed
     (the loops of a jigsaw), found where the placed edges run together.
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    root = list(range(len(poses)))
-
-    def find(x: int) -> int:
-        while root[x] != x:
-            root[x] = root[root[x]]
-            x = root[x]
-        return x
-
-    linked = set()
-    for j in used:
-        root[find(j.a)] = find(j.b)
-        linked.add((min(j.a, j.b), max(j.a, j.b)))
+    n = len(poses)
+    linked = {(min(j.a, j.b), max(j.a, j.b)) for j in used}
+    ij = np.array(sorted(linked), dtype=np.int64).reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
     members = sorted({j.a for j in used} | {j.b for j in used})
     placed_edges = {i: [e @ poses[i][:3, :3].T + poses[i][:3, 3] for e in data[i].edges]
                     for i in members}
     out = []
     for x, i in enumerate(members):
         for k in members[x + 1:]:
-            if find(i) != find(k) or (i, k) in linked:
+            if comp[i] != comp[k] or (i, k) in linked:
                 continue
             tol = SEAM_TOL_H * 0.5 * (data[i].h + data[k].h)
             best = None

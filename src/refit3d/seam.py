@@ -380,9 +380,10 @@ def polish_join(
     # Only points near their own edge can come near the other's edge at a seam: keep the
     # band within (surface_radius + 3) h of each edge (the trees are built once).
     band = (surface_radius + 3.0) * h
-    points_a, normals_a = _near(points_a, normals_a, edge_a, band)
-    points_b, normals_b = _near(points_b, normals_b, edge_b, band)
-    tree_ea, tree_a = cKDTree(edge_a), cKDTree(points_a)
+    tree_ea = cKDTree(edge_a)
+    points_a, normals_a = _near(points_a, normals_a, tree_ea, band)
+    points_b, normals_b = _near(points_b, normals_b, cKDTree(edge_b), band)
+    tree_a = cKDTree(points_a)
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
         eb, pb, nb = edge_b @ R.T + t, points_b @ R.T + t, normals_b @ R.T
@@ -417,10 +418,10 @@ def polish_join(
     return T
 
 
-def _near(points: np.ndarray, normals: np.ndarray, edge: np.ndarray,
+def _near(points: np.ndarray, normals: np.ndarray, edge_tree: cKDTree,
           radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """The points (and their normals) within `radius` of the edge stations."""
-    near = np.isfinite(cKDTree(edge).query(points, distance_upper_bound=radius)[0])
+    """The points (and their normals) within `radius` of the edge stations (their tree)."""
+    near = np.isfinite(edge_tree.query(points, distance_upper_bound=radius)[0])
     return points[near], normals[near]
 
 
