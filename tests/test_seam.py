@@ -119,8 +119,63 @@ def test_edge_stations_move_out_to_where_the_surface_ends():
     edge = seam.edge_stations(st, f, pts, spacing=0.5, radius=2.0)
     r = np.linalg.norm(edge, axis=1)
     # the outermost points lie within 0.5 of the rim; the edge lands half a spacing beyond them
-    assert np.all(r > np.linalg.norm(st, axis=1))
+    assert np.median(r) > np.median(np.linalg.norm(st, axis=1)) + 0.15
     assert np.median(r) == pytest.approx(20.0, abs=0.3)
+    assert np.all(np.abs(r - 20.0) < 0.4)
+
+
+
+def test_edge_stations_move_in_where_the_contour_overshoots_the_points():
+    pts, nrm, _, tg = _disc(radius=20.0)
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    outside = 20.8 * np.column_stack([np.cos(t), np.sin(t), 0 * t])  # beyond every point
+    f = seam.station_frames(outside, tg, pts, nrm, radius=2.0)
+    edge = seam.edge_stations(outside, f, pts, spacing=0.5, radius=2.0)
+    # same edge as from inside: the outermost points plus half a spacing
+    assert np.median(np.linalg.norm(edge, axis=1)) == pytest.approx(20.0, abs=0.3)
+
+
+def _half_discs(seed=0):
+    """Two halves of a sphere cap (radius 60) cut along a wiggly line, b moved away."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(-15.0, 15.0, 0.5)
+    x, y = np.meshgrid(g, g)
+    p = np.column_stack([x.ravel(), y.ravel()]) + rng.uniform(-0.1, 0.1, (x.size, 2))
+    cut = 1.5 * np.sin(p[:, 0] / 3.0)
+    z = 60.0 - np.sqrt(60.0**2 - (p**2).sum(axis=1))
+    pts = np.column_stack([p, z])
+    a_pts, b_pts = pts[p[:, 1] > cut], pts[p[:, 1] <= cut]
+    xs = np.arange(-14.0, 14.0, 0.5)
+    line = np.column_stack([xs, 1.5 * np.sin(xs / 3.0)])
+    zl = 60.0 - np.sqrt(60.0**2 - (line**2).sum(axis=1))
+    edge = np.column_stack([line, zl])
+
+    def normals(q):
+        n = -q + np.array([0.0, 0.0, 60.0])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    T[:3, 3] = [5.0, -3.0, 2.0]
+    inv = np.linalg.inv(T)
+    move = lambda q: q @ inv[:3, :3].T + inv[:3, 3]  # noqa: E731
+    return (a_pts, normals(a_pts), edge, move(b_pts), normals(b_pts) @ inv[:3, :3].T,
+            move(edge), T)
+
+
+def test_polish_join_recovers_a_perturbed_true_motion():
+    pa, na, ea, pb, nb, eb, T = _half_discs()
+    start = np.eye(4)
+    start[:3, :3] = Rotation.from_rotvec([0.01, -0.01, 0.01]).as_matrix()  # 1 degree
+    start[:3, 3] = [0.2, -0.1, 0.1]
+    out = seam.polish_join(pa, na, ea, pb, nb, eb, start @ T, h=1.0)
+    E = out @ np.linalg.inv(T)
+    assert np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()) < 0.2
+    assert np.linalg.norm(E[:3, 3] + E[:3, :3] @ ea.mean(axis=0) - ea.mean(axis=0)) < 0.05
+    # tangent planes taken from 3 h away bend the hinge (the cap curves away from them)
+    far = seam.polish_join(pa, na, ea, pb, nb, eb, start @ T, h=1.0, plane_radius=3.0)
+    E_far = far @ np.linalg.inv(T)
+    assert np.degrees(Rotation.from_matrix(E_far[:3, :3]).magnitude()) > 0.4
 
 
 def test_geodesic_curvature_of_a_disc_rim_and_of_a_hole():

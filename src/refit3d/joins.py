@@ -158,10 +158,16 @@ SEAM_TOL_H = 2.0
 #: A station is on a smooth stretch when the curve within ``SMOOTH_WINDOW_H * h`` of it on
 #: either side deviates from a circle by less than ``SMOOTH_DEV_H * h`` (measured on the synthetic
 #: vessels: about half of the rim stations, a tenth of the fracture stations); a seam with
-#: more than ``MAX_SMOOTH_SEAM`` of its stations on smooth stretches is ambiguous.
+#: more than ``MAX_SMOOTH_SEAM`` of its stations on smooth stretches is ambiguous, unless
+#: its shaped (not smooth) part alone is at least ``MIN_SHAPED_SEAM_H`` spacings long: the
+#: shape locks the fit. (A long, gently wiggling fracture, such as that of a plate broken in
+#: three, has long smooth stretches; on the candidates of five 12-piece vessels the length
+#: clause frees such true joins while still rejecting 23 of the 24 high-scoring false joins
+#: that the fraction alone rejects.)
 SMOOTH_WINDOW_H = 15.0
 SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4
+MIN_SHAPED_SEAM_H = 25.0
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
 #: The seam residual that halves a join's score, in h (:func:`_score`).
@@ -422,10 +428,12 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
         accepted = False
         reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
                   "(a smooth stretch such as the rim slides along itself)")
-    elif accepted and smooth > MAX_SMOOTH_SEAM:
+    elif (accepted and smooth > MAX_SMOOTH_SEAM
+          and (1.0 - smooth) * v.seam_length < MIN_SHAPED_SEAM_H * h):
         accepted = False
         reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
-                  "stretches (a rim fits any other rim flipped over)")
+                  f"stretches and its shaped part is only {(1 - smooth) * v.seam_length / h:.0f}h "
+                  "long (a rim fits any other rim flipped over)")
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
@@ -525,7 +533,8 @@ def parameters() -> dict:
                 motion_separation_h=MOTION_SEPARATION_H,
                 verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
-                max_smooth_seam=MAX_SMOOTH_SEAM, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
+                max_smooth_seam=MAX_SMOOTH_SEAM,
+                min_shaped_seam_h=MIN_SHAPED_SEAM_H, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
                 polish_sweeps=POLISH_SWEEPS, polish_iterations=POLISH_ITERATIONS,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
