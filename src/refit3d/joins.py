@@ -172,6 +172,13 @@ MIN_SHAPED_SEAM_H = 25.0
 MIN_SEAM_DEVIATION_H = 0.5
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
+#: Least score of an accepted join: the equivalent of 10 spacings of seam that fit
+#: exactly (:func:`_score`). Below it a fit is too short to tell a join from a
+#: coincidence. On the candidates of five 12-piece vessels that survive :func:`exclusive`,
+#: it rejected 15 of 34 false joins and 1 of 59 true ones; in reassembly (12 pieces, 5
+#: shapes x 2 noise levels x 2 seeds) false joins fell from 28 to 21, part accuracy
+#: 0.608 -> 0.596.
+MIN_SCORE = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -436,9 +443,13 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
                   "long (a rim fits any other rim flipped over)")
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
+    score = _score(v.seam_length, v.rms, h, float(v.evidence.get("fill_ok_fraction", 0.0)))
+    if accepted and score < MIN_SCORE:
+        accepted = False
+        reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "
+                  f"over {v.seam_length / h:.0f}h at rms {v.rms / h:.2f}h)")
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
-                score=_score(v.seam_length, v.rms, h,
-                             float(v.evidence.get("fill_ok_fraction", 0.0))),
+                score=score,
                 lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
                 seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
@@ -526,7 +537,8 @@ def exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list
 def parameters() -> dict:
     """The fixed settings of this stage, for the record of a run (all lengths in h)."""
     return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
-                rank_tol_h=RANK_TOL_H, rms_scale_h=RMS_SCALE_H, min_contact_h=MIN_CONTACT_H,
+                rank_tol_h=RANK_TOL_H, rms_scale_h=RMS_SCALE_H, min_score=MIN_SCORE,
+                min_contact_h=MIN_CONTACT_H,
                 normal_k_min=NORMAL_K_MIN, normal_k_max=NORMAL_K_MAX,
                 normal_noise_h=NORMAL_NOISE_H,
                 support_window_h=SUPPORT_WINDOW_H,

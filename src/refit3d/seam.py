@@ -293,10 +293,11 @@ def edge_stations(
     apart, and aligning them directly would push one fragment into the other. Each station
     is moved along ``w`` to the outermost point of its neighbourhood, plus half the point
     spacing: where the surface would end. Where the smoothed contour overshoots the points
-    (it cuts across a bend of the edge), the station moves inwards: along the seams of 24
-    true joins (12-piece bowl and jar) this halved the spread of the edges' mismatch
-    across the seam, and the error of a join polished from its true pose fell from 0.79 %
-    to 0.61 % of the diameter (median).
+    (it cuts across a bend of the edge), the station moves inwards. Measured as in
+    ``python -m benchmarks polish`` (44 true joins of a 12-piece bowl and jar, the polish
+    of the time), the median drift of a join polished from its true pose fell from 0.79 %
+    to 0.61 % of the diameter, and its mean drift across the seam (in the tangent plane)
+    from 0.32 h to 0.11 h.
 
     Parameters
     ----------
@@ -368,9 +369,9 @@ def polish_join(
       of each fragment within ``surface_radius * h`` of the other's edge to the other's
       nearest tangent plane (within ``plane_radius * h``): the two thin shells continue
       each other. A tangent plane extrapolated a distance d departs from a curved surface
-      by ``kappa d^2 / 2``, so only points just across the gap count: polished from the
-      true poses of 44 joins (12-piece bowl and jar), the hinge error was 1.1 degrees
-      (mean) with planes up to 3 h away and 0.6 with 1.5 h.
+      by ``kappa d^2 / 2``, so only points just across the gap count (``python -m
+      benchmarks polish`` compares radii: at noise 0.05 % of the diameter the hinge drifts
+      1.1 degrees with planes up to 3 h away, 0.6 with 1.5 h).
 
     Parameters
     ----------
