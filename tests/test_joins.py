@@ -32,7 +32,7 @@ def test_contacts_find_edges_the_assembly_brought_together_without_a_join():
     poses[2, 0, 3] = 0.5   # 2's edge runs 0.5 from 0's: in contact
     poses[3, 0, 3] = 30.0  # 3 is far away
     used = [SimpleNamespace(a=0, b=1), SimpleNamespace(a=1, b=2), SimpleNamespace(a=2, b=3)]
-    found = joins._contacts(poses, used, data)
+    found = joins.contacts(poses, used, data)
     assert [(i, k) for i, k, _, _ in found] == [(0, 2)]
     # a fragment of another component is never a contact, however close
-    assert joins._contacts(poses, used[:1] + used[2:], data) == []
+    assert joins.contacts(poses, used[:1] + used[2:], data) == []

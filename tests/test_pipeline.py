@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from refit3d import cli, io, pipeline, synth
 from refit3d.errors import InputError
 from refit3d.io import Fragment
+from refit3d.joins import Join
 
 
 @pytest.fixture(scope="module")
@@ -253,3 +255,48 @@ def test_two_vessels_mixed_in_one_folder_come_out_as_two_components(vase):
     assert len(comp_vase) == 1 and len(comp_plate) == 1 and comp_vase != comp_plate
     assert res.placed[~is_plate].all() and res.placed[is_plate].sum() >= 2
     assert res.n_components == 2
+
+
+def _square(x0: float, y0: float, size: float = 20.0):
+    """A flat square patch (points at the cell centres, spacing 0.5), its outline."""
+    g = np.arange(0.25, size, 0.5)
+    x, y = np.meshgrid(g, g)
+    pts = np.column_stack([x.ravel() + x0, y.ravel() + y0, np.zeros(x.size)])
+    s = np.arange(0.0, size, 0.5)
+    outline = np.vstack([np.column_stack([s, 0 * s]), np.column_stack([size + 0 * s, s]),
+                         np.column_stack([size - s, size + 0 * s]),
+                         np.column_stack([0 * s, size - s])])
+    edge = np.column_stack([outline + [x0, y0], np.zeros(len(outline))])
+    return SimpleNamespace(h=0.5, points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
+                           edges=[edge])
+
+
+def _join(a: int, b: int, T: np.ndarray, score: float, reason: str) -> Join:
+    return Join(a=a, b=b, curve_a=0, curve_b=0, transform=T, score=score, lcs_length=0,
+                similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64), rms=0.0,
+                seam_length=0.0, accepted=reason.startswith("accepted"), reason=reason)
+
+
+@pytest.mark.parametrize("shift, merged", [(0.0, True), (30.0, False)])
+def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, merged):
+    # 2 x 2 tiles (20 x 20, 40 h): 0 | 1 below, 3 | 2 above; 0-1 and 3-2 are joined, 1-2
+    # only weakly. Put right, the weak join also closes the seam between 0 and 3 (which
+    # verifies as a join); shifted, it closes nothing.
+    from refit3d import assemble
+
+    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    eye = np.eye(4)
+    strong = [_join(0, 1, eye, 20.0, "accepted"), _join(3, 2, eye, 20.0, "accepted")]
+    weak_T = eye.copy()
+    weak_T[1, 3] = shift
+    weak = _join(1, 2, weak_T, 5.0, "too little evidence: score 5.0 < 10")
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    keys = list(range(4))
+    asm2, used, rejected = pipeline._corroborated_merges(asm, strong, [weak], data, keys, 0.5)
+    assert (len(used) == 3) is merged
+    assert (asm2.n_components == 1) is merged
+    assert (weak in rejected) is not merged
+    if merged:
+        assert used[-1].accepted and used[-1].reason.startswith("accepted by corroboration")
+        np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)

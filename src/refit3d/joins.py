@@ -32,6 +32,7 @@ __all__ = [
     "parameters",
     "MatchData",
     "candidate_joins",
+    "contacts",
     "content_key",
     "exclusive",
     "feature_scale",
@@ -563,7 +564,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
     its mates as they are currently placed, for a few sweeps (Gauss-Seidel), so that loops
     of joins close and each seam fits in the assembled frame. Its mates are the fragments a
     join links it to and, found anew before each sweep, those of its component whose edges
-    now run along its own for at least ``MIN_CONTACT_H`` spacings (:func:`_contacts`): the
+    now run along its own for at least ``MIN_CONTACT_H`` spacings (:func:`contacts`): the
     seams that the assembly closed without a join (on five 12-piece vessels, part accuracy
     0.35 without them, 0.37 with; modest, but free).
 
@@ -592,7 +593,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         joined.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
     for _ in range(sweeps):
         mates = {i: list(v) for i, v in joined.items()}
-        for i, k, ci, ck in _contacts(out, used, data):
+        for i, k, ci, ck in contacts(out, used, data):
             if not any(m == k and c == ci for m, _, c in mates.get(i, [])):
                 mates.setdefault(i, []).append((k, ck, ci))
                 mates.setdefault(k, []).append((i, ci, ck))
@@ -620,7 +621,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
 MIN_CONTACT_H = 10
 
 
-def _contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]) -> list:
+def contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]) -> list:
     """Edge contacts ``(i, k, curve_i, curve_k)`` between fragments of one component.
 
     Fragments a join links already touch; these are the further seams the assembly closed

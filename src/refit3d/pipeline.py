@@ -302,6 +302,71 @@ def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
     return fragment_features(*args)
 
 
+#: Candidates rejected for these reasons alone may still merge two components of the
+#: assembly when a second seam corroborates them (:func:`_corroborated_merges`).
+SOFT_REJECTIONS = ("too little evidence", "outlines do not fit")
+
+
+def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
+    """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join."""
+    from refit3d import align
+    from refit3d.joins import VERIFY_THRESHOLDS
+
+    T = np.linalg.inv(poses[i]) @ poses[k]
+    v = align.verify_join(data[i].points, data[i].normals, data[i].edges[ci], data[k].points,
+                          data[k].normals, data[k].edges[ck], T,
+                          h=0.5 * (data[i].h + data[k].h), thresholds=VERIFY_THRESHOLDS)
+    return bool(v.accepted)
+
+
+def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
+                         keys: list, h: float):
+    """Merge components with weakly verified joins that a second seam corroborates.
+
+    A join rejected only for weak evidence (a short seam, or outlines that do not quite
+    fill each other) is tried, best score first, when it links two components: it is kept
+    if the merged assembly does not collide (:func:`refit3d.assemble.assemble`) and it
+    brings the edges of some *other* pair of fragments, one from each component, together
+    along a seam of their own (:func:`refit3d.joins.contacts`). A wrong pose rarely closes
+    a second seam by chance. Returns the new assembly, joins used and rejected joins.
+    """
+    from refit3d import assemble
+    from refit3d.joins import contacts
+
+    soft = {}
+    for j in rejected:
+        if j.reason.startswith(SOFT_REJECTIONS):
+            k = (min(j.a, j.b), max(j.a, j.b))
+            if k not in soft or j.score > soft[k].score:
+                soft[k] = j
+    order = sorted(soft.values(), key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+    clouds = [d.points for d in data]
+    taken = []
+    for j in order:
+        comp = asm.component
+        if comp[j.a] == comp[j.b] and asm.placed[j.a]:
+            continue
+        trial = joins + [j]
+        edges = [(x.a, x.b, x.transform, x.score) for x in trial]
+        new = assemble.assemble(len(data), edges, clouds=clouds, h=h)
+        if len(new.used) != len(trial):
+            continue  # it collides, or disagrees with a loop
+        side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
+        side_b = set(np.flatnonzero(comp == comp[j.b]).tolist()) if asm.placed[j.b] else {j.b}
+        support = [c for c in contacts(new.poses, trial, data)
+                   if ((c[0] in side_a and c[1] in side_b) or (c[0] in side_b and c[1] in side_a))
+                   and _seam_verifies(new.poses, data, *c)]
+        if support:
+            asm, joins = new, trial
+            taken.append(j)
+    if taken:
+        ids = {id(j) for j in taken}
+        rejected = [j for j in rejected if id(j) not in ids]
+        joins = [replace(j, accepted=True, reason=j.reason if id(j) not in ids else
+                         f"accepted by corroboration: {j.reason}") for j in joins]
+    return asm, joins, rejected
+
+
 def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
                verbose: bool = False) -> Reassembly:
     """Reassemble fragments: the whole pipeline of DESIGN.md.
@@ -378,6 +443,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     used = set(asm.used)
     reasons = dict(asm.rejected)
     joins = [j for e, j in enumerate(best) if e in used]
+    asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
     by_content = sorted(range(len(frags)), key=lambda i: keys[i])
     poses = polish_assembly(asm.poses, joins, data, by_content)
     for e, j in enumerate(best):
