@@ -369,9 +369,11 @@ def polish_join(
       of each fragment within ``surface_radius * h`` of the other's edge to the other's
       nearest tangent plane (within ``plane_radius * h``): the two thin shells continue
       each other. A tangent plane extrapolated a distance d departs from a curved surface
-      by ``kappa d^2 / 2``, so only points just across the gap count (``python -m
-      benchmarks polish`` compares radii: at noise 0.05 % of the diameter the hinge drifts
-      1.1 degrees with planes up to 3 h away, 0.6 with 1.5 h).
+      by ``kappa d^2 / 2``, so only points just across the gap count. ``python -m
+      benchmarks polish`` compares radii: polished from their true poses (12-piece bowl
+      and jar, noise 0.05 % of the diameter), joins drift 0.54 % of the diameter (median)
+      and 1.10 degrees about the seam with planes up to 3 h away, 0.45 % and 0.95 degrees
+      with 1.5 h (seed 0; on seed 1, 0.61 % and 1.11 degrees against 0.49 % and 0.61).
 
     Parameters
     ----------
