@@ -157,14 +157,14 @@ VERIFIED_PER_CURVE_PAIR = 10
 #: 1.2 h apart: each runs about half a spacing inside its own fragment).
 SEAM_TOL_H = 2.0
 #: A station is on a smooth stretch when the curve within ``SMOOTH_WINDOW_H * h`` of it on
-#: either side deviates from a circle by less than ``SMOOTH_DEV_H * h`` (measured on the synthetic
-#: vessels: about half of the rim stations, a tenth of the fracture stations); a seam with
-#: more than ``MAX_SMOOTH_SEAM`` of its stations on smooth stretches is ambiguous, unless
-#: its shaped (not smooth) part alone is at least ``MIN_SHAPED_SEAM_H`` spacings long: the
-#: shape locks the fit. (A long, gently wiggling fracture, such as that of a plate broken in
-#: three, has long smooth stretches; on the candidates of five 12-piece vessels the length
-#: clause frees such true joins while still rejecting 23 of the 24 high-scoring false joins
-#: that the fraction alone rejects.)
+#: either side deviates from a circle by less than ``SMOOTH_DEV_H * h`` (measured on the
+#: synthetic vessels: 24-43 % of the rim stations of 12-piece bowls, plates and jars, all of
+#: a vase's, 3-8 % of the fracture stations); a seam with more than ``MAX_SMOOTH_SEAM`` of
+#: its stations on smooth stretches is ambiguous, unless its shaped (not smooth) part alone
+#: is at least ``MIN_SHAPED_SEAM_H`` spacings long: the shape locks the fit. A long, gently
+#: wiggling fracture, such as that of a plate broken in three, has long smooth stretches
+#: (the mixed-folder test's plate needs the clause). It costs: on 12 pieces (20 runs) false
+#: joins rose from 25 to 28 with it, part accuracy 0.617 -> 0.608.
 SMOOTH_WINDOW_H = 15.0
 SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4

@@ -327,8 +327,11 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     fill each other) is tried, best score first, when it links two components: it is kept
     if the merged assembly does not collide (:func:`refit3d.assemble.assemble`) and it
     brings the edges of some *other* pair of fragments, one from each component, together
-    along a seam of their own (:func:`refit3d.joins.contacts`). A wrong pose rarely closes
-    a second seam by chance. Returns the new assembly, joins used and rejected joins.
+    (:func:`refit3d.joins.contacts`) along a seam that passes
+    :func:`refit3d.align.verify_join` on its own. A wrong pose rarely closes a second
+    verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
+    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Returns
+    the new assembly, the joins used and the rejected joins.
     """
     from refit3d import assemble
     from refit3d.joins import contacts
