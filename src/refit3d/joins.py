@@ -164,7 +164,8 @@ SEAM_TOL_H = 2.0
 #: is at least ``MIN_SHAPED_SEAM_H`` spacings long: the shape locks the fit. A long, gently
 #: wiggling fracture, such as that of a plate broken in three, has long smooth stretches
 #: (the mixed-folder test's plate needs the clause). It costs: on 12 pieces (20 runs) false
-#: joins rose from 25 to 28 with it, part accuracy 0.617 -> 0.608.
+#: joins rose from 25 to 28 with it, part accuracy 0.617 -> 0.608 (one-off A/B runs,
+#: BENCHMARKS.md, third session's design measurements).
 SMOOTH_WINDOW_H = 15.0
 SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4
@@ -178,7 +179,7 @@ RMS_SCALE_H = 0.5
 #: coincidence. On the candidates of five 12-piece vessels that survive :func:`exclusive`,
 #: it rejected 15 of 34 false joins and 1 of 59 true ones; in reassembly (12 pieces, 5
 #: shapes x 2 noise levels x 2 seeds) false joins fell from 28 to 21, part accuracy
-#: 0.608 -> 0.596.
+#: 0.608 -> 0.596 (one-off A/B runs, BENCHMARKS.md, third session's design measurements).
 MIN_SCORE = 10.0
 
 

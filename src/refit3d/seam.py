@@ -293,11 +293,12 @@ def edge_stations(
     apart, and aligning them directly would push one fragment into the other. Each station
     is moved along ``w`` to the outermost point of its neighbourhood, plus half the point
     spacing: where the surface would end. Where the smoothed contour overshoots the points
-    (it cuts across a bend of the edge), the station moves inwards. Measured as in
-    ``python -m benchmarks polish`` (44 true joins of a 12-piece bowl and jar, the polish
-    of the time), the median drift of a join polished from its true pose fell from 0.79 %
-    to 0.61 % of the diameter, and its mean drift across the seam (in the tangent plane)
-    from 0.32 h to 0.11 h.
+    (it cuts across a bend of the edge), the station moves inwards. On 44 true joins of a
+    12-piece bowl and jar (seed 1), polished from their true poses with the polish of the
+    time, the median drift fell from 0.79 % to 0.61 % of the diameter and the mean drift
+    across the seam from 0.32 h to 0.11 h (a one-off A/B recorded in BENCHMARKS.md, third
+    session's design measurements; ``python -m benchmarks polish`` measures the drift of
+    the current code).
 
     Parameters
     ----------
