@@ -487,53 +487,83 @@ def swap(j: Join) -> Join:
 
 #: Two accepted joins claim the same stretch of a contour when they share this fraction of
 #: the shorter claim's stations.
-CLAIM_OVERLAP = 0.5
-#: A claim is ambiguous when a rival claim on the same stretch, from another fragment, scores
-#: at least this fraction of it.
-AMBIGUITY_RATIO = 0.9
+CLAIM_OVERLAP = 0.2
+#: A join is kept only when every join with a third fragment that claims one of its
+#: stretches scores less than this fraction of it.
+AMBIGUITY_RATIO = 0.95
 
 
-def exclusive(cand: list[list[Join]], keys: list, names: list[str]) -> list[list[Join]]:
-    """Each stretch of a contour mates with at most one other fragment.
+def exclusive(cand: list[list[Join]], names: list[str]) -> list[list[Join]]:
+    """Each stretch of a contour mates with one other fragment, and only unambiguously.
 
-    A fracture edge has one mate; a smooth stretch that several fragments fit about equally
-    well (the vessel's rim, which every rim sherd continues when flipped over) is evidence of
-    nothing. Accepted joins are taken by descending score; a join is rejected when a stretch
-    of one of its contours is already claimed by a join with another fragment, and that
-    claim is itself rejected as ambiguous when the rival scores at least
-    ``AMBIGUITY_RATIO`` of it.
+    A fracture edge has one mate; a stretch that several fragments fit about equally well
+    (the vessel's rim, which every rim sherd continues when flipped over; a gentle arc) is
+    evidence of nothing. An accepted join is compared with every accepted join of another
+    fragment pair that claims at least ``CLAIM_OVERLAP`` of the same stations of one of its
+    two contours (its *rivals*): it is rejected when the best rival scores at least
+    ``AMBIGUITY_RATIO`` of its own score, whether or not that rival survives itself, as in
+    a ratio test. Every accepted join records ``rival_score`` (0 without rivals) and
+    ``margin``, its score minus the best rival's, in its evidence; the assembly takes joins
+    by margin (:func:`refit3d.pipeline.reassemble`).
+
+    On 12-piece vessels (5 shapes x noise 0.05 / 0.2 % x 2 seeds) the earlier greedy
+    claim order (a claim blocked only by a surviving one, half the stations shared, ties
+    within 0.9 ambiguous) and assembly by score gave part accuracy 0.633 with 21 false
+    joins; this test with assembly by margin gave 0.688 with 8 (BENCHMARKS.md, fourth
+    session's design measurements).
+
+    Parameters
+    ----------
+    cand : list of list of Join
+        Candidates per fragment pair (:func:`candidate_joins`).
+    names : list of str
+        Fragment names, for the reasons.
+
+    Returns
+    -------
+    list of list of Join
+        The same candidates; rejected ones with ``accepted=False`` and the reason, accepted
+        ones with ``rival_score`` and ``margin`` in their evidence.
     """
-    order = sorted(((g, k) for g, joins in enumerate(cand) for k, j in enumerate(joins)
-                    if j.accepted),
-                   key=lambda gk: (-cand[gk[0]][gk[1]].score, keys[cand[gk[0]][gk[1]].a],
-                                   keys[cand[gk[0]][gk[1]].b]))
-    claims: dict[tuple[int, int], list[tuple[set, int, tuple[int, int]]]] = {}
-    verdict: dict[tuple[int, int], str] = {}
-    for gk in order:
-        j = cand[gk[0]][gk[1]]
-        sides = ((j.a, j.curve_a, set(j.seam[0].tolist()), j.b),
-                 (j.b, j.curve_b, set(j.seam[1].tolist()), j.a))
-        for frag, ci, st, other in sides:
-            for st2, other2, gk2 in claims.get((frag, ci), []):
-                if other2 == other or not st or not st2:
-                    continue
-                if len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2)):
-                    rival = cand[gk2[0]][gk2[1]]
-                    verdict[gk] = (f"that stretch of {names[frag]}'s contour already mates "
-                                   f"with {names[other2]}")
-                    if j.score >= AMBIGUITY_RATIO * rival.score and gk2 not in verdict:
-                        verdict[gk2] = (f"ambiguous: {names[other]} fits the same stretch of "
-                                        f"{names[frag]}'s contour almost as well (score "
-                                        f"{j.score:.1f} vs {rival.score:.1f})")
-                    break
-            if gk in verdict:
-                break
-        if gk in verdict:
-            continue
-        for frag, ci, st, other in sides:
-            claims.setdefault((frag, ci), []).append((st, other, gk))
-    return [[replace(j, accepted=False, reason=verdict[(g, k)]) if (g, k) in verdict else j
-             for k, j in enumerate(joins)] for g, joins in enumerate(cand)]
+    claims: dict[tuple[int, int], list[tuple[set, int, float]]] = {}
+    for joins in cand:
+        for j in joins:
+            if j.accepted:
+                for frag, ci, st, other in _sides(j):
+                    claims.setdefault((frag, ci), []).append((st, other, j.score))
+    out = []
+    for joins in cand:
+        row = []
+        for j in joins:
+            if not j.accepted:
+                row.append(j)
+                continue
+            rivals = [(score2, names[other2], frag, other2)
+                      for frag, ci, st, other in _sides(j)
+                      for st2, other2, score2 in claims[(frag, ci)]
+                      if other2 != other and st and st2
+                      and len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2))]
+            # The best rival; on a tie, the first by name (independent of input order).
+            best, _, *where = min(rivals, key=lambda r: (-r[0], r[1]), default=(0.0, "", None))
+            ev = dict(j.evidence, rival_score=best, margin=j.score - best)
+            if rivals and best >= AMBIGUITY_RATIO * j.score:
+                frag, other2 = where
+                reason = (f"that stretch of {names[frag]}'s contour fits {names[other2]} "
+                          f"better (score {best:.1f} vs {j.score:.1f})" if best > j.score else
+                          f"ambiguous: {names[other2]} fits the same stretch of "
+                          f"{names[frag]}'s contour almost as well (score {best:.1f} vs "
+                          f"{j.score:.1f})")
+                row.append(replace(j, accepted=False, reason=reason, evidence=ev))
+            else:
+                row.append(replace(j, evidence=ev))
+        out.append(row)
+    return out
+
+
+def _sides(j: Join) -> tuple:
+    """``(fragment, curve, seam stations, other fragment)`` of both sides of a join."""
+    return ((j.a, j.curve_a, set(j.seam[0].tolist()), j.b),
+            (j.b, j.curve_b, set(j.seam[1].tolist()), j.a))
 
 
 def parameters() -> dict:

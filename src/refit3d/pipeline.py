@@ -307,6 +307,14 @@ def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
 SOFT_REJECTIONS = ("too little evidence", "outlines do not fit")
 
 
+def _rank(j: Join) -> float:
+    """The assembly's order of joins: the margin over the best rival (:func:`exclusive`).
+
+    A candidate that never passed verification has no rivals; its score stands in.
+    """
+    return float(j.evidence.get("margin", j.score))
+
+
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join."""
     from refit3d import align
@@ -350,7 +358,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
         trial = joins + [j]
-        edges = [(x.a, x.b, x.transform, x.score) for x in trial]
+        edges = [(x.a, x.b, x.transform, _rank(x)) for x in trial]
         new = assemble.assemble(len(data), edges, clouds=clouds, h=h)
         if len(new.used) != len(trial):
             continue  # it collides, or disagrees with a loop
@@ -430,7 +438,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     _SHARED.clear()
     t = lap("match, align, verify", t)
 
-    cand = exclusive(cand, keys, names)
+    cand = exclusive(cand, names)
     # The best accepted join of each fragment pair becomes an edge of the pose graph.
     best: list[Join] = []
     rejected: list[Join] = []
@@ -439,8 +447,9 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
         if acc:
             best.append(acc[0])
         rejected += [j for j in joins if j is not (acc[0] if acc else None)]
-    best.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
-    edges = [(j.a, j.b, j.transform, j.score) for j in best]
+    # Most distinctive first: a join's margin over its best rival (joins.exclusive).
+    best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
+    edges = [(j.a, j.b, j.transform, _rank(j)) for j in best]
     h = float(np.median([f.h for f in feats]))
     asm = assemble.assemble(len(frags), edges, clouds=[d.points for d in data], h=h)
     used = set(asm.used)
