@@ -300,3 +300,29 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, merge
     if merged:
         assert used[-1].accepted and used[-1].reason.startswith("accepted by corroboration")
         np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)
+
+
+@pytest.mark.parametrize("shift, kept", [(0.0, True), (30.0, False)])
+def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept):
+    # the same 2 x 2 tiles; 1-2 is accepted but weak (below MIN_UNCORROBORATED_SCORE) and
+    # the only link between {0, 1} and {3, 2}. Put right, the seam 0-3 corroborates it;
+    # shifted, nothing does and it goes. The strong joins stay, corroborated or not.
+    from refit3d import assemble
+
+    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    eye = np.eye(4)
+    weak_T = eye.copy()
+    weak_T[1, 3] = shift
+    weak_score = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
+    used = [_join(0, 1, eye, 20.0, "accepted"), _join(3, 2, eye, 20.0, "accepted"),
+            _join(1, 2, weak_T, weak_score, "accepted")]
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in used],
+                            clouds=[d.points for d in data], h=0.5)
+    assert asm.n_components == 1
+    asm2, out, rejected = pipeline._pruned_bridges(asm, used, [], data, list(range(4)), 0.5)
+    assert (len(out) == 3) is kept
+    assert asm2.n_components == (1 if kept else 2)
+    if not kept:
+        assert [(j.a, j.b) for j in rejected] == [(1, 2)]
+        assert rejected[0].reason.startswith("uncorroborated")
+        assert asm2.placed.all()  # both halves stay assembled

@@ -378,6 +378,76 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     return asm, joins, rejected
 
 
+#: A join that is the only link between two parts of the assembly (a bridge of the join
+#: graph) and that no second seam between the two parts corroborates must score at least
+#: this (spacings of exactly fitting seam, :func:`refit3d.joins._score`) to stay
+#: (:func:`_pruned_bridges`).
+MIN_UNCORROBORATED_SCORE = 16.0
+
+
+def _bridge_sides(n: int, joins: list[Join], x: int) -> np.ndarray | None:
+    """Component labels of the join graph without join x, or None if x closes a loop."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ij = np.array([(j.a, j.b) for y, j in enumerate(joins) if y != x],
+                  dtype=np.int64).reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    return None if label[joins[x].a] == label[joins[x].b] else label
+
+
+def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, keys: list,
+                    h: float):
+    """Drop weak joins that nothing else in the assembly corroborates.
+
+    In an assembly a correctly placed fragment usually meets more of its neighbours than
+    the one it was joined to: a loop of joins closes through it, or its other edges run
+    along those of fragments placed by other joins (:func:`refit3d.joins.contacts`) and
+    that seam verifies as a join (:func:`refit3d.align.verify_join`). A wrong join rarely
+    does either. So a join that is a bridge of the join graph, with no verified seam
+    between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE``; the
+    weakest such join is dropped and the assembly rebuilt, until none is left. On 12-piece
+    synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
+    true joins had none either, mostly joins that attach a single fragment, scoring 14-35
+    (the wrong ones 8-26). Returns the new assembly, the joins kept and the rejected ones.
+    """
+    from refit3d import assemble
+    from refit3d.joins import contacts
+
+    while True:
+        weak, verified = [], {}
+        found = contacts(asm.poses, joins, data)
+        for x, j in enumerate(joins):
+            if j.score >= MIN_UNCORROBORATED_SCORE:
+                continue
+            label = _bridge_sides(len(data), joins, x)
+            if label is None:
+                continue
+            sides = {label[j.a], label[j.b]}
+            support = False
+            for c in found:
+                if {label[c[0]], label[c[1]]} == sides:
+                    if c not in verified:
+                        verified[c] = _seam_verifies(asm.poses, data, *c)
+                    if verified[c]:
+                        support = True
+                        break
+            if not support:
+                weak.append(x)
+        if not weak:
+            return asm, joins, rejected
+        x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
+        j = joins[x]
+        rejected = rejected + [replace(j, accepted=False, reason=(
+            f"uncorroborated: the only link between its two parts, no second seam between "
+            f"them verifies, and its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}"))]
+        joins = joins[:x] + joins[x + 1:]
+        edges = [(k.a, k.b, k.transform, _rank(k)) for k in joins]
+        asm = assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
+        joins = [joins[e] for e in asm.used]
+
+
 def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
                verbose: bool = False) -> Reassembly:
     """Reassemble fragments: the whole pipeline of DESIGN.md.
@@ -456,6 +526,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     reasons = dict(asm.rejected)
     joins = [j for e, j in enumerate(best) if e in used]
     asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
+    asm, joins, rejected = _pruned_bridges(asm, joins, rejected, data, keys, h)
     by_content = sorted(range(len(frags)), key=lambda i: keys[i])
     poses = polish_assembly(asm.poses, joins, data, by_content)
     for e, j in enumerate(best):
