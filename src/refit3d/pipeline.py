@@ -445,6 +445,9 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
         joins = joins[:x] + joins[x + 1:]
         edges = [(k.a, k.b, k.transform, _rank(k)) for k in joins]
         asm = assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
+        rejected += [replace(joins[e], accepted=False,
+                             reason=f"not used by the assembly: {why}")
+                     for e, why in asm.rejected]  # a subset of a consistent set: none expected
         joins = [joins[e] for e in asm.used]
 
 
