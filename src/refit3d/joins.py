@@ -506,11 +506,12 @@ def exclusive(cand: list[list[Join]], names: list[str]) -> list[list[Join]]:
     ``margin``, its score minus the best rival's, in its evidence; the assembly takes joins
     by margin (:func:`refit3d.pipeline.reassemble`).
 
-    On 12-piece vessels (5 shapes x noise 0.05 / 0.2 % x 2 seeds) the earlier greedy
-    claim order (a claim blocked only by a surviving one, half the stations shared, ties
-    within 0.9 ambiguous) and assembly by score gave part accuracy 0.633 with 21 false
-    joins; this test with assembly by margin gave 0.688 with 8 (BENCHMARKS.md, fourth
-    session's design measurements).
+    On 12-piece vessels (5 shapes x noise 0.05 / 0.2 %) the earlier greedy claim order (a
+    claim blocked only by a surviving one, half the stations shared, ties within 0.9
+    ambiguous) with assembly by score gave part accuracy 0.633 with 21 false joins on seeds
+    0-1, 0.629 with 22 on seeds 2-3; this test with assembly by margin 0.688 with 8 and
+    0.621 with 16 (the ratio was chosen on seeds 0-1; on 24 pieces, 10 runs, false joins
+    fell from 58 to 29; BENCHMARKS.md, fourth session's design measurements).
 
     Parameters
     ----------

@@ -381,7 +381,10 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
 #: A join that is the only link between two parts of the assembly (a bridge of the join
 #: graph) and that no second seam between the two parts corroborates must score at least
 #: this (spacings of exactly fitting seam, :func:`refit3d.joins._score`) to stay
-#: (:func:`_pruned_bridges`).
+#: (:func:`_pruned_bridges`). On 12-piece vessels (5 shapes x noise 0.05 / 0.2 % x 4
+#: seeds, candidates replayed), thresholds 13 / 14.5 / 16 / 20 gave part accuracy 0.644 /
+#: 0.640 / 0.631 / 0.579 with 20 / 12 / 10 / 6 false joins; without the rule 0.654 with 24
+#: (one-off A/B runs, BENCHMARKS.md, fourth session's design measurements).
 MIN_UNCORROBORATED_SCORE = 16.0
 
 
