@@ -544,7 +544,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
 
     p = params.to_dict()
     p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
-             min_curve_length_h=MIN_CURVE_LENGTH_H, **join_parameters())
+             min_curve_length_h=MIN_CURVE_LENGTH_H,
+             min_uncorroborated_score=MIN_UNCORROBORATED_SCORE, **join_parameters())
     return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
                       placed=asm.placed, component=asm.component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings)
