@@ -315,6 +315,30 @@ def _rank(j: Join) -> float:
     return float(j.evidence.get("margin", j.score))
 
 
+def _assemble(joins: list[Join], data: list, h: float):
+    """The assembly (:func:`refit3d.assemble.assemble`) of these joins, taken by :func:`_rank`."""
+    from refit3d import assemble
+
+    edges = [(j.a, j.b, j.transform, _rank(j)) for j in joins]
+    return assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
+
+
+def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b: set,
+                 verified: dict) -> bool:
+    """Whether a contact in `found` between a fragment of each side verifies as a join.
+
+    `found` are the contacts of :func:`refit3d.joins.contacts`; `verified` caches
+    :func:`_seam_verifies` per contact for these poses.
+    """
+    for c in found:
+        if (c[0] in side_a and c[1] in side_b) or (c[0] in side_b and c[1] in side_a):
+            if c not in verified:
+                verified[c] = _seam_verifies(poses, data, *c)
+            if verified[c]:
+                return True
+    return False
+
+
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join."""
     from refit3d import align
@@ -341,7 +365,6 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Returns
     the new assembly, the joins used and the rejected joins.
     """
-    from refit3d import assemble
     from refit3d.joins import contacts
 
     soft = {}
@@ -351,23 +374,18 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
             if k not in soft or j.score > soft[k].score:
                 soft[k] = j
     order = sorted(soft.values(), key=lambda j: (-j.score, keys[j.a], keys[j.b]))
-    clouds = [d.points for d in data]
     taken = []
     for j in order:
         comp = asm.component
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
         trial = joins + [j]
-        edges = [(x.a, x.b, x.transform, _rank(x)) for x in trial]
-        new = assemble.assemble(len(data), edges, clouds=clouds, h=h)
+        new = _assemble(trial, data, h)
         if len(new.used) != len(trial):
             continue  # it collides, or disagrees with a loop
         side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
         side_b = set(np.flatnonzero(comp == comp[j.b]).tolist()) if asm.placed[j.b] else {j.b}
-        support = [c for c in contacts(new.poses, trial, data)
-                   if ((c[0] in side_a and c[1] in side_b) or (c[0] in side_b and c[1] in side_a))
-                   and _seam_verifies(new.poses, data, *c)]
-        if support:
+        if _second_seam(new.poses, contacts(new.poses, trial, data), data, side_a, side_b, {}):
             asm, joins = new, trial
             taken.append(j)
     if taken:
@@ -413,9 +431,9 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     weakest such join is dropped and the assembly rebuilt, until none is left. On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
-    (the wrong ones 8-26). Returns the new assembly, the joins kept and the rejected ones.
+    (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design
+    measurements). Returns the new assembly, the joins kept and the rejected ones.
     """
-    from refit3d import assemble
     from refit3d.joins import contacts
 
     while True:
@@ -427,16 +445,9 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             label = _bridge_sides(len(data), joins, x)
             if label is None:
                 continue
-            sides = {label[j.a], label[j.b]}
-            support = False
-            for c in found:
-                if {label[c[0]], label[c[1]]} == sides:
-                    if c not in verified:
-                        verified[c] = _seam_verifies(asm.poses, data, *c)
-                    if verified[c]:
-                        support = True
-                        break
-            if not support:
+            side_a = set(np.flatnonzero(label == label[j.a]).tolist())
+            side_b = set(np.flatnonzero(label == label[j.b]).tolist())
+            if not _second_seam(asm.poses, found, data, side_a, side_b, verified):
                 weak.append(x)
         if not weak:
             return asm, joins, rejected
@@ -446,8 +457,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             f"uncorroborated: the only link between its two parts, no second seam between "
             f"them verifies, and its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}"))]
         joins = joins[:x] + joins[x + 1:]
-        edges = [(k.a, k.b, k.transform, _rank(k)) for k in joins]
-        asm = assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
+        asm = _assemble(joins, data, h)
         rejected += [replace(joins[e], accepted=False,
                              reason=f"not used by the assembly: {why}")
                      for e, why in asm.rejected]  # a subset of a consistent set: none expected
@@ -480,7 +490,6 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     """
     import sys
 
-    from refit3d import assemble
 
     frags = list(fragments)
     if len(frags) < 2:
@@ -525,9 +534,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
         rejected += [j for j in joins if j is not (acc[0] if acc else None)]
     # Most distinctive first: a join's margin over its best rival (joins.exclusive).
     best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
-    edges = [(j.a, j.b, j.transform, _rank(j)) for j in best]
     h = float(np.median([f.h for f in feats]))
-    asm = assemble.assemble(len(frags), edges, clouds=[d.points for d in data], h=h)
+    asm = _assemble(best, data, h)
     used = set(asm.used)
     reasons = dict(asm.rejected)
     joins = [j for e, j in enumerate(best) if e in used]
