@@ -748,9 +748,11 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
         return np.zeros((m, 3)), cen, cnt
     flat = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
     owner = np.repeat(np.arange(m), cnt)
-    S = np.zeros((m, 3, 3))
-    np.add.at(S, owner, np.einsum("ni,nj->nij", nrm[flat], nrm[flat]))
-    np.add.at(cen, owner, pts[flat])
+    outer = np.einsum("ni,nj->nij", nrm[flat], nrm[flat]).reshape(-1, 9)
+    S = np.column_stack([np.bincount(owner, weights=outer[:, k], minlength=m)
+                         for k in range(9)]).reshape(m, 3, 3)
+    cen = np.column_stack([np.bincount(owner, weights=pts[flat, k], minlength=m)
+                           for k in range(3)])
     cen /= np.maximum(cnt, 1)[:, None]
     _, vec = np.linalg.eigh(S)
     return vec[:, :, -1], cen, cnt

@@ -402,10 +402,10 @@ def polish_join(
     # Only points near their own edge can come near the other's edge at a seam: keep the
     # band within (surface_radius + 3) h of each edge (the trees are built once).
     band = (surface_radius + 3.0) * h
-    tree_ea = cKDTree(edge_a)
+    tree_ea, tree_eb = cKDTree(edge_a), cKDTree(edge_b)
     points_a, normals_a = _near(points_a, normals_a, tree_ea, band)
-    points_b, normals_b = _near(points_b, normals_b, cKDTree(edge_b), band)
-    tree_a = cKDTree(points_a)
+    points_b, normals_b = _near(points_b, normals_b, tree_eb, band)
+    tree_a, tree_b = cKDTree(points_a), cKDTree(points_b)
     for _ in range(iterations):
         R, t = T[:3, :3], T[:3, 3]
         eb, pb, nb = edge_b @ R.T + t, points_b @ R.T + t, normals_b @ R.T
@@ -414,30 +414,41 @@ def polish_join(
         src, dst = eb[ok], edge_a[i[ok]]
         if len(src) < 3:
             break
-        rows = [np.hstack([np.cross(src, np.eye(3)[k]), np.tile(np.eye(3)[k], (len(src), 1))])
-                for k in range(3)]
+        rows = [np.zeros((len(src), 6)) for _ in range(3)]
+        for k in range(3):
+            rows[k][:, :3] = _cross(src, np.eye(3)[k])
+            rows[k][:, 3 + k] = 1.0
         rhs = [dst[:, k] - src[:, k] for k in range(3)]
         planes = []
         near_b = np.isfinite(tree_ea.query(pb, distance_upper_bound=surface_radius * h)[0])
         da, ia = tree_a.query(pb[near_b], distance_upper_bound=plane_radius * h)
         oka = np.isfinite(da)
         planes.append((pb[near_b][oka], points_a[ia[oka]], normals_a[ia[oka]]))
-        near_a = cKDTree(eb).query(points_a, distance_upper_bound=surface_radius * h)[0]
-        near_a = np.isfinite(near_a)
-        db, ib = cKDTree(pb).query(points_a[near_a], distance_upper_bound=plane_radius * h)
+        # a's points in b's frame: the trees on b's own edge and points serve every step
+        qa = (points_a - t) @ R
+        near_a = np.isfinite(tree_eb.query(qa, distance_upper_bound=surface_radius * h)[0])
+        db, ib = tree_b.query(qa[near_a], distance_upper_bound=plane_radius * h)
         okb = np.isfinite(db)
         planes.append((pb[ib[okb]], points_a[near_a][okb], nb[ib[okb]]))
         n_plane = sum(len(p[0]) for p in planes)
         ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
         for x, q, n in planes:
             if len(x):
-                rows.append(ws * np.hstack([np.cross(x, n), n]))
+                rows.append(ws * np.column_stack([_cross(x, n), n]))
                 rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
         step, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
         T = _small_motion(step) @ T
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (or one of shape (3,)); ``np.cross`` without
+    its overhead, which dominated the small products of each polish step."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def _near(points: np.ndarray, normals: np.ndarray, edge_tree: cKDTree,
