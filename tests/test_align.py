@@ -340,13 +340,13 @@ def test_verify_rejects_hinged_mate(deg):
     v = verify_join(A, NA, SA, B, NB, SB, W, h=h)
     assert not v.accepted
     assert "normals" in v.reason or "do not fit" in v.reason
-    assert v.evidence["normal_angle_deg"] > deg - 10
-    assert v.evidence["bend_excess_deg"] > 25
     assert v.evidence["seam_fraction_a"] > 0.9
     # with the fit test off, the normals reject it
     v = verify_join(A, NA, SA, B, NB, SB, W, h=h,
                     thresholds=VerifyThresholds(max_fill_error=9.0, min_fill_ok=0.0))
     assert not v.accepted and "normals" in v.reason
+    assert v.evidence["normal_angle_deg"] > deg - 10
+    assert v.evidence["bend_excess_deg"] > 25
 
 
 def test_verify_rejects_short_seam():
@@ -406,8 +406,11 @@ def test_verify_rejects_gap_or_push_across_the_seam(shift):
     v = verify_join(A, NA, SA, B, NB, SB, S, h=h)
     assert not v.accepted
     assert "do not fit" in v.reason or "residual" in v.reason
-    assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
     assert v.evidence["seam_fraction_a"] > 0.5
+    # with the residual test off, the fill rejects it
+    v = verify_join(A, NA, SA, B, NB, SB, S, h=h, thresholds=VerifyThresholds(max_rms=9.0))
+    assert not v.accepted and "do not fit" in v.reason
+    assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
 
 
 # ---------------------------------------------------------------------------- generator

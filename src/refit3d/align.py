@@ -882,7 +882,8 @@ def verify_join(
        couple of h.
 
     The tests are applied in the order 1 (seam length, then residual), 2, 4, 3; the first
-    that fails gives `reason`. Fill assumes each fragment is sampled about uniformly.
+    that fails gives `reason`, and the tests after it are not run (their numbers are absent
+    from `evidence`). Fill assumes each fragment is sampled about uniformly.
 
     Parameters
     ----------
@@ -957,8 +958,24 @@ def verify_join(
                "seam_length": seam_length, "seam_length_h": seam_length / h,
                "min_seam_length": min_len, "extent": extent})
 
+    overlap, normal_agreement = 0.0, 0.0
+
+    def verdict(reason: str) -> Verification:
+        return Verification(accepted=reason.startswith("accepted"), reason=reason, rms=rms,
+                            seam_length=seam_length, overlap_fraction=overlap,
+                            normal_agreement=normal_agreement, evidence=ev)
+
+    # The tests run in the order of the verdict, each only if all before it passed: most
+    # candidates fail early, and the later tests cost most.
+    if n_seam == 0:
+        return verdict(f"contours never within {th.seam_tol:g}h of each other")
+    if seam_length < min_len:
+        return verdict(f"seam {seam_length / h:.1f}h shorter than {min_len / h:.1f}h")
+    if rms > th.max_rms * h:
+        return verdict(f"seam residual {rms / h:.2f}h > {th.max_rms:g}h")
+
     # (ii) overlap away from the seam -------------------------------------------------------
-    seam_pts = np.vstack([SA[on_a], SB[on_b]]) if n_seam else np.vstack([SA, SB])
+    seam_pts = np.vstack([SA[on_a], SB[on_b]])
     tree_s = cKDTree(seam_pts)
     far_a = tree_s.query(A, k=1)[0] > th.away * h
     far_b = tree_s.query(B, k=1)[0] > th.away * h
@@ -972,6 +989,34 @@ def verify_join(
     ev.update({"overlap_fraction": overlap, "overlap_fraction_a": frac_a,
                "overlap_fraction_b": frac_b, "far_points_a": int(far_a.sum()),
                "far_points_b": int(far_b.sum())})
+
+    if overlap > th.max_overlap:
+        who = "B within" if frac_b >= frac_a else "A within"
+        other = "A" if frac_b >= frac_a else "B"
+        return verdict(f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of "
+                       f"{other} away from the seam")
+
+    # (iv) fit along the seam: A and B together fill the disc around each seam station
+    filler = _SeamFill(A, tree_a, SA, B0, cKDTree(B0), SB0, h=h, r=th.fill_radius * h)
+    fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
+                                  window=th.fill_window)
+    fill_noise = filler.noise
+    fill_tol = th.fill_tol + fill_noise
+    max_fill_error = th.max_fill_error + 0.5 * fill_noise
+    if fit_q.size:
+        ev.update({"fill_median": float(np.median(fit_q)),
+                   "fill_error": float(np.median(np.abs(fit_q - 1.0))),
+                   "fill_ok_fraction": float(np.mean(np.abs(fit_q - 1.0) <= fill_tol))})
+    else:
+        ev.update({"fill_median": 0.0, "fill_error": 1.0, "fill_ok_fraction": 0.0})
+    ev.update({"fill_noise": fill_noise, "max_fill_error": max_fill_error})
+
+    if ev["fill_error"] > max_fill_error or ev["fill_ok_fraction"] < th.min_fill_ok:
+        return verdict(
+            f"outlines do not fit along the seam: A and B fill the discs at the seam to "
+            f"{ev['fill_median']:.2f} (median error {ev['fill_error']:.2f} > "
+            f"{max_fill_error:.2f}, or {100 * ev['fill_ok_fraction']:.0f}% < "
+            f"{100 * th.min_fill_ok:.0f}% of the stations within {fill_tol:.2f})")
 
     # (iii) continuity across the seam ------------------------------------------------------
     sel = np.flatnonzero(on_a)
@@ -1019,39 +1064,7 @@ def verify_join(
     ev["continuity_stations"] = n_valid
     ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
-    # (iv) fit along the seam: A and B together fill the disc around each seam station
-    filler = _SeamFill(A, tree_a, SA, B0, cKDTree(B0), SB0, h=h, r=th.fill_radius * h)
-    fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
-                                  window=th.fill_window)
-    fill_noise = filler.noise
-    fill_tol = th.fill_tol + fill_noise
-    max_fill_error = th.max_fill_error + 0.5 * fill_noise
-    if fit_q.size:
-        ev.update({"fill_median": float(np.median(fit_q)),
-                   "fill_error": float(np.median(np.abs(fit_q - 1.0))),
-                   "fill_ok_fraction": float(np.mean(np.abs(fit_q - 1.0) <= fill_tol))})
-    else:
-        ev.update({"fill_median": 0.0, "fill_error": 1.0, "fill_ok_fraction": 0.0})
-    ev.update({"fill_noise": fill_noise, "max_fill_error": max_fill_error})
-
-    # verdict -------------------------------------------------------------------------------
-    if n_seam == 0:
-        reason = f"contours never within {th.seam_tol:g}h of each other"
-    elif seam_length < min_len:
-        reason = f"seam {seam_length / h:.1f}h shorter than {min_len / h:.1f}h"
-    elif rms > th.max_rms * h:
-        reason = f"seam residual {rms / h:.2f}h > {th.max_rms:g}h"
-    elif overlap > th.max_overlap:
-        who = "B within" if frac_b >= frac_a else "A within"
-        other = "A" if frac_b >= frac_a else "B"
-        reason = (f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of {other} "
-                  f"away from the seam")
-    elif ev["fill_error"] > max_fill_error or ev["fill_ok_fraction"] < th.min_fill_ok:
-        reason = (f"outlines do not fit along the seam: A and B fill the discs at the seam "
-                  f"to {ev['fill_median']:.2f} (median error {ev['fill_error']:.2f} > "
-                  f"{max_fill_error:.2f}, or {100 * ev['fill_ok_fraction']:.0f}% < "
-                  f"{100 * th.min_fill_ok:.0f}% of the stations within {fill_tol:.2f})")
-    elif ev["continuity_stations"] == 0:
+    if ev["continuity_stations"] == 0:
         reason = "no surface points near the seam to check continuity"
     elif bend["bend_excess_deg"] > th.max_normal_angle:
         reason = (f"surfaces do not continue: normals differ by "
@@ -1064,7 +1077,4 @@ def verify_join(
         reason = (f"accepted: seam {seam_length / h:.1f}h at rms {rms / h:.2f}h, overlap "
                   f"{100 * overlap:.1f}%, normals {normal_agreement:.3f}, opposite sides "
                   f"{100 * side_fraction:.0f}%")
-    accepted = reason.startswith("accepted")
-    return Verification(accepted=accepted, reason=reason, rms=rms, seam_length=seam_length,
-                        overlap_fraction=overlap, normal_agreement=normal_agreement,
-                        evidence=ev)
+    return verdict(reason)
