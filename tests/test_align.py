@@ -335,7 +335,8 @@ def test_verify_rejects_hinged_mate(deg):
     """A straight seam lets B hinge about it with the contours still coinciding: the
     normals must disagree."""
     A, NA, SA, B, NB, SB, h = plane_halves()
-    assert verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=h).accepted
+    v = verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=h)
+    assert v.accepted and v.check == "accepted"
     W = about_axis(np.radians(deg), [0, 1, 0], np.zeros(3))
     v = verify_join(A, NA, SA, B, NB, SB, W, h=h)
     assert not v.accepted
@@ -344,7 +345,7 @@ def test_verify_rejects_hinged_mate(deg):
     # with the fit test off, the normals reject it
     v = verify_join(A, NA, SA, B, NB, SB, W, h=h,
                     thresholds=VerifyThresholds(max_fill_error=9.0, min_fill_ok=0.0))
-    assert not v.accepted and "normals" in v.reason
+    assert not v.accepted and "normals" in v.reason and v.check == "normals"
     assert v.evidence["normal_angle_deg"] > deg - 10
     assert v.evidence["bend_excess_deg"] > 25
 
@@ -409,7 +410,7 @@ def test_verify_rejects_gap_or_push_across_the_seam(shift):
     assert v.evidence["seam_fraction_a"] > 0.5
     # with the residual test off, the fill rejects it
     v = verify_join(A, NA, SA, B, NB, SB, S, h=h, thresholds=VerifyThresholds(max_rms=9.0))
-    assert not v.accepted and "do not fit" in v.reason
+    assert not v.accepted and "do not fit" in v.reason and v.check == "fill"
     assert (v.evidence["fill_median"] < 0.8) if shift > 0 else (v.evidence["fill_median"] > 1.2)
 
 

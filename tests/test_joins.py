@@ -60,6 +60,9 @@ def test_exclusive_keeps_a_clear_best_mate_and_records_its_margin():
     v = _verdicts([[_claim(0, 1, 20.0, range(0, 50))], [_claim(0, 2, 10.0, range(5, 45))]])
     assert v[(0, 1, 20.0)] == (True, pytest.approx(10.0))
     assert v[(0, 2, 10.0)][0] is False
+    out = joins.exclusive([[_claim(0, 1, 20.0, range(0, 50))],
+                           [_claim(0, 2, 10.0, range(5, 45))]], ["f0", "f1", "f2"])
+    assert [js[0].check for js in out] == ["accepted", "rival"]  # a soft rejection
 
 
 def test_exclusive_rejects_both_claims_of_a_stretch_that_two_fragments_fit_alike():

@@ -271,25 +271,29 @@ def _square(x0: float, y0: float, size: float = 20.0):
                            edges=[edge])
 
 
-def _join(a: int, b: int, T: np.ndarray, score: float, reason: str) -> Join:
+def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted") -> Join:
     return Join(a=a, b=b, curve_a=0, curve_b=0, transform=T, score=score, lcs_length=0,
                 similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64), rms=0.0,
-                seam_length=0.0, accepted=reason.startswith("accepted"), reason=reason)
+                seam_length=0.0, accepted=check == "accepted", reason=check, check=check)
 
 
-@pytest.mark.parametrize("shift, merged", [(0.0, True), (30.0, False)])
-def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, merged):
+@pytest.mark.parametrize("shift, check, merged",
+                         [(0.0, "evidence", True), (0.0, "rival", True), (0.0, "fill", True),
+                          (0.0, "overlap", False), (0.0, "smooth", False),
+                          (30.0, "evidence", False)])
+def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check, merged):
     # 2 x 2 tiles (20 x 20, 40 h): 0 | 1 below, 3 | 2 above; 0-1 and 3-2 are joined, 1-2
-    # only weakly. Put right, the weak join also closes the seam between 0 and 3 (which
-    # verifies as a join); shifted, it closes nothing.
+    # only weakly (too little evidence, a rival about as good, outlines that do not quite
+    # fill). Put right, the weak join also closes the seam between 0 and 3 (which verifies
+    # as a join); shifted, it closes nothing. A join that failed a hard test never merges.
     from refit3d import assemble
 
     data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
     eye = np.eye(4)
-    strong = [_join(0, 1, eye, 20.0, "accepted"), _join(3, 2, eye, 20.0, "accepted")]
+    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
     weak_T = eye.copy()
     weak_T[1, 3] = shift
-    weak = _join(1, 2, weak_T, 5.0, "too little evidence: score 5.0 < 10")
+    weak = _join(1, 2, weak_T, 5.0, check)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     keys = list(range(4))
@@ -299,6 +303,7 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, merge
     assert (weak in rejected) is not merged
     if merged:
         assert used[-1].accepted and used[-1].reason.startswith("accepted by corroboration")
+        assert used[-1].check == "corroborated"
         np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)
 
 
@@ -314,8 +319,7 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
     weak_T = eye.copy()
     weak_T[1, 3] = shift
     weak_score = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    used = [_join(0, 1, eye, 20.0, "accepted"), _join(3, 2, eye, 20.0, "accepted"),
-            _join(1, 2, weak_T, weak_score, "accepted")]
+    used = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0), _join(1, 2, weak_T, weak_score)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in used],
                             clouds=[d.points for d in data], h=0.5)
     assert asm.n_components == 1
@@ -325,4 +329,5 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
     if not kept:
         assert [(j.a, j.b) for j in rejected] == [(1, 2)]
         assert rejected[0].reason.startswith("uncorroborated")
+        assert rejected[0].check == "uncorroborated"
         assert asm2.placed.all()  # both halves stay assembled

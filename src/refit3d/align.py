@@ -725,6 +725,10 @@ class Verification:
         Median ``|n_a . n_b|`` over the seam stations (1 = tangent planes agree).
     evidence : dict
         Every number the verdict was drawn from (str -> float/int).
+    check : str
+        The test that decided, for programs: ``"accepted"``, or the failed test, one of
+        ``"seam"`` (no or too short a seam), ``"residual"``, ``"overlap"``, ``"fill"``,
+        ``"continuity"`` (no surface points at the seam), ``"normals"``, ``"sides"``.
     """
 
     accepted: bool
@@ -734,6 +738,7 @@ class Verification:
     overlap_fraction: float
     normal_agreement: float
     evidence: dict = field(default_factory=dict)
+    check: str = "accepted"
 
 
 def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: cKDTree,
@@ -960,19 +965,19 @@ def verify_join(
 
     overlap, normal_agreement = 0.0, 0.0
 
-    def verdict(reason: str) -> Verification:
-        return Verification(accepted=reason.startswith("accepted"), reason=reason, rms=rms,
+    def verdict(check: str, reason: str) -> Verification:
+        return Verification(accepted=check == "accepted", reason=reason, rms=rms,
                             seam_length=seam_length, overlap_fraction=overlap,
-                            normal_agreement=normal_agreement, evidence=ev)
+                            normal_agreement=normal_agreement, evidence=ev, check=check)
 
     # The tests run in the order of the verdict, each only if all before it passed: most
     # candidates fail early, and the later tests cost most.
     if n_seam == 0:
-        return verdict(f"contours never within {th.seam_tol:g}h of each other")
+        return verdict("seam", f"contours never within {th.seam_tol:g}h of each other")
     if seam_length < min_len:
-        return verdict(f"seam {seam_length / h:.1f}h shorter than {min_len / h:.1f}h")
+        return verdict("seam", f"seam {seam_length / h:.1f}h shorter than {min_len / h:.1f}h")
     if rms > th.max_rms * h:
-        return verdict(f"seam residual {rms / h:.2f}h > {th.max_rms:g}h")
+        return verdict("residual", f"seam residual {rms / h:.2f}h > {th.max_rms:g}h")
 
     # (ii) overlap away from the seam -------------------------------------------------------
     seam_pts = np.vstack([SA[on_a], SB[on_b]])
@@ -993,7 +998,7 @@ def verify_join(
     if overlap > th.max_overlap:
         who = "B within" if frac_b >= frac_a else "A within"
         other = "A" if frac_b >= frac_a else "B"
-        return verdict(f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of "
+        return verdict("overlap", f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of "
                        f"{other} away from the seam")
 
     # (iv) fit along the seam: A and B together fill the disc around each seam station
@@ -1013,7 +1018,7 @@ def verify_join(
 
     if ev["fill_error"] > max_fill_error or ev["fill_ok_fraction"] < th.min_fill_ok:
         return verdict(
-            f"outlines do not fit along the seam: A and B fill the discs at the seam to "
+            "fill", f"outlines do not fit along the seam: A and B fill the discs at the seam to "
             f"{ev['fill_median']:.2f} (median error {ev['fill_error']:.2f} > "
             f"{max_fill_error:.2f}, or {100 * ev['fill_ok_fraction']:.0f}% < "
             f"{100 * th.min_fill_ok:.0f}% of the stations within {fill_tol:.2f})")
@@ -1065,16 +1070,15 @@ def verify_join(
     ev.update({"normal_agreement": normal_agreement, "side_fraction": side_fraction, **bend})
 
     if ev["continuity_stations"] == 0:
-        reason = "no surface points near the seam to check continuity"
-    elif bend["bend_excess_deg"] > th.max_normal_angle:
-        reason = (f"surfaces do not continue: normals differ by "
-                  f"{bend['normal_angle_deg']:.0f} deg at the seam (the surfaces' own bend "
-                  f"accounts for {bend['expected_bend_deg']:.0f})")
-    elif side_fraction < th.min_side_fraction:
-        reason = (f"B on the same side of the seam as A at {100 * (1 - side_fraction):.0f}% "
-                  "of the seam")
-    else:
-        reason = (f"accepted: seam {seam_length / h:.1f}h at rms {rms / h:.2f}h, overlap "
-                  f"{100 * overlap:.1f}%, normals {normal_agreement:.3f}, opposite sides "
-                  f"{100 * side_fraction:.0f}%")
-    return verdict(reason)
+        return verdict("continuity", "no surface points near the seam to check continuity")
+    if bend["bend_excess_deg"] > th.max_normal_angle:
+        return verdict("normals", f"surfaces do not continue: normals differ by "
+                                  f"{bend['normal_angle_deg']:.0f} deg at the seam (the "
+                                  f"surfaces' own bend accounts for "
+                                  f"{bend['expected_bend_deg']:.0f})")
+    if side_fraction < th.min_side_fraction:
+        return verdict("sides", f"B on the same side of the seam as A at "
+                                f"{100 * (1 - side_fraction):.0f}% of the seam")
+    return verdict("accepted", f"accepted: seam {seam_length / h:.1f}h at rms {rms / h:.2f}h, "
+                               f"overlap {100 * overlap:.1f}%, normals {normal_agreement:.3f}, "
+                               f"opposite sides {100 * side_fraction:.0f}%")

@@ -82,6 +82,13 @@ class Join:
         The numbers the verdict was drawn from.
     seam : tuple of two ndarray of int64
         Stations of curve a and of curve b that lie on the aligned seam.
+    check : str
+        The test that decided, for programs: ``"accepted"``, a test of
+        :func:`refit3d.align.verify_join` (:class:`refit3d.align.Verification`), or
+        ``"smooth"`` (the seam runs along a smooth stretch), ``"evidence"`` (score below
+        ``MIN_SCORE``), ``"rival"`` (:func:`exclusive`); after assembly
+        (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
+        because a second seam corroborates it), ``"uncorroborated"`` and ``"unused"``.
     """
 
     a: int
@@ -101,6 +108,7 @@ class Join:
     reason: str
     evidence: dict = field(default_factory=dict)
     seam: tuple = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+    check: str = "accepted"
 
     def to_dict(self, names: list[str] | None = None) -> dict:
         d = {
@@ -117,6 +125,7 @@ class Join:
             "seam_length": float(self.seam_length),
             "accepted": bool(self.accepted),
             "reason": self.reason,
+            "check": self.check,
             "transform": np.asarray(self.transform, dtype=float).tolist(),
             "evidence": {k: (float(v) if isinstance(v, (np.floating, float)) else v)
                          for k, v in self.evidence.items()},
@@ -432,14 +441,14 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
     smooth = max(float(da.smooth[ia][seam_a].mean()) if len(seam_a) else 0.0,
                  float(db.smooth[ib][seam_b].mean()) if len(seam_b) else 0.0)
-    accepted, reason = v.accepted, v.reason
+    accepted, reason, check = v.accepted, v.reason, v.check
     if accepted and dev < MIN_SEAM_DEVIATION_H:
-        accepted = False
+        accepted, check = False, "smooth"
         reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
                   "(a smooth stretch such as the rim slides along itself)")
     elif (accepted and smooth > MAX_SMOOTH_SEAM
           and (1.0 - smooth) * v.seam_length < MIN_SHAPED_SEAM_H * h):
-        accepted = False
+        accepted, check = False, "smooth"
         reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
                   f"stretches and its shaped part is only {(1 - smooth) * v.seam_length / h:.0f}h "
                   "long (a rim fits any other rim flipped over)")
@@ -447,7 +456,7 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = _score(v.seam_length, v.rms, h, float(v.evidence.get("fill_ok_fraction", 0.0)))
     if accepted and score < MIN_SCORE:
-        accepted = False
+        accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "
                   f"over {v.seam_length / h:.0f}h at rms {v.rms / h:.2f}h)")
     return Join(a=a, b=b, curve_a=ia, curve_b=ib, transform=T,
@@ -455,7 +464,8 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
                 lcs_length=int(L),
                 similarity=float(xi), m=int(m), n=int(n), pairs=pairs, rms=float(v.rms),
                 seam_length=float(v.seam_length), accepted=bool(accepted), reason=reason,
-                evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64)))
+                evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64)),
+                check=check)
 
 
 def feature_scale(features: Sequence[FragmentFeatures]) -> np.ndarray:
@@ -554,7 +564,8 @@ def exclusive(cand: list[list[Join]], names: list[str]) -> list[list[Join]]:
                           f"ambiguous: {names[other2]} fits the same stretch of "
                           f"{names[frag]}'s contour almost as well (score {best:.1f} vs "
                           f"{j.score:.1f})")
-                row.append(replace(j, accepted=False, reason=reason, evidence=ev))
+                row.append(replace(j, accepted=False, reason=reason, evidence=ev,
+                                   check="rival"))
             else:
                 row.append(replace(j, evidence=ev))
         out.append(row)

@@ -302,9 +302,15 @@ def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
     return fragment_features(*args)
 
 
-#: Candidates rejected for these reasons alone may still merge two components of the
-#: assembly when a second seam corroborates them (:func:`_corroborated_merges`).
-SOFT_REJECTIONS = ("too little evidence", "outlines do not fit")
+#: Candidates rejected by these checks (``Join.check``) may still merge two components of
+#: the assembly when a second seam corroborates them (:func:`_corroborated_merges`): too
+#: little evidence, outlines that do not quite fill each other, and a rival about as good
+#: on the same stretch (:func:`refit3d.joins.exclusive`). Adding the rivals, on cached
+#: candidates of 12-piece vessels (5 shapes x 4 seeds), raised part accuracy from 0.783 to
+#: 0.804 at noise 0.05 % of D and from 0.479 to 0.488 at 0.2 %, with the same 2 and 8
+#: false joins; on 24 pieces (10 runs) 0.100 -> 0.104, 9 -> 10 false joins; on 6 pieces
+#: (20 runs) no change (one-off replays, BENCHMARKS.md, fifth session's design measurements).
+SOFT_CHECKS = ("evidence", "fill", "rival")
 
 
 def _rank(j: Join) -> float:
@@ -355,11 +361,12 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                          keys: list, h: float):
     """Merge components with weakly verified joins that a second seam corroborates.
 
-    A join rejected only for weak evidence (a short seam, or outlines that do not quite
-    fill each other) is tried, best score first, when it links two components: it is kept
-    if the merged assembly does not collide (:func:`refit3d.assemble.assemble`) and it
-    brings the edges of some *other* pair of fragments, one from each component, together
-    (:func:`refit3d.joins.contacts`) along a seam that passes
+    A join rejected only for weak evidence (a short seam, outlines that do not quite fill
+    each other, or a rival about as good; ``SOFT_CHECKS``) is tried, best score first, when
+    it links two components: it is kept if the merged assembly does not collide
+    (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
+    fragments, one from each component, together (:func:`refit3d.joins.contacts`) along a
+    seam that passes
     :func:`refit3d.align.verify_join` on its own. A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Returns
@@ -369,7 +376,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
 
     soft = {}
     for j in rejected:
-        if j.reason.startswith(SOFT_REJECTIONS):
+        if j.check in SOFT_CHECKS:
             k = (min(j.a, j.b), max(j.a, j.b))
             if k not in soft or j.score > soft[k].score:
                 soft[k] = j
@@ -391,8 +398,9 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     if taken:
         ids = {id(j) for j in taken}
         rejected = [j for j in rejected if id(j) not in ids]
-        joins = [replace(j, accepted=True, reason=j.reason if id(j) not in ids else
-                         f"accepted by corroboration: {j.reason}") for j in joins]
+        joins = [j if id(j) not in ids else
+                 replace(j, accepted=True, check="corroborated",
+                         reason=f"accepted by corroboration: {j.reason}") for j in joins]
     return asm, joins, rejected
 
 
@@ -453,12 +461,12 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             return asm, joins, rejected
         x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
         j = joins[x]
-        rejected = rejected + [replace(j, accepted=False, reason=(
+        rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
             f"uncorroborated: the only link between its two parts, no second seam between "
             f"them verifies, and its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}"))]
         joins = joins[:x] + joins[x + 1:]
         asm = _assemble(joins, data, h)
-        rejected += [replace(joins[e], accepted=False,
+        rejected += [replace(joins[e], accepted=False, check="unused",
                              reason=f"not used by the assembly: {why}")
                      for e, why in asm.rejected]  # a subset of a consistent set: none expected
         joins = [joins[e] for e in asm.used]
@@ -546,7 +554,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     for e, j in enumerate(best):
         if e not in used:
             why = reasons.get(e, "redundant")
-            rejected.append(replace(j, accepted=False, reason=f"not used by the assembly: {why}"))
+            rejected.append(replace(j, accepted=False, check="unused",
+                                    reason=f"not used by the assembly: {why}"))
     rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     t = lap("assemble", t)
 
