@@ -720,9 +720,10 @@ class Verification:
         ``seam_tol * h`` (coordinate units).
     overlap_fraction : float
         Largest fraction, over the two fragments, of away-from-seam points that lie within
-        ``overlap_dist * h`` of the other surface.
+        ``overlap_dist * h`` of the other surface; 0 when an earlier test failed.
     normal_agreement : float
-        Median ``|n_a . n_b|`` over the seam stations (1 = tangent planes agree).
+        Median ``|n_a . n_b|`` over the seam stations (1 = tangent planes agree); 0 when
+        an earlier test failed.
     evidence : dict
         Every number the verdict was drawn from (str -> float/int).
     check : str
