@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -94,3 +95,11 @@ def test_exclusive_does_not_depend_on_the_order_of_the_candidates():
             [_claim(2, 3, 11.0, range(0, 30), range(0, 30))], [_claim(0, 3, 19.5, range(40, 80))]]
     shuffled = [cand[2], cand[0], cand[3], cand[1]]
     assert _verdicts(cand) == _verdicts(cand[::-1]) == _verdicts(shuffled)
+
+
+def test_a_rejected_join_without_a_check_code_is_not_called_accepted():
+    j = _claim(0, 1, 20.0, range(0, 50))
+    assert j.check == "accepted"
+    assert replace(j, accepted=False, reason="by hand").check == "rejected"
+    assert replace(j, accepted=False, check="rival").check == "rival"
+    assert j.to_dict()["check"] == "accepted"

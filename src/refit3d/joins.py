@@ -88,7 +88,8 @@ class Join:
         ``"smooth"`` (the seam runs along a smooth stretch), ``"evidence"`` (score below
         ``MIN_SCORE``), ``"rival"`` (:func:`exclusive`); after assembly
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
-        because a second seam corroborates it), ``"uncorroborated"`` and ``"unused"``.
+        because a second seam corroborates it), ``"uncorroborated"`` and ``"unused"``;
+        ``"rejected"`` for a rejected join built without a code.
     """
 
     a: int
@@ -109,6 +110,10 @@ class Join:
     evidence: dict = field(default_factory=dict)
     seam: tuple = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
     check: str = "accepted"
+
+    def __post_init__(self) -> None:
+        if not self.accepted and self.check == "accepted":  # rejected without a code
+            object.__setattr__(self, "check", "rejected")
 
     def to_dict(self, names: list[str] | None = None) -> dict:
         d = {
