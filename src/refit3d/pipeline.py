@@ -329,6 +329,11 @@ def _assemble(joins: list[Join], data: list, h: float):
     return assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
 
 
+def _unused(j: Join, why: str) -> Join:
+    """Join `j`, rejected because the assembly did not use it (`why`)."""
+    return replace(j, accepted=False, check="unused", reason=f"not used by the assembly: {why}")
+
+
 def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b: set,
                  verified: dict) -> bool:
     """Whether a contact in `found` between a fragment of each side verifies as a join.
@@ -466,8 +471,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             f"them verifies, and its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}"))]
         joins = joins[:x] + joins[x + 1:]
         asm = _assemble(joins, data, h)
-        rejected += [replace(joins[e], accepted=False, check="unused",
-                             reason=f"not used by the assembly: {why}")
+        rejected += [_unused(joins[e], why)
                      for e, why in asm.rejected]  # a subset of a consistent set: none expected
         joins = [joins[e] for e in asm.used]
 
@@ -497,7 +501,6 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
         found.
     """
     import sys
-
 
     frags = list(fragments)
     if len(frags) < 2:
@@ -554,8 +557,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     for e, j in enumerate(best):
         if e not in used:
             why = reasons.get(e, "redundant")
-            rejected.append(replace(j, accepted=False, check="unused",
-                                    reason=f"not used by the assembly: {why}"))
+            rejected.append(_unused(j, why))
     rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     t = lap("assemble", t)
 
