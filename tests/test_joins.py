@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from _helpers import rigid
 from refit3d import joins
 
 
@@ -103,3 +104,76 @@ def test_a_rejected_join_without_a_check_code_is_not_called_accepted():
     assert replace(j, accepted=False, reason="by hand").check == "rejected"
     assert replace(j, accepted=False, check="rival").check == "rival"
     assert j.to_dict()["check"] == "accepted"
+
+
+def _cylinder_strips(n: int = 4, radius: float = 40.0, height: float = 40.0):
+    """`n` strips of a cylinder side by side, cut along wavy lines; each in its own frame.
+
+    Returns the MatchData-like fragments (points, normals, left and right edge), their true
+    poses (own frame -> world) and the joins of the chain 0-1-...-(n-1).
+    """
+    rng = np.random.default_rng(0)
+    width = 20.0  # arc length of a strip
+
+    def cut(k, z):
+        return k * width + 2.0 * np.sin(2.0 * np.pi * z / 15.0 + k)
+
+    def on_cylinder(arc, z):
+        th = arc / radius
+        p = np.column_stack([radius * np.cos(th), radius * np.sin(th), z])
+        return p, np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)])
+
+    g = np.arange(-5.0, n * width + 5.0, 0.5)
+    arc, z = (x.ravel() for x in np.meshgrid(g, np.arange(0.0, height, 0.5)))
+    arc = arc + rng.uniform(-0.1, 0.1, arc.size)
+    zs = np.arange(1.0, height - 1.0, 0.5)
+    data, poses, used = [], [], []
+    for k in range(n):
+        inside = (arc >= cut(k, z)) & (arc < cut(k + 1, z))
+        p, nrm = on_cylinder(arc[inside], z[inside])
+        edges = [on_cylinder(cut(k, zs), zs)[0], on_cylinder(cut(k + 1, zs), zs)[0]]
+        own = rigid(k + 1, scale=30.0)  # world -> the fragment's own frame
+        move = lambda q, own=own: q @ own[:3, :3].T + own[:3, 3]  # noqa: E731
+        data.append(SimpleNamespace(h=0.5, points=move(p), normals=nrm @ own[:3, :3].T,
+                                    edges=[move(e) for e in edges]))
+        poses.append(np.linalg.inv(own))
+        if k:
+            used.append(SimpleNamespace(a=k - 1, b=k, curve_a=1, curve_b=0))
+    return data, np.array(poses), used
+
+
+def test_polish_assembly_closes_the_errors_of_a_chain_of_joins_at_once():
+    from refit3d.seam import _small_motion
+
+    data, true, used = _cylinder_strips()
+    rng = np.random.default_rng(1)
+    start = true.copy()
+    for k in range(1, len(start)):  # each join off by about half a degree and a third h
+        c = data[k].points.mean(axis=0)
+        D = _small_motion(np.concatenate([rng.normal(scale=0.006, size=3),
+                                          rng.normal(scale=0.15, size=3)]))
+        join = np.linalg.inv(true[k - 1]) @ true[k] @ np.linalg.inv(_about(c)) @ D @ _about(c)
+        start[k] = start[k - 1] @ join  # the errors add up along the chain
+
+    def rms(poses, k):
+        d = data[k].points @ (poses[k] - true[k])[:3, :3].T + (poses[k] - true[k])[:3, 3]
+        return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+    out = joins.polish_assembly(start, used, data, order=[0, 1, 2, 3])
+    assert np.array_equal(out[0], start[0])  # the first fragment of the component stays
+    before = [rms(start, k) for k in range(1, 4)]
+    after = [rms(out, k) for k in range(1, 4)]
+    assert min(before) > 0.2 and max(after) < 0.05, (before, after)  # h = 0.5
+    # which fragment is held fixed moves the whole, never the fit of the seams
+    out2 = joins.polish_assembly(start, used, data, order=[2, 0, 1, 3])
+    assert np.array_equal(out2[2], start[2])
+    rel = [np.linalg.inv(out[k]) @ out[k + 1] for k in range(3)]
+    rel2 = [np.linalg.inv(out2[k]) @ out2[k + 1] for k in range(3)]
+    np.testing.assert_allclose(rel, rel2, atol=1e-3)
+
+
+def _about(c: np.ndarray) -> np.ndarray:
+    """The translation taking point `c` to the origin (4, 4)."""
+    T = np.eye(4)
+    T[:3, 3] = -c
+    return T

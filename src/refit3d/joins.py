@@ -43,9 +43,9 @@ __all__ = [
 
 #: Most points of a fragment used for the overlap and collision checks.
 MAX_CHECK_POINTS = 6000
-#: Sweeps and polish iterations per fragment of :func:`polish_assembly`.
-POLISH_SWEEPS = 3
-POLISH_ITERATIONS = 8
+#: Gauss-Newton steps of :func:`polish_assembly`, and steps between its contact searches.
+POLISH_ITERATIONS = 12
+POLISH_RECONTACT = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -597,24 +597,43 @@ def parameters() -> dict:
                 max_smooth_seam=MAX_SMOOTH_SEAM,
                 min_shaped_seam_h=MIN_SHAPED_SEAM_H, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
-                polish_sweeps=POLISH_SWEEPS, polish_iterations=POLISH_ITERATIONS,
+                polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
                 verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok)
 
 
+def _twist_adjoint(G: np.ndarray) -> np.ndarray:
+    """``(6, 6)`` map of a small motion ``(w, v)`` (``x -> x + w x x + v``) into the frame
+    that the rigid transform `G` maps onto: ``(R w, R v + t x R w)``."""
+    R, t = G[:3, :3], G[:3, 3]
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    A = np.zeros((6, 6))
+    A[:3, :3] = R
+    A[3:, :3] = tx @ R
+    A[3:, 3:] = R
+    return A
+
+
 def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData],
-                    order: Sequence[int], *, sweeps: int = POLISH_SWEEPS) -> np.ndarray:
-    """Refine the poses of an assembly against all of each fragment's mates at once.
+                    order: Sequence[int], *, iterations: int = POLISH_ITERATIONS,
+                    recontact: int = POLISH_RECONTACT) -> np.ndarray:
+    """Refine all poses of an assembly at once, so that every seam fits in the assembled frame.
 
     Pairwise joins each carry a small error (about a degree); along a chain of joins the
-    errors add up. Here every joined fragment in turn is polished
-    (:func:`refit3d.seam.polish_join`: edges meet, surfaces continue) against the union of
-    its mates as they are currently placed, for a few sweeps (Gauss-Seidel), so that loops
-    of joins close and each seam fits in the assembled frame. Its mates are the fragments a
-    join links it to and, found anew before each sweep, those of its component whose edges
-    now run along its own for at least ``MIN_CONTACT_H`` spacings (:func:`contacts`): the
-    seams that the assembly closed without a join (on five 12-piece vessels, part accuracy
-    0.35 without them, 0.37 with; modest, but free).
+    errors add up. Here the objective of :func:`refit3d.seam.polish_join` (edges meet,
+    surfaces continue) summed over every seam of the assembly is minimised over all poses
+    together, by Gauss-Newton steps: each step linearises every seam, both ways round
+    (:func:`refit3d.seam.seam_rows`; its edge term is one-sided), in the small motions of
+    both its fragments and solves one normal system for all of them, with the first
+    fragment of each component (in `order`) held fixed. The seams are those of the joins
+    and, found anew every `recontact` steps, those where the edges of two fragments of one
+    component now run along each other for at least ``MIN_CONTACT_H`` spacings
+    (:func:`contacts`): the loops of joins that the assembly closed. A joint step moves a
+    whole chain at once, where polishing one fragment at a time against its placed mates
+    (Gauss-Seidel, the earlier method) propagates a correction about one join per sweep: on
+    ten 12-piece vessels at noise 0.2 % of D, 64 / 76 / 78 of 96 placed fragments were
+    correct (1 % of D) after 3 / 16 / 32 such sweeps, 79 / 81 / 81 after 6 / 12 / 20 joint
+    steps (one-off replays, BENCHMARKS.md, sixth session's design measurements).
 
     Parameters
     ----------
@@ -624,8 +643,12 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         The joins of the assembly.
     data : sequence of MatchData
     order : sequence of int
-        The order in which fragments are visited (fixed by their content, not their index).
-    sweeps : int
+        The fragments in an order fixed by their content, not their index: the first of
+        each component is held fixed.
+    iterations : int
+        Most Gauss-Newton steps.
+    recontact : int
+        Steps between searches for new contacts.
 
     Returns
     -------
@@ -635,32 +658,77 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
     from refit3d import seam
 
     out = np.array(poses, dtype=np.float64, copy=True)
-    joined: dict[int, list[tuple[int, int, int]]] = {}
-    for j in used:
-        joined.setdefault(j.a, []).append((j.b, j.curve_b, j.curve_a))
-        joined.setdefault(j.b, []).append((j.a, j.curve_a, j.curve_b))
-    for _ in range(sweeps):
-        mates = {i: list(v) for i, v in joined.items()}
-        for i, k, ci, ck in contacts(out, used, data):
-            if not any(m == k and c == ci for m, _, c in mates.get(i, [])):
-                mates.setdefault(i, []).append((k, ck, ci))
-                mates.setdefault(k, []).append((i, ci, ck))
-        for i in order:
-            if i not in mates:
-                continue
-            inv = np.linalg.inv(out[i])
-            pts, nrm, edge, own = [], [], [], []
-            for k, ck, ci in mates[i]:
-                M = inv @ out[k]  # mate k in i's own frame
-                pts.append(data[k].points @ M[:3, :3].T + M[:3, 3])
-                nrm.append(data[k].normals @ M[:3, :3].T)
-                edge.append(data[k].edges[ck] @ M[:3, :3].T + M[:3, 3])
-                own.append(data[i].edges[ci])
-            D = seam.polish_join(np.vstack(pts), np.vstack(nrm), np.vstack(edge),
-                                 data[i].points, data[i].normals, np.vstack(own), np.eye(4),
-                                 h=data[i].h, iterations=POLISH_ITERATIONS)
-            out[i] = out[i] @ D
+    if not used:
+        return out
+    joined = sorted({(j.a, j.b, j.curve_a, j.curve_b) for j in used})
+    rank = {i: r for r, i in enumerate(order)}
+    sides: dict[tuple[int, int], seam.SeamSide] = {}
+
+    def side(i: int, c: int) -> seam.SeamSide:
+        if (i, c) not in sides:
+            sides[(i, c)] = seam.seam_side(data[i].points, data[i].normals, data[i].edges[c],
+                                           h=data[i].h)
+        return sides[(i, c)]
+
+    links: list = []
+    for it in range(iterations):
+        if it % max(1, recontact) == 0:
+            # each seam seen from the fragment first in `order`, and summed in that order:
+            # the result does not depend on the fragments' indices
+            found = {c if rank[c[0]] < rank[c[1]] else (c[1], c[0], c[3], c[2])
+                     for c in joined + contacts(out, used, data)}
+            links = sorted(found, key=lambda c: (rank[c[0]], rank[c[1]], c[2], c[3]))
+            members = sorted({x for c in links for x in c[:2]}, key=lambda i: rank[i])
+            col = {i: 6 * x for x, i in enumerate(members)}
+            fixed = _component_anchors(members, links)
+        H = np.zeros((6 * len(members),) * 2)
+        g = np.zeros(6 * len(members))
+        for i0, k0, ci0, ck0 in links:
+            h = 0.5 * (data[i0].h + data[k0].h)
+            # both ways round: the edge term of seam_rows is one-sided
+            for i, k, ci, ck in ((i0, k0, ci0, ck0), (k0, i0, ck0, ci0)):
+                G = np.linalg.inv(out[i])
+                rows = seam.seam_rows(side(i, ci), side(k, ck), G @ out[k], h=h)
+                if rows is None:
+                    continue
+                # k's motion in i's frame: the world motion of k less that of i, carried over
+                J = rows[0] @ _twist_adjoint(G)
+                JJ, Jr = J.T @ J, J.T @ rows[1]
+                a, b = col[i], col[k]
+                H[a:a + 6, a:a + 6] += JJ
+                H[b:b + 6, b:b + 6] += JJ
+                H[a:a + 6, b:b + 6] -= JJ
+                H[b:b + 6, a:a + 6] -= JJ
+                g[b:b + 6] += Jr
+                g[a:a + 6] -= Jr
+        free = np.ones(len(g), dtype=bool)
+        for i in fixed:
+            free[col[i]:col[i] + 6] = False
+        Hf = H[np.ix_(free, free)]
+        Hf += 1e-9 * max(1.0, float(np.trace(Hf))) * np.eye(len(Hf))
+        x = np.zeros(len(g))
+        x[free] = np.linalg.solve(Hf, g[free])
+        for i in members:
+            out[i] = seam._small_motion(x[col[i]:col[i] + 6]) @ out[i]
+        step = x.reshape(-1, 6)
+        h_min = min(data[i].h for i in members)
+        if np.abs(step[:, :3]).max() < 1e-6 and np.abs(step[:, 3:]).max() < 1e-5 * h_min:
+            break
     return out
+
+
+def _component_anchors(members: list[int], links: list) -> set[int]:
+    """The first fragment (in `members`' order) of each connected component of `links`."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pos = {i: x for x, i in enumerate(members)}
+    ij = np.array([(pos[c[0]], pos[c[1]]) for c in links], dtype=np.int64).reshape(-1, 2)
+    m = len(members)
+    graph = coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(m, m))
+    _, label = connected_components(graph, directed=False)
+    _, first = np.unique(label, return_index=True)
+    return {members[x] for x in first}
 
 
 #: In the assembled frame, two fragments of one component that no join links are also in

@@ -34,6 +34,7 @@ __all__ = [
     "Join",
     "Params",
     "Reassembly",
+    "assemble_candidates",
     "boundary_cloud",
     "fragment_contours",
     "fragment_features",
@@ -476,6 +477,61 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
         joins = [joins[e] for e in asm.used]
 
 
+def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: list[str],
+                        h: float) -> tuple:
+    """The assembly of the candidate joins of every fragment pair (paper 2.2, stitching).
+
+    Parameters
+    ----------
+    cand : list of list of Join
+        Per fragment pair, its candidates best first (:func:`refit3d.joins.candidate_joins`).
+    data : list of MatchData
+        Per fragment, what matching needs (:func:`refit3d.joins.match_data`).
+    keys : list
+        Per fragment, its content key (:func:`refit3d.joins.content_key`): breaks ties.
+    names : list of str
+        Fragment names, for the reasons of rejected joins.
+    h : float
+        Typical point spacing (coordinate units).
+
+    Returns
+    -------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> assembled frame.
+    asm : refit3d.assemble.Assembly
+        Which fragments are placed, and their components.
+    joins : list of Join
+        The joins used.
+    rejected : list of Join
+        Every other candidate, with its reason, best score first.
+    """
+    cand = exclusive(cand, names)
+    # The best accepted join of each fragment pair becomes an edge of the pose graph.
+    best: list[Join] = []
+    rejected: list[Join] = []
+    for joins in cand:
+        acc = [j for j in joins if j.accepted]
+        if acc:
+            best.append(acc[0])
+        rejected += [j for j in joins if j is not (acc[0] if acc else None)]
+    # Most distinctive first: a join's margin over its best rival (joins.exclusive).
+    best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
+    asm = _assemble(best, data, h)
+    used = set(asm.used)
+    reasons = dict(asm.rejected)
+    joins = [j for e, j in enumerate(best) if e in used]
+    asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
+    asm, joins, rejected = _pruned_bridges(asm, joins, rejected, data, keys, h)
+    by_content = sorted(range(len(data)), key=lambda i: keys[i])
+    poses = polish_assembly(asm.poses, joins, data, by_content)
+    for e, j in enumerate(best):
+        if e not in used:
+            why = reasons.get(e, "redundant")
+            rejected.append(_unused(j, why))
+    rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+    return poses, asm, joins, rejected
+
+
 def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
                verbose: bool = False) -> Reassembly:
     """Reassemble fragments: the whole pipeline of DESIGN.md.
@@ -534,31 +590,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     _SHARED.clear()
     t = lap("match, align, verify", t)
 
-    cand = exclusive(cand, names)
-    # The best accepted join of each fragment pair becomes an edge of the pose graph.
-    best: list[Join] = []
-    rejected: list[Join] = []
-    for joins in cand:
-        acc = [j for j in joins if j.accepted]
-        if acc:
-            best.append(acc[0])
-        rejected += [j for j in joins if j is not (acc[0] if acc else None)]
-    # Most distinctive first: a join's margin over its best rival (joins.exclusive).
-    best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
     h = float(np.median([f.h for f in feats]))
-    asm = _assemble(best, data, h)
-    used = set(asm.used)
-    reasons = dict(asm.rejected)
-    joins = [j for e, j in enumerate(best) if e in used]
-    asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
-    asm, joins, rejected = _pruned_bridges(asm, joins, rejected, data, keys, h)
-    by_content = sorted(range(len(frags)), key=lambda i: keys[i])
-    poses = polish_assembly(asm.poses, joins, data, by_content)
-    for e, j in enumerate(best):
-        if e not in used:
-            why = reasons.get(e, "redundant")
-            rejected.append(_unused(j, why))
-    rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+    poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
     t = lap("assemble", t)
 
     p = params.to_dict()

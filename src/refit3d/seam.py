@@ -21,15 +21,21 @@ pair proposes two motions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "SeamSide",
     "circle_deviation",
     "edge_stations",
     "frame_motions",
     "geodesic_curvature",
+    "polish_join",
     "rank_motions",
+    "seam_rows",
+    "seam_side",
     "station_frames",
 ]
 
@@ -399,48 +405,85 @@ def polish_join(
         The refined motion, b into a.
     """
     T = np.asarray(transform, dtype=np.float64).copy()
-    # Only points near their own edge can come near the other's edge at a seam: keep the
-    # band within (surface_radius + 3) h of each edge (the trees are built once).
-    band = (surface_radius + 3.0) * h
-    tree_ea, tree_eb = cKDTree(edge_a), cKDTree(edge_b)
-    points_a, normals_a = _near(points_a, normals_a, tree_ea, band)
-    points_b, normals_b = _near(points_b, normals_b, tree_eb, band)
-    tree_a, tree_b = cKDTree(points_a), cKDTree(points_b)
+    sa = seam_side(points_a, normals_a, edge_a, h=h, surface_radius=surface_radius)
+    sb = seam_side(points_b, normals_b, edge_b, h=h, surface_radius=surface_radius)
     for _ in range(iterations):
-        R, t = T[:3, :3], T[:3, 3]
-        eb, pb, nb = edge_b @ R.T + t, points_b @ R.T + t, normals_b @ R.T
-        d, i = tree_ea.query(eb, distance_upper_bound=1.5 * h)
-        ok = np.isfinite(d)
-        src, dst = eb[ok], edge_a[i[ok]]
-        if len(src) < 3:
+        rows = seam_rows(sa, sb, T, h=h, surface_radius=surface_radius,
+                         surface_weight=surface_weight, plane_radius=plane_radius)
+        if rows is None:
             break
-        rows = [np.zeros((len(src), 6)) for _ in range(3)]
-        for k in range(3):
-            rows[k][:, :3] = _cross(src, np.eye(3)[k])
-            rows[k][:, 3 + k] = 1.0
-        rhs = [dst[:, k] - src[:, k] for k in range(3)]
-        planes = []
-        near_b = np.isfinite(tree_ea.query(pb, distance_upper_bound=surface_radius * h)[0])
-        da, ia = tree_a.query(pb[near_b], distance_upper_bound=plane_radius * h)
-        oka = np.isfinite(da)
-        planes.append((pb[near_b][oka], points_a[ia[oka]], normals_a[ia[oka]]))
-        # a's points in b's frame: the trees on b's own edge and points serve every step
-        qa = (points_a - t) @ R
-        near_a = np.isfinite(tree_eb.query(qa, distance_upper_bound=surface_radius * h)[0])
-        db, ib = tree_b.query(qa[near_a], distance_upper_bound=plane_radius * h)
-        okb = np.isfinite(db)
-        planes.append((pb[ib[okb]], points_a[near_a][okb], nb[ib[okb]]))
-        n_plane = sum(len(p[0]) for p in planes)
-        ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
-        for x, q, n in planes:
-            if len(x):
-                rows.append(ws * np.column_stack([_cross(x, n), n]))
-                rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
-        step, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
+        step, *_ = np.linalg.lstsq(rows[0], rows[1], rcond=None)
         T = _small_motion(step) @ T
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
+
+
+@dataclass(frozen=True, eq=False)
+class SeamSide:
+    """One fragment's side of a seam, in its own frame: the edge stations of one contour
+    and the points (with normals) within ``surface_radius + 3`` h of them, with kd-trees.
+
+    Only points near their own edge can come near the other's edge at a seam; the trees
+    are built once and serve every step of :func:`polish_join` and
+    :func:`refit3d.joins.polish_assembly`.
+    """
+
+    edge: np.ndarray
+    edge_tree: cKDTree
+    points: np.ndarray
+    normals: np.ndarray
+    tree: cKDTree
+
+
+def seam_side(points: np.ndarray, normals: np.ndarray, edge: np.ndarray, *, h: float,
+              surface_radius: float = 5.0) -> SeamSide:
+    """The :class:`SeamSide` of a fragment (points, normals (N, 3)) along `edge` (M, 3)."""
+    edge_tree = cKDTree(edge)
+    pts, nrm = _near(points, normals, edge_tree, (surface_radius + 3.0) * h)
+    return SeamSide(edge, edge_tree, pts, nrm, cKDTree(pts))
+
+
+def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
+              surface_radius: float = 5.0, surface_weight: float = 3.0,
+              plane_radius: float = 1.5) -> tuple[np.ndarray, np.ndarray] | None:
+    """Linearised residuals of a seam (the objective of :func:`polish_join`), in a's frame.
+
+    Returns ``(J, r)``, ``J`` of shape (K, 6) and ``r`` of shape (K,): a small motion
+    ``x`` of b (rotation vector, translation; in a's frame, applied after `T`) reduces the
+    residuals to about ``r - J x``, so ``lstsq(J, r)`` is one Gauss-Newton step. None when
+    fewer than three of b's edge stations lie within ``1.5 h`` of a's.
+    """
+    R, t = T[:3, :3], T[:3, 3]
+    eb, pb, nb = b.edge @ R.T + t, b.points @ R.T + t, b.normals @ R.T
+    d, i = a.edge_tree.query(eb, distance_upper_bound=1.5 * h)
+    ok = np.isfinite(d)
+    src, dst = eb[ok], a.edge[i[ok]]
+    if len(src) < 3:
+        return None
+    rows = [np.zeros((len(src), 6)) for _ in range(3)]
+    for k in range(3):
+        rows[k][:, :3] = _cross(src, np.eye(3)[k])
+        rows[k][:, 3 + k] = 1.0
+    rhs = [dst[:, k] - src[:, k] for k in range(3)]
+    planes = []
+    near_b = np.isfinite(a.edge_tree.query(pb, distance_upper_bound=surface_radius * h)[0])
+    da, ia = a.tree.query(pb[near_b], distance_upper_bound=plane_radius * h)
+    oka = np.isfinite(da)
+    planes.append((pb[near_b][oka], a.points[ia[oka]], a.normals[ia[oka]]))
+    # a's points in b's frame: the trees on b's own edge and points serve every step
+    qa = (a.points - t) @ R
+    near_a = np.isfinite(b.edge_tree.query(qa, distance_upper_bound=surface_radius * h)[0])
+    db, ib = b.tree.query(qa[near_a], distance_upper_bound=plane_radius * h)
+    okb = np.isfinite(db)
+    planes.append((pb[ib[okb]], a.points[near_a][okb], nb[ib[okb]]))
+    n_plane = sum(len(p[0]) for p in planes)
+    ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
+    for x, q, n in planes:
+        if len(x):
+            rows.append(ws * np.column_stack([_cross(x, n), n]))
+            rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
+    return np.vstack(rows), np.concatenate(rhs)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
