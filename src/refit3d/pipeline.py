@@ -17,6 +17,7 @@ from refit3d.colors import palette
 from refit3d.errors import InputError
 from refit3d.io import Fragment
 from refit3d.joins import (
+    POLISH_ITERATIONS,
     Join,
     candidate_joins,
     content_key,
@@ -330,6 +331,26 @@ def _assemble(joins: list[Join], data: list, h: float):
     return assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
 
 
+#: Gauss-Newton steps of :func:`refit3d.joins.polish_assembly` before a second seam is
+#: sought: in a trial merge of :func:`_corroborated_merges`, and in the assembly that
+#: :func:`_pruned_bridges` examines. Unpolished, the poses of a chain of joins drift
+#: apart by more than the seams' tolerance; on replayed candidates of 12-piece vessels
+#: (5 shapes x 4 seeds), polishing (3 and 4 steps) raised part accuracy from 0.821 to
+#: 0.858 at noise 0.05 % (false joins 2 -> 1), 0.579 to 0.613 at 0.2 % (8 -> 7), and on
+#: the held-out 0.1 % (2 seeds) from 0.733 to 0.742 (3 -> 4); one-off replays,
+#: BENCHMARKS.md, sixth session's design measurements.
+CORROBORATION_POLISH = 3
+PRUNING_POLISH = 4
+
+
+def _polished(asm, joins: list[Join], data: list, keys: list, iterations: int):
+    """`asm` with its poses polished by `iterations` steps of
+    :func:`refit3d.joins.polish_assembly` (fragments taken in the order of their content)."""
+    order = sorted(range(len(data)), key=lambda i: keys[i])
+    return replace(asm, poses=polish_assembly(asm.poses, joins, data, order,
+                                              iterations=iterations))
+
+
 def _unused(j: Join, why: str) -> Join:
     """Join `j`, rejected because the assembly did not use it (`why`)."""
     return replace(j, accepted=False, check="unused", reason=f"not used by the assembly: {why}")
@@ -398,7 +419,8 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
             continue  # it collides, or disagrees with a loop
         side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
         side_b = set(np.flatnonzero(comp == comp[j.b]).tolist()) if asm.placed[j.b] else {j.b}
-        if _second_seam(new.poses, contacts(new.poses, trial, data), data, side_a, side_b, {}):
+        P = _polished(new, trial, data, keys, CORROBORATION_POLISH).poses
+        if _second_seam(P, contacts(P, trial, data), data, side_a, side_b, {}):
             asm, joins = new, trial
             taken.append(j)
     if taken:
@@ -452,6 +474,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
 
     while True:
         weak, verified = [], {}
+        asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
         found = contacts(asm.poses, joins, data)
         for x, j in enumerate(joins):
             if j.score >= MIN_UNCORROBORATED_SCORE:
@@ -522,8 +545,7 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     joins = [j for e, j in enumerate(best) if e in used]
     asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
     asm, joins, rejected = _pruned_bridges(asm, joins, rejected, data, keys, h)
-    by_content = sorted(range(len(data)), key=lambda i: keys[i])
-    poses = polish_assembly(asm.poses, joins, data, by_content)
+    poses = _polished(asm, joins, data, keys, POLISH_ITERATIONS).poses
     for e, j in enumerate(best):
         if e not in used:
             why = reasons.get(e, "redundant")
@@ -597,7 +619,9 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     p = params.to_dict()
     p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
              min_curve_length_h=MIN_CURVE_LENGTH_H,
-             min_uncorroborated_score=MIN_UNCORROBORATED_SCORE, **join_parameters())
+             min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
+             corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
+             **join_parameters())
     return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
                       placed=asm.placed, component=asm.component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings)
