@@ -438,8 +438,14 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
 #: (:func:`_pruned_bridges`). On 12-piece vessels (5 shapes x noise 0.05 / 0.2 % x 4
 #: seeds, candidates replayed), thresholds 13 / 14.5 / 16 / 20 gave part accuracy 0.644 /
 #: 0.640 / 0.631 / 0.579 with 20 / 12 / 10 / 6 false joins; without the rule 0.654 with 24
-#: (one-off A/B runs, BENCHMARKS.md, fourth session's design measurements).
-MIN_UNCORROBORATED_SCORE = 16.0
+#: (fourth session). Since the poses are polished before the second seam is sought
+#: (``PRUNING_POLISH``), true bridges find it more often and 20 costs less: 16 -> 20 gave
+#: 0.613 -> 0.600 (false joins 7 -> 3) at noise 0.2 %, 0.858 -> 0.842 (1 -> 1) at 0.05 %
+#: (5 shapes x 4 seeds each), 0.750 -> 0.733 (5 -> 4) at noise 0, 0.742 -> 0.717 (4 -> 3)
+#: at 0.1 % (2 seeds each), and on 24 pieces (10 runs) 0.108 -> 0.079 (11 -> 7): a wrong
+#: join is worse than a missing one (one-off A/B runs, BENCHMARKS.md, fourth and sixth
+#: sessions' design measurements).
+MIN_UNCORROBORATED_SCORE = 20.0
 
 
 def _bridge_sides(n: int, joins: list[Join], x: int) -> np.ndarray | None:
