@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from refit3d.joins import (
 )
 from refit3d.joins import parameters as join_parameters
 from refit3d.progress import progress
+
+if TYPE_CHECKING:
+    from refit3d.assemble import Assembly
 
 __all__ = [
     "FragmentFeatures",
@@ -507,7 +511,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
 
 
 def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: list[str],
-                        h: float) -> tuple:
+                        h: float) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
     """The assembly of the candidate joins of every fragment pair (paper 2.2, stitching).
 
     Parameters
