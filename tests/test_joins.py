@@ -10,6 +10,7 @@ import pytest
 
 from _helpers import rigid
 from refit3d import joins
+from refit3d.align import small_motion
 
 
 def _edge(x0: float, n: int = 40) -> np.ndarray:
@@ -143,14 +144,12 @@ def _cylinder_strips(n: int = 4, radius: float = 40.0, height: float = 40.0):
 
 
 def test_polish_assembly_closes_the_errors_of_a_chain_of_joins_at_once():
-    from refit3d.seam import _small_motion
-
     data, true, used = _cylinder_strips()
     rng = np.random.default_rng(1)
     start = true.copy()
     for k in range(1, len(start)):  # each join off by about half a degree and a third h
         c = data[k].points.mean(axis=0)
-        D = _small_motion(np.concatenate([rng.normal(scale=0.006, size=3),
+        D = small_motion(np.concatenate([rng.normal(scale=0.006, size=3),
                                           rng.normal(scale=0.15, size=3)]))
         join = np.linalg.inv(true[k - 1]) @ true[k] @ np.linalg.inv(_about(c)) @ D @ _about(c)
         start[k] = start[k - 1] @ join  # the errors add up along the chain

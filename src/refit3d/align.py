@@ -47,6 +47,7 @@ __all__ = [
     "icp",
     "kabsch",
     "refine_join",
+    "small_motion",
     "verify_join",
 ]
 
@@ -605,6 +606,12 @@ def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np
     AtA = M.T @ M
     AtA += 1e-9 * (np.trace(AtA) / 6 + 1e-30) * np.eye(6)  # tiny ridge: degenerate geometry
     x = np.linalg.solve(AtA, M.T @ b)
+    return small_motion(x)
+
+
+def small_motion(x: np.ndarray) -> np.ndarray:
+    """The rigid motion (4, 4) of a rotation vector ``x[:3]`` (radians) and a translation
+    ``x[3:]``: the update of one Gauss-Newton step of a small-angle linearisation."""
     T = np.eye(4)
     T[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
     T[:3, 3] = x[3:]

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from refit3d.align import VerifyThresholds
+from refit3d.align import VerifyThresholds, small_motion
 from refit3d.neighbors import plane_normals, surface_noise
 
 if TYPE_CHECKING:
@@ -709,7 +709,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         x = np.zeros(len(g))
         x[free] = np.linalg.solve(Hf, g[free])
         for i in members:
-            out[i] = seam._small_motion(x[col[i]:col[i] + 6]) @ out[i]
+            out[i] = small_motion(x[col[i]:col[i] + 6]) @ out[i]
         step = x.reshape(-1, 6)
         h_min = min(data[i].h for i in members)
         if np.abs(step[:, :3]).max() < 1e-6 and np.abs(step[:, 3:]).max() < 1e-5 * h_min:

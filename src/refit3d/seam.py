@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from refit3d.align import small_motion
+
 __all__ = [
     "SeamSide",
     "circle_deviation",
@@ -341,16 +343,6 @@ def edge_stations(
 
 
 
-def _small_motion(x: np.ndarray) -> np.ndarray:
-    """The rigid motion of a rotation vector ``x[:3]`` and a translation ``x[3:]``."""
-    from scipy.spatial.transform import Rotation
-
-    D = np.eye(4)
-    D[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
-    D[:3, 3] = x[3:]
-    return D
-
-
 def polish_join(
     points_a: np.ndarray,
     normals_a: np.ndarray,
@@ -413,7 +405,7 @@ def polish_join(
         if rows is None:
             break
         step, *_ = np.linalg.lstsq(rows[0], rows[1], rcond=None)
-        T = _small_motion(step) @ T
+        T = small_motion(step) @ T
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
