@@ -193,3 +193,15 @@ def test_geodesic_curvature_of_a_disc_rim_and_of_a_hole():
     kg_out = seam.geodesic_curvature(kappa, normal, seam.station_frames(
         st, tg, ring, np.tile([0.0, 0.0, 1.0], (len(ring), 1)), radius=3.0))
     np.testing.assert_allclose(kg_out, -1.0 / r, rtol=1e-6)
+
+
+def test_fit_circles_recovers_centre_axis_and_radius():
+    t = np.linspace(0.2, 1.4, 40)
+    R = Rotation.from_euler("xyz", [0.3, -0.7, 1.1]).as_matrix()
+    arc = np.column_stack([25 * np.cos(t), 25 * np.sin(t), np.zeros_like(t)]) @ R.T + [3, -2, 7]
+    line = np.column_stack([t, 2 * t, -t])
+    centre, axis, radius = seam.fit_circles(np.stack([arc, line]))
+    assert radius[0] == pytest.approx(25.0, rel=1e-9)
+    assert np.allclose(centre[0], [3, -2, 7], atol=1e-8)
+    assert abs(axis[0] @ R[:, 2]) == pytest.approx(1.0, abs=1e-12)
+    assert radius[1] > 1e6  # a straight set: no finite circle

@@ -259,13 +259,49 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
                                 radius=2 * feats.h, tree=tree)
              for c, f in zip(feats.curves, frames, strict=True)]
     smooth = [seam.smooth_stations(c.points, closed=c.closed,
-                                   half_window=int(round(SMOOTH_WINDOW_H * feats.h / c.step)),
+                                   half_window=_smooth_half_window(c, feats.h),
                                    tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
     idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
     k = normal_neighbours(surface_noise(fragment.points, tree=tree), feats.h)
     normals = plane_normals(fragment.points, fragment.points[idx], k, tree=tree)
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
                       smooth=smooth, points=fragment.points[idx], normals=normals)
+
+
+def _smooth_half_window(curve, h: float) -> int:
+    """Stations on either side of a station that must lie on its circle to make it smooth."""
+    return int(round(SMOOTH_WINDOW_H * h / curve.step))
+
+
+def with_rims(data: Sequence[MatchData]) -> list[MatchData]:
+    """The fragments' match data with the vessel's rim marked smooth along its whole length.
+
+    :func:`refit3d.rim.rim_stations` finds the circular arcs that several fragments share
+    (the rim); their stations are added to the smooth ones, so a seam that runs along the
+    rim is ambiguous (:func:`candidate_joins`). On cached candidates of 12-piece vessels
+    (5 shapes x noise 0.05 / 0.2 % of D x 4 seeds) this took the rim stations labelled
+    smooth from 24-38 % to 50-81 % for bowls, jars, plates and vases (lobed rims are not
+    circular: 1 % either way), the fracture stations from 3-7 % to 4-12 %, and in the
+    replayed reassembly the false joins from 4 to 0, part accuracy 0.721 -> 0.708 (one-off
+    replays, BENCHMARKS.md, seventh session's design measurements).
+
+    Parameters
+    ----------
+    data : sequence of MatchData
+        One per fragment (:func:`match_data`); not modified.
+
+    Returns
+    -------
+    list of MatchData
+        Same order; ``smooth`` includes the rim.
+    """
+    from refit3d import rim
+
+    curves = [[(c.points, sm, c.closed, _smooth_half_window(c, d.h))
+               for c, sm in zip(d.curves, d.smooth, strict=True)] for d in data]
+    on_rim = rim.rim_stations(curves, h=[d.h for d in data])
+    return [replace(d, smooth=[sm | r for sm, r in zip(d.smooth, rims, strict=True)])
+            for d, rims in zip(data, on_rim, strict=True)]
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
@@ -585,6 +621,8 @@ def _sides(j: Join) -> tuple:
 
 def parameters() -> dict:
     """The fixed settings of this stage, for the record of a run (all lengths in h)."""
+    from refit3d import rim
+
     return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
                 rank_tol_h=RANK_TOL_H, rms_scale_h=RMS_SCALE_H, min_score=MIN_SCORE,
                 min_contact_h=MIN_CONTACT_H,
@@ -599,7 +637,9 @@ def parameters() -> dict:
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
                 polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
-                verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok)
+                verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok,
+                rim_radius_tol=rim.RIM_RADIUS_TOL, rim_min_fragments=rim.RIM_MIN_FRAGMENTS,
+                rim_min_sagitta_h=rim.RIM_MIN_SAGITTA_H)
 
 
 def _twist_adjoint(G: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ from refit3d.joins import (
     match_data,
     polish_assembly,
     swap,
+    with_rims,
 )
 from refit3d.joins import parameters as join_parameters
 from refit3d.progress import progress
@@ -613,7 +614,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     if empty:
         raise InputError(f"{', '.join(empty)}: no boundary contour long enough to match was "
                          "found (a closed surface, or too few points?)")
-    data = [match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]
+    data = with_rims([match_data(f, ft) for f, ft in zip(frags, feats, strict=True)])
     scale = feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
     keys = [content_key(f.points) for f in frags]

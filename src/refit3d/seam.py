@@ -31,6 +31,7 @@ from refit3d.align import small_motion
 __all__ = [
     "SeamSide",
     "circle_deviation",
+    "fit_circles",
     "edge_stations",
     "frame_motions",
     "geodesic_curvature",
@@ -38,6 +39,7 @@ __all__ = [
     "rank_motions",
     "seam_rows",
     "seam_side",
+    "smooth_stations",
     "station_frames",
 ]
 
@@ -242,6 +244,60 @@ def rank_motions(
     return keep_arr, support[keep_arr]
 
 
+def _plane_circles(p: np.ndarray) -> tuple:
+    """Least-squares plane and circle in it (algebraic fit of Kasa) of each set in a batch.
+
+    `p` (B, M, 3). Returns ``(mean (B, 3), basis (B, 3, 3) rows u, v, axis, uv (B, M, 2),
+    offset from the plane (B, M), centre in plane coordinates (B, 2), squared radius (B,))``;
+    a squared radius <= 0 means the set is straight.
+    """
+    mean = p.mean(axis=1)
+    c = p - mean[:, None, :]
+    _, _, vt = np.linalg.svd(c, full_matrices=False)  # (B, 3, 3)
+    off = np.einsum("bmj,bj->bm", c, vt[:, 2])
+    uv = np.einsum("bmj,bkj->bmk", c, vt[:, :2])
+    A = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], axis=2)
+    rhs = -(uv**2).sum(axis=2)
+    AtA = np.einsum("bmi,bmj->bij", A, A) + 1e-12 * np.eye(3)
+    sol = np.linalg.solve(AtA, np.einsum("bmi,bm->bi", A, rhs)[..., None])[..., 0]
+    centre = -0.5 * sol[:, :2]
+    r2 = (centre**2).sum(axis=1) - sol[:, 2]
+    return mean, vt, uv, off, centre, r2
+
+
+def _in_plane_residuals(uv: np.ndarray, centre: np.ndarray, r2: np.ndarray) -> tuple:
+    """Distances (B, M) of plane points `uv` from their circle and from their principal line."""
+    radius = np.sqrt(np.maximum(r2, 0.0))
+    radial = np.abs(np.linalg.norm(uv - centre[:, None, :], axis=2) - radius[:, None])
+    return radial, np.abs(uv[..., 1])
+
+
+def fit_circles(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Best-fitting circle of each 3-D point set in a batch.
+
+    Parameters
+    ----------
+    points : ndarray of shape (B, M, 3)
+        Sets of equal size, M >= 3.
+
+    Returns
+    -------
+    centre : ndarray of shape (B, 3)
+    axis : ndarray of shape (B, 3)
+        Unit normal of the circle's plane (the least-squares plane of the set).
+    radius : ndarray of shape (B,)
+        Coordinate units; ``inf`` for a set that its principal line fits at least as well
+        (then `centre` is the set's mean).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    mean, vt, uv, _, centre, r2 = _plane_circles(p)
+    radial, line = _in_plane_residuals(uv, centre, r2)
+    straight = (r2 <= 0) | (np.mean(line**2, axis=1) <= np.mean(radial**2, axis=1))
+    centre3 = mean + np.einsum("bk,bkj->bj", centre, vt[:, :2])
+    radius = np.where(straight, np.inf, np.sqrt(np.maximum(r2, 0.0)))
+    return np.where(straight[:, None], mean, centre3), vt[:, 2], radius
+
+
 def circle_deviation(points: np.ndarray) -> np.ndarray | float:
     """RMS distance of 3-D points from their best-fitting circle, batched.
 
@@ -266,19 +322,8 @@ def circle_deviation(points: np.ndarray) -> np.ndarray | float:
     if p.shape[1] < 4:
         out = np.zeros(len(p))
         return float(out[0]) if single else out
-    c = p - p.mean(axis=1, keepdims=True)
-    _, _, vt = np.linalg.svd(c, full_matrices=False)  # (B, 3, 3)
-    off = np.einsum("bmj,bj->bm", c, vt[:, 2])
-    uv = np.einsum("bmj,bkj->bmk", c, vt[:, :2])
-    A = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], axis=2)
-    rhs = -(uv**2).sum(axis=2)
-    AtA = np.einsum("bmi,bmj->bij", A, A) + 1e-12 * np.eye(3)
-    sol = np.linalg.solve(AtA, np.einsum("bmi,bm->bi", A, rhs)[..., None])[..., 0]
-    centre = -0.5 * sol[:, :2]
-    r2 = (centre**2).sum(axis=1) - sol[:, 2]
-    radius = np.sqrt(np.maximum(r2, 0.0))
-    radial = np.abs(np.linalg.norm(uv - centre[:, None, :], axis=2) - radius[:, None])
-    line = np.abs(uv[..., 1])  # distance to the principal line of the plane
+    _, _, uv, off, centre, r2 = _plane_circles(p)
+    radial, line = _in_plane_residuals(uv, centre, r2)
     radial = np.where((r2 <= 0)[:, None], line, np.minimum(radial, line))
     out = np.sqrt(np.mean(radial**2 + off**2, axis=1))
     return float(out[0]) if single else out

@@ -1,0 +1,104 @@
+"""The vessel's rim: circular arcs shared by several fragments (refit3d.rim)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from refit3d import rim, seam
+
+
+def test_circular_arcs_widen_each_run_of_smooth_stations_and_wrap_a_closed_curve():
+    smooth = np.zeros(20, dtype=bool)
+    smooth[[0, 1, 18, 19]] = True  # one run across the seam of a closed curve
+    smooth[9:11] = True
+    arcs = rim.circular_arcs(smooth, closed=True, half_window=2)
+    assert sorted(map(tuple, arcs)) == [(7, 8, 9, 10, 11, 12), (16, 17, 18, 19, 0, 1, 2, 3)]
+    open_arcs = rim.circular_arcs(smooth, closed=False, half_window=2)
+    assert sorted(map(tuple, open_arcs)) == [(0, 1, 2, 3), (7, 8, 9, 10, 11, 12),
+                                             (16, 17, 18, 19)]
+    assert rim.circular_arcs(np.ones(7, bool), closed=True, half_window=3)[0].tolist() == \
+        list(range(7))
+    assert rim.circular_arcs(np.zeros(7, bool), closed=True, half_window=3) == []
+
+
+def _sherd_outline(radius, arc_deg, seed):
+    """A closed outline at unit spacing: an arc of a circle of `radius` (the rim, if it is
+    shared), closed by a jagged fracture line of random waves; moved rigidly so no two
+    share a frame."""
+    rng = np.random.default_rng(seed)
+    t = np.deg2rad(np.arange(0.0, arc_deg, np.rad2deg(1.0 / radius)))
+    arc = np.column_stack([radius * np.cos(t), radius * np.sin(t), np.zeros_like(t)])
+    a, b = arc[-1], arc[0]
+    chord = np.linalg.norm(a - b)
+    s = np.linspace(0, 1, int(chord * 1.6))[1:-1, None]
+    inward = -(a + b) / np.linalg.norm(a + b)
+    waves = sum(rng.uniform(1.0, 2.5) * np.sin(np.pi * s * k) for k in rng.integers(4, 16, 3))
+    jag = a + (b - a) * s + inward * (0.35 * chord * np.sin(np.pi * s) + waves)
+    pts = np.vstack([arc, jag])
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return pts @ (q * np.sign(np.linalg.det(q))).T + rng.normal(size=3) * 100, len(arc)
+
+
+def _inputs(outlines, half_window=8):
+    out = []
+    for pts, _ in outlines:
+        smooth = seam.smooth_stations(pts, closed=True, half_window=half_window, tol=0.3)
+        out.append([(pts, smooth, True, half_window)])
+    return out
+
+
+def test_rim_stations_mark_the_whole_arc_that_three_fragments_share():
+    shared = [_sherd_outline(60.0, arc, seed) for seed, arc in enumerate((55, 70, 48))]
+    other = _sherd_outline(25.0, 120, 7)  # an arc of another radius: not the rim
+    curves = _inputs(shared + [other])
+    got = rim.rim_stations(curves, h=[1.0] * 4)
+    for (pts, n_arc), (_, smooth, _, _), on_rim in zip(shared, [c[0] for c in curves[:3]],
+                                                       [g[0] for g in got[:3]], strict=True):
+        # the per-station test finds the middle of the arc only; the rim is all of it ...
+        assert not smooth[:3].any() and not smooth[n_arc - 3:n_arc].any()
+        assert on_rim[3:n_arc - 3].all()
+        # ... and not the fracture line beyond its corners
+        assert on_rim[n_arc + 3:len(pts) - 3].mean() < 0.1
+    assert not got[3][0].any()
+    # two fragments are not enough to call a circle the rim
+    assert not any(g[0].any() for g in rim.rim_stations(curves[:2], h=[1.0] * 2))
+    # the fragments' order does not matter
+    rev = rim.rim_stations(curves[::-1], h=[1.0] * 4)[::-1]
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(got, rev, strict=True))
+
+
+def test_a_nearly_straight_arc_has_no_radius_to_share():
+    flat = [_sherd_outline(5000.0, 1.0, seed) for seed in range(3)]
+    assert flat[0][1] > 60  # 87 stations of an almost straight edge
+    got = rim.rim_stations(_inputs(flat), h=[1.0] * 3)
+    assert not any(g[0].any() for g in got)
+
+
+@pytest.mark.parametrize("tol", [rim.RIM_RADIUS_TOL])
+def test_arcs_of_radii_further_apart_than_the_tolerance_are_not_one_circle(tol):
+    outl = [_sherd_outline(60.0 * (1 + 2.5 * tol) ** k, 60, k) for k in range(3)]
+    got = rim.rim_stations(_inputs(outl), h=[1.0] * 3)
+    assert not any(g[0].any() for g in got)
+
+
+def test_with_rims_adds_the_rim_to_the_smooth_stations_and_leaves_its_input_alone():
+    from types import SimpleNamespace
+
+    from refit3d import joins
+
+    outl = [_sherd_outline(60.0, arc, seed) for seed, arc in enumerate((55, 70, 48))]
+    data = []
+    for pts, _ in outl:
+        c = SimpleNamespace(points=pts, closed=True, step=1.0)
+        half = joins._smooth_half_window(c, 1.0)
+        smooth = seam.smooth_stations(pts, closed=True, half_window=half,
+                                      tol=joins.SMOOTH_DEV_H)
+        data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[None],
+                                    smooth=[smooth], points=pts, normals=pts))
+    before = [d.smooth[0].copy() for d in data]
+    out = joins.with_rims(data)
+    for d, b, o, (_, n_arc) in zip(data, before, out, outl, strict=True):
+        assert np.array_equal(d.smooth[0], b)  # input untouched
+        assert (o.smooth[0] | ~b).all()  # smooth stations stay smooth
+        assert o.smooth[0][:n_arc].all() and not b[:n_arc].all()
