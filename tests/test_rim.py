@@ -82,7 +82,7 @@ def test_arcs_of_radii_further_apart_than_the_tolerance_are_not_one_circle(tol):
     assert not any(g[0].any() for g in got)
 
 
-def test_with_rims_adds_the_rim_to_the_smooth_stations_and_leaves_its_input_alone():
+def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     from types import SimpleNamespace
 
     from refit3d import joins
@@ -96,9 +96,22 @@ def test_with_rims_adds_the_rim_to_the_smooth_stations_and_leaves_its_input_alon
                                       tol=joins.SMOOTH_DEV_H)
         data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[None],
                                     smooth=[smooth], points=pts, normals=pts))
-    before = [d.smooth[0].copy() for d in data]
     out = joins.with_rims(data)
-    for d, b, o, (_, n_arc) in zip(data, before, out, outl, strict=True):
-        assert np.array_equal(d.smooth[0], b)  # input untouched
-        assert (o.smooth[0] | ~b).all()  # smooth stations stay smooth
-        assert o.smooth[0][:n_arc].all() and not b[:n_arc].all()
+    for d, o, (_, n_arc) in zip(data, out, outl, strict=True):
+        assert d.rim == [] and np.array_equal(o.smooth[0], d.smooth[0])  # input untouched
+        assert o.rim[0][:n_arc].all() and not d.smooth[0][:n_arc].all()
+
+    def join(stations_a, stations_b):
+        return joins.Join(a=0, b=1, curve_a=0, curve_b=0, transform=np.eye(4), score=30.0,
+                          lcs_length=0, similarity=0.0, m=0, n=0, pairs=np.empty((0, 2)),
+                          rms=0.0, seam_length=float(len(stations_a)), accepted=True,
+                          reason="", seam=(np.asarray(stations_a), np.asarray(stations_b)))
+
+    n0 = outl[0][1]
+    # a 40-station seam on the end of fragment 0's rim arc: along the rim
+    along = join(range(n0 - 40, n0), range(outl[1][1], outl[1][1] + 40))
+    assert joins.rim_seam(along, out)
+    assert not joins.rim_seam(along, data)  # no rim labels (not from with_rims): never
+    # the same seam on the fracture lines of both fragments
+    assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
+                                   range(outl[1][1] + 5, outl[1][1] + 45)), out)

@@ -208,6 +208,7 @@ class MatchData:
     smooth: list  # per curve (M,) bool: station on a smooth circular stretch (a rim?)
     points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
     normals: np.ndarray  # (P, 3)
+    rim: list = field(default_factory=list)  # per curve (M,) bool, by with_rims; [] = unknown
 
 
 def _voxel_subsample(points: np.ndarray, size: float, max_points: int) -> np.ndarray:
@@ -274,16 +275,18 @@ def _smooth_half_window(curve, h: float) -> int:
 
 
 def with_rims(data: Sequence[MatchData]) -> list[MatchData]:
-    """The fragments' match data with the vessel's rim marked smooth along its whole length.
+    """The fragments' match data with the vessel's rim marked (``MatchData.rim``).
 
-    :func:`refit3d.rim.rim_stations` finds the circular arcs that several fragments share
-    (the rim); their stations are added to the smooth ones, so a seam that runs along the
-    rim is ambiguous (:func:`candidate_joins`). On cached candidates of 12-piece vessels
-    (5 shapes x noise 0.05 / 0.2 % of D x 4 seeds) this took the rim stations labelled
-    smooth from 24-38 % to 50-81 % for bowls, jars, plates and vases (lobed rims are not
-    circular: 1 % either way), the fracture stations from 3-7 % to 4-12 %, and in the
-    replayed reassembly the false joins from 4 to 0, part accuracy 0.721 -> 0.708 (one-off
-    replays, BENCHMARKS.md, seventh session's design measurements).
+    :func:`refit3d.rim.rim_stations` finds the circular arcs that several fragments share.
+    Mostly these are the rim, but a fracture that runs along a parallel of a surface of
+    revolution (round a vase's neck, say) is such an arc too, on the fragments of both
+    sides. So the rim only makes a weak join suspect (:func:`rim_seam`), it does not reject
+    a candidate: used as smooth stations in the test of :func:`candidate_joins`, on cached
+    candidates of 12-piece vessels (5 shapes x noise 0.05 / 0.2 % of D x 4 seeds) it took
+    false joins from 4 to 0 and part accuracy from 0.721 to 0.708, but on the 12-piece,
+    100,000-point vase of ``python -m benchmarks speed`` it rejected three true joins
+    along a fracture round the neck (one-off replays, BENCHMARKS.md, seventh session's
+    design measurements).
 
     Parameters
     ----------
@@ -293,15 +296,29 @@ def with_rims(data: Sequence[MatchData]) -> list[MatchData]:
     Returns
     -------
     list of MatchData
-        Same order; ``smooth`` includes the rim.
+        Same order, with ``rim`` set: per curve, (M,) bool.
     """
     from refit3d import rim
 
     curves = [[(c.points, sm, c.closed, _smooth_half_window(c, d.h))
                for c, sm in zip(d.curves, d.smooth, strict=True)] for d in data]
     on_rim = rim.rim_stations(curves, h=[d.h for d in data])
-    return [replace(d, smooth=[sm | r for sm, r in zip(d.smooth, rims, strict=True)])
-            for d, rims in zip(data, on_rim, strict=True)]
+    return [replace(d, rim=rims) for d, rims in zip(data, on_rim, strict=True)]
+
+
+def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
+    """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
+
+    The test of :func:`candidate_joins` on ``smooth`` stations, with the rim counted as
+    smooth: more than ``MAX_SMOOTH_SEAM`` of the seam on either side, and its other part
+    shorter than ``MIN_SHAPED_SEAM_H`` spacings. False without rim labels.
+    """
+    frac = 0.0
+    for d, c, idx in ((data[j.a], j.curve_a, j.seam[0]), (data[j.b], j.curve_b, j.seam[1])):
+        if d.rim and len(idx):
+            frac = max(frac, float((d.smooth[c] | d.rim[c])[idx].mean()))
+    h = 0.5 * (data[j.a].h + data[j.b].h)
+    return frac > MAX_SMOOTH_SEAM and (1.0 - frac) * j.seam_length < MIN_SHAPED_SEAM_H * h
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).

@@ -26,6 +26,7 @@ from refit3d.joins import (
     feature_scale,
     match_data,
     polish_assembly,
+    rim_seam,
     swap,
     with_rims,
 )
@@ -488,7 +489,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
         asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
         found = contacts(asm.poses, joins, data)
         for x, j in enumerate(joins):
-            if j.score >= MIN_UNCORROBORATED_SCORE:
+            if j.score >= MIN_UNCORROBORATED_SCORE and not rim_seam(j, data):
                 continue
             label = _bridge_sides(len(data), joins, x)
             if label is None:
@@ -501,9 +502,11 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             return asm, joins, rejected
         x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
         j = joins[x]
+        weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
+                    else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
         rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
             f"uncorroborated: the only link between its two parts, no second seam between "
-            f"them verifies, and its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}"))]
+            f"them verifies, and {weak_why}"))]
         joins = joins[:x] + joins[x + 1:]
         asm = _assemble(joins, data, h)
         rejected += [_unused(joins[e], why)
