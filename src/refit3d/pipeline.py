@@ -475,8 +475,12 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     along those of fragments placed by other joins (:func:`refit3d.joins.contacts`) and
     that seam verifies as a join (:func:`refit3d.align.verify_join`). A wrong join rarely
     does either. So a join that is a bridge of the join graph, with no verified seam
-    between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE``; the
-    weakest such join is dropped and the assembly rebuilt, until none is left. On 12-piece
+    between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE`` and
+    its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
+    sherd fits the rim of another flipped over; on replayed candidates of 40 12-piece
+    vessels this took false joins from 4 to 0, part accuracy 0.721 -> 0.717, BENCHMARKS.md,
+    seventh session's design measurements); the weakest such join is dropped and the
+    assembly rebuilt, until none is left. On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
     (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design

@@ -6,7 +6,10 @@ carries an arc of the same radius. A seam can never run along it. The per-fragme
 of :func:`refit3d.seam.smooth_stations` finds only the middle of such an arc (a station
 needs a clean circle on either side of it), and now and then a short, circular stretch
 of fracture. Here an arc counts as rim when arcs of about the same radius turn up on
-several fragments, and then all of it is marked, ends included.
+several fragments, and then all of it is marked, ends included. A fracture that runs
+along a parallel of a surface of revolution (round a neck) is such an arc too, on the
+fragments of both sides; so the pipeline only lets the rim make a weak join suspect
+(:func:`refit3d.joins.rim_seam`).
 
 Pure functions over numpy arrays; :func:`refit3d.joins.with_rims` applies them to the
 fragments' match data (paper 2.2: which contour stretches can mate at all).
