@@ -306,19 +306,31 @@ def with_rims(data: Sequence[MatchData]) -> list[MatchData]:
     return [replace(d, rim=rims) for d, rims in zip(data, on_rim, strict=True)]
 
 
+def _smooth_fraction(flags_a: np.ndarray, seam_a: np.ndarray, flags_b: np.ndarray,
+                     seam_b: np.ndarray) -> float:
+    """The larger fraction of a seam's stations flagged, over its two sides (0 if empty)."""
+    return max(float(flags_a[seam_a].mean()) if len(seam_a) else 0.0,
+               float(flags_b[seam_b].mean()) if len(seam_b) else 0.0)
+
+
+def _smooth_seam(fraction: float, seam_length: float, h: float) -> bool:
+    """Whether a seam with this `fraction` on smooth stretches is ambiguous: more than
+    ``MAX_SMOOTH_SEAM``, and its shaped part shorter than ``MIN_SHAPED_SEAM_H`` spacings."""
+    return fraction > MAX_SMOOTH_SEAM and (1.0 - fraction) * seam_length < MIN_SHAPED_SEAM_H * h
+
+
 def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
 
-    The test of :func:`candidate_joins` on ``smooth`` stations, with the rim counted as
-    smooth: more than ``MAX_SMOOTH_SEAM`` of the seam on either side, and its other part
-    shorter than ``MIN_SHAPED_SEAM_H`` spacings. False without rim labels.
+    The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
+    counted as smooth. False without rim labels.
     """
-    frac = 0.0
-    for d, c, idx in ((data[j.a], j.curve_a, j.seam[0]), (data[j.b], j.curve_b, j.seam[1])):
-        if d.rim and len(idx):
-            frac = max(frac, float((d.smooth[c] | d.rim[c])[idx].mean()))
-    h = 0.5 * (data[j.a].h + data[j.b].h)
-    return frac > MAX_SMOOTH_SEAM and (1.0 - frac) * j.seam_length < MIN_SHAPED_SEAM_H * h
+    da, db = data[j.a], data[j.b]
+    if not (da.rim and db.rim):
+        return False
+    frac = _smooth_fraction(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
+                            db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
+    return _smooth_seam(frac, j.seam_length, 0.5 * (da.h + db.h))
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
@@ -497,15 +509,13 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
-    smooth = max(float(da.smooth[ia][seam_a].mean()) if len(seam_a) else 0.0,
-                 float(db.smooth[ib][seam_b].mean()) if len(seam_b) else 0.0)
+    smooth = _smooth_fraction(da.smooth[ia], seam_a, db.smooth[ib], seam_b)
     accepted, reason, check = v.accepted, v.reason, v.check
     if accepted and dev < MIN_SEAM_DEVIATION_H:
         accepted, check = False, "smooth"
         reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
                   "(a smooth stretch such as the rim slides along itself)")
-    elif (accepted and smooth > MAX_SMOOTH_SEAM
-          and (1.0 - smooth) * v.seam_length < MIN_SHAPED_SEAM_H * h):
+    elif accepted and _smooth_seam(smooth, v.seam_length, h):
         accepted, check = False, "smooth"
         reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
                   f"stretches and its shaped part is only {(1 - smooth) * v.seam_length / h:.0f}h "
