@@ -176,3 +176,34 @@ def _about(c: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = -c
     return T
+
+
+def test_screen_keeps_the_best_ranked_and_adds_the_best_supported_of_the_rest():
+    from scipy.spatial.transform import Rotation
+
+    from refit3d import seam
+    from test_seam import _half_discs
+
+    pa, na, ea, pb, nb, eb, T = _half_discs()
+    sides = (seam.seam_side(pa, na, ea, h=1.0), seam.seam_side(pb, nb, eb, h=1.0))
+    rng = np.random.default_rng(3)
+
+    def off(angle: float, shift: float) -> np.ndarray:
+        M = np.eye(4)
+        M[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * angle).as_matrix()
+        M[:3, 3] = rng.normal(size=3) * shift
+        return M @ T
+
+    # 29 wrong motions ranked above the one true motion, which ranks last
+    motions = np.stack([off(0.5, 8.0) for _ in range(joins.PROPOSALS_PER_CURVE_PAIR - 1)]
+                       + [off(0.01, 0.2)])
+    out = joins._screened(motions, sides, 1.0)
+    assert len(out) == joins.VERIFIED_PER_CURVE_PAIR
+    for k in range(joins.RANKED_VERIFIED):  # taken as ranked, unpolished
+        assert out[k][1] == 0 and np.array_equal(out[k][0], motions[k])
+    assert all(steps == joins.SCREEN_STEPS for _, steps in out[joins.RANKED_VERIFIED:])
+    # the true motion, pre-polished, is screened in first
+    E = out[joins.RANKED_VERIFIED][0] @ np.linalg.inv(T)
+    assert np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()) < 0.5
+    # fewer proposals than ranked slots: all of them, nothing screened
+    assert [s for _, s in joins._screened(motions[:3], sides, 1.0)] == [0, 0, 0]

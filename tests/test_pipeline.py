@@ -277,15 +277,18 @@ def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted") 
                 seam_length=0.0, accepted=check == "accepted", reason=check, check=check)
 
 
-@pytest.mark.parametrize("shift, check, merged",
-                         [(0.0, "evidence", True), (0.0, "rival", True), (0.0, "fill", True),
-                          (0.0, "overlap", False), (0.0, "smooth", False),
-                          (30.0, "evidence", False)])
-def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check, merged):
+@pytest.mark.parametrize("shift, check, score, merged",
+                         [(0.0, "rival", 12.0, True), (0.0, "fill", 12.0, True),
+                          (0.0, "fill", 5.0, False), (0.0, "evidence", 5.0, False),
+                          (0.0, "overlap", 12.0, False), (0.0, "smooth", 12.0, False),
+                          (30.0, "fill", 12.0, False)])
+def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check, score,
+                                                                    merged):
     # 2 x 2 tiles (20 x 20, 40 h): 0 | 1 below, 3 | 2 above; 0-1 and 3-2 are joined, 1-2
-    # only weakly (too little evidence, a rival about as good, outlines that do not quite
-    # fill). Put right, the weak join also closes the seam between 0 and 3 (which verifies
-    # as a join); shifted, it closes nothing. A join that failed a hard test never merges.
+    # only weakly (a rival about as good, outlines that do not quite fill). Put right, the
+    # weak join also closes the seam between 0 and 3 (which verifies as a join); shifted,
+    # it closes nothing. A join that failed a hard test, or scores under MIN_SCORE (too
+    # little evidence on its own), never merges.
     from refit3d import assemble
 
     data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
@@ -293,7 +296,7 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
     strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
     weak_T = eye.copy()
     weak_T[1, 3] = shift
-    weak = _join(1, 2, weak_T, 5.0, check)
+    weak = _join(1, 2, weak_T, score, check)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     keys = list(range(4))

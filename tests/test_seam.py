@@ -178,6 +178,29 @@ def test_polish_join_recovers_a_perturbed_true_motion():
     assert np.degrees(Rotation.from_matrix(E_far[:3, :3]).magnitude()) > 0.4
 
 
+def test_polish_sides_is_polish_join_on_prebuilt_sides():
+    pa, na, ea, pb, nb, eb, T = _half_discs()
+    start = np.eye(4)
+    start[:3, :3] = Rotation.from_rotvec([0.01, -0.01, 0.01]).as_matrix()
+    sa, sb = seam.seam_side(pa, na, ea, h=1.0), seam.seam_side(pb, nb, eb, h=1.0)
+    for steps in (2, 15):
+        np.testing.assert_allclose(
+            seam.polish_sides(sa, sb, start @ T, h=1.0, iterations=steps),
+            seam.polish_join(pa, na, ea, pb, nb, eb, start @ T, h=1.0, iterations=steps))
+
+
+def test_seam_support_counts_the_close_stations_and_discounts_their_distance():
+    pa, na, ea, pb, nb, eb, T = _half_discs()
+    sa, sb = seam.seam_side(pa, na, ea, h=1.0), seam.seam_side(pb, nb, eb, h=1.0)
+    assert seam.seam_support(sa, sb, T, h=1.0) == pytest.approx(len(eb))
+    lift = np.eye(4)
+    lift[2, 3] = 0.5  # every station 0.5 h off a's edge: exp(-0.25) each
+    assert seam.seam_support(sa, sb, lift @ T, h=1.0) == pytest.approx(
+        len(eb) * np.exp(-0.25), rel=0.02)
+    lift[2, 3] = 2.0  # beyond the 1.5 h gate
+    assert seam.seam_support(sa, sb, lift @ T, h=1.0) == 0.0
+
+
 def test_geodesic_curvature_of_a_disc_rim_and_of_a_hole():
     # the rim of a disc of radius r turns into the disc: kappa_g = +1/r; the same circle
     # bounding a plate with a hole (the fragment outside) turns away from it: -1/r

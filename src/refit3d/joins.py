@@ -167,6 +167,20 @@ MOTION_SEPARATION_H = 10.0
 #: proposals off as often as it improved them (12-piece bowl: a proposal within 3 % of the
 #: diameter of the truth for 18 of 20 true pairs; after contour ICP and re-ranking, for 11).
 VERIFIED_PER_CURVE_PAIR = 10
+#: Of those, the ``RANKED_VERIFIED`` best-supported proposals are verified as they rank; the
+#: others are the best, by :func:`refit3d.seam.seam_support` after ``SCREEN_STEPS``
+#: polish steps, of the next ``PROPOSALS_PER_CURVE_PAIR - RANKED_VERIFIED`` ranked ones. A
+#: true proposal often ranks below the tenth (flat plates: wrong placements lie along the
+#: other contour as closely as the true one, until the surfaces pull them apart), and
+#: polishing and verifying all 30 tripled the matching time. True pairs (12 pieces, 5
+#: shapes, noise 0.05 and 0.2 %, seeds 0-1: 20 vessels, pairs sharing 20 h or more of seam)
+#: with an accepted true join: the ten best-ranked 0.584, all thirty 0.619, this screen
+#: 0.610.
+PROPOSALS_PER_CURVE_PAIR = 30
+RANKED_VERIFIED = 5
+SCREEN_STEPS = 2
+#: Most Gauss-Newton steps of each proposal's polish (:func:`refit3d.seam.polish_sides`).
+POLISH_STEPS = 15
 #: Two contours coincide where they pass within this many h (mating contours lie about
 #: 1.2 h apart: each runs about half a spacing inside its own fragment).
 SEAM_TOL_H = 2.0
@@ -432,11 +446,13 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     For each pair of curves: the station pairs whose signed geodesic curvatures are "the
     same character" (eq 14 on ``kappa_g``, mates of opposite sign, ``PAIR_EPS``; the paper's
     (kappa, tau) agree less across true seams) each propose the motion that lays their
-    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`); the
-    ``VERIFIED_PER_CURVE_PAIR`` distinct proposals with the best local soft support
+    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`). The
+    ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
-    proposing station) are polished (:func:`refit3d.seam.polish_join`: edges meet, surfaces
-    continue) and verified (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of
+    proposing station) are screened down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
+    and the best of the rest after a short polish), which are polished
+    (:func:`refit3d.seam.polish_sides`: edges meet, surfaces continue) and verified
+    (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of
     the two feature strings along each aligned seam gives the paper's L and xi.
 
     Parameters
@@ -464,11 +480,13 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     strings_b = [match.feature_string(c.kappa, c.tau, scale) for c in db.curves]
     kg_b = [seam.geodesic_curvature(c.kappa, c.normal, f)
             for c, f in zip(db.curves, db.frames, strict=True)]
+    sides_b: dict[int, seam.SeamSide] = {}
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         kga = seam.geodesic_curvature(ca.kappa, ca.normal, da.frames[ia])
         ea = da.edges[ia]
         tree_a = cKDTree(ea)
+        side_a = seam.seam_side(da.points, da.normals, ea, h=h)
         sa = np.arange(0, len(ca.s), 3)
         for ib, cb in enumerate(db.curves):
             fb, kgb = strings_b[ib], kg_b[ib]
@@ -487,23 +505,52 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                                          np.column_stack([sa[pi], sb[pj]]))
             order, _ = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
                                          scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
-                                         closed_b=cb.closed, top=VERIFIED_PER_CURVE_PAIR,
+                                         closed_b=cb.closed, top=PROPOSALS_PER_CURVE_PAIR,
                                          min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
-            for o in order:
-                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, motions[o], h, tol))
+            sides = (side_a, _side(db, ib, sides_b, h))
+            for T0, done in _screened(motions[order], sides, h):
+                joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol,
+                                            sides=sides, polished_steps=done))
     joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
     return joins
 
 
+def _side(d: MatchData, c: int, cache: dict, h: float):
+    """The seam side of curve `c` of `d` (:func:`refit3d.seam.seam_side`), built once."""
+    from refit3d import seam
+
+    if c not in cache:
+        cache[c] = seam.seam_side(d.points, d.normals, d.edges[c], h=h)
+    return cache[c]
+
+
+def _screened(motions: np.ndarray, sides: tuple, h: float) -> list[tuple[np.ndarray, int]]:
+    """The proposals to verify, ranked ones ``(K, 4, 4)`` in: ``(motion, polish steps
+    already taken)`` for the ``RANKED_VERIFIED`` first and for the best of the rest after
+    ``SCREEN_STEPS`` steps (:func:`refit3d.seam.seam_support`; ties by rank), up to
+    ``VERIFIED_PER_CURVE_PAIR`` in all."""
+    from refit3d import seam
+
+    out = [(T, 0) for T in motions[:RANKED_VERIFIED]]
+    rest = [seam.polish_sides(*sides, T, h=h, iterations=SCREEN_STEPS)
+            for T in motions[RANKED_VERIFIED:]]
+    support = np.array([seam.seam_support(*sides, T, h=h) for T in rest])
+    best = np.lexsort((np.arange(len(rest)), -support))[:VERIFIED_PER_CURVE_PAIR - len(out)]
+    return out + [(rest[i], SCREEN_STEPS) for i in best]
+
+
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
                    fa: np.ndarray, fb: np.ndarray, T0: np.ndarray, h: float,
-                   tol: float) -> Join:
-    """Refine one motion with the surfaces, verify it, and describe it as a :class:`Join`."""
+                   tol: float, *, sides: tuple, polished_steps: int) -> Join:
+    """Refine one motion with the surfaces, verify it, and describe it as a :class:`Join`.
+
+    `sides` are the two curves' seam sides (:func:`refit3d.seam.seam_side`);
+    `polished_steps` of the ``POLISH_STEPS`` have already been taken from `T0`."""
     from refit3d import align, seam
 
     ca, cb = da.curves[ia], db.curves[ib]
     ea, eb = da.edges[ia], db.edges[ib]
-    T = seam.polish_join(da.points, da.normals, ea, db.points, db.normals, eb, T0, h=h)
+    T = seam.polish_sides(*sides, T0, h=h, iterations=POLISH_STEPS - polished_steps)
     v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
                           thresholds=VERIFY_THRESHOLDS)
 
@@ -657,7 +704,10 @@ def parameters() -> dict:
                 normal_noise_h=NORMAL_NOISE_H,
                 support_window_h=SUPPORT_WINDOW_H,
                 motion_separation_h=MOTION_SEPARATION_H,
-                verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR, seam_tol_h=SEAM_TOL_H,
+                verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR,
+                proposals_per_curve_pair=PROPOSALS_PER_CURVE_PAIR,
+                ranked_verified=RANKED_VERIFIED, screen_steps=SCREEN_STEPS,
+                polish_steps=POLISH_STEPS, seam_tol_h=SEAM_TOL_H,
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
                 max_smooth_seam=MAX_SMOOTH_SEAM,
                 min_shaped_seam_h=MIN_SHAPED_SEAM_H, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,

@@ -18,6 +18,7 @@ from refit3d.colors import palette
 from refit3d.errors import InputError
 from refit3d.io import Fragment
 from refit3d.joins import (
+    MIN_SCORE,
     POLISH_ITERATIONS,
     Join,
     candidate_joins,
@@ -318,7 +319,14 @@ def _features_task(args: tuple[Fragment, Params]) -> FragmentFeatures:
 #: 0.804 at noise 0.05 % of D and from 0.479 to 0.488 at 0.2 %, with the same 2 and 8
 #: false joins; on 24 pieces (10 runs) 0.100 -> 0.104, 9 -> 10 false joins; on 6 pieces
 #: (20 runs) no change (one-off replays, BENCHMARKS.md, fifth session's design measurements).
-SOFT_CHECKS = ("evidence", "fill", "rival")
+#: A candidate must still score at least ``MIN_SCORE`` (the evidence a join needs on its
+#: own; so "too little evidence" is never overruled): corroboration overrules only the fill
+#: and rival checks. Of the candidates that corroboration accepted on cached 12-piece
+#: vessels (5 shapes; noise 0.05 and 0.2 %, seeds 0-3; 0.1 %, bowl, plate and lobed,
+#: seeds 0-2), 3 of the 5 scoring under 10 were false, and none of the 27 above; the
+#: replay went from 0.696 part accuracy with 4 false joins to 0.680 with 1 (one-off
+#: replays, BENCHMARKS.md, eighth session's design measurements).
+SOFT_CHECKS = ("fill", "rival")
 
 
 def _rank(j: Join) -> float:
@@ -394,9 +402,9 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                          keys: list, h: float):
     """Merge components with weakly verified joins that a second seam corroborates.
 
-    A join rejected only for weak evidence (a short seam, outlines that do not quite fill
-    each other, or a rival about as good; ``SOFT_CHECKS``) is tried, best score first, when
-    it links two components: it is kept if the merged assembly does not collide
+    A join rejected only for outlines that do not quite fill each other or a rival about
+    as good (``SOFT_CHECKS``), and scoring at least ``MIN_SCORE``, is tried, best score
+    first, when it links two components: it is kept if the merged assembly does not collide
     (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
     fragments, one from each component, together (:func:`refit3d.joins.contacts`) along a
     seam that passes
@@ -409,7 +417,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
 
     soft = {}
     for j in rejected:
-        if j.check in SOFT_CHECKS:
+        if j.check in SOFT_CHECKS and j.score >= MIN_SCORE:
             k = (min(j.a, j.b), max(j.a, j.b))
             if k not in soft or j.score > soft[k].score:
                 soft[k] = j

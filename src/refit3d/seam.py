@@ -36,9 +36,11 @@ __all__ = [
     "frame_motions",
     "geodesic_curvature",
     "polish_join",
+    "polish_sides",
     "rank_motions",
     "seam_rows",
     "seam_side",
+    "seam_support",
     "smooth_stations",
     "station_frames",
 ]
@@ -229,17 +231,27 @@ def rank_motions(
         d, _ = tree_a.query(moved.reshape(-1, 3), k=1, distance_upper_bound=3 * scale)
         support[s:s + batch] = np.exp(-(d.reshape(len(T), -1) / scale) ** 2).sum(axis=1)
     order = np.lexsort((np.arange(K), -support))
+    order = order[support[order] > 0]
+    # Greedy: a motion is kept unless it lies within min_separation of one kept before it.
+    # Each kept motion strikes out its near duplicates among a chunk at once.
     keep: list[int] = []
     kept_pos: list[np.ndarray] = []
     probe = stations_b[:: max(1, mb // 100)]
-    for o in order:
-        if support[o] <= 0 or len(keep) >= top:
+    for s in range(0, len(order), 128):
+        if len(keep) >= top:
             break
-        pos = probe @ motions[o, :3, :3].T + motions[o, :3, 3]
-        if any(np.mean(np.linalg.norm(pos - q, axis=1)) < min_separation for q in kept_pos):
-            continue
-        keep.append(int(o))
-        kept_pos.append(pos)
+        chunk = order[s:s + 128]
+        pos = np.einsum("kij,pj->kpi", motions[chunk, :3, :3], probe)
+        pos += motions[chunk, None, :3, 3]
+        alive = np.arange(len(chunk))
+        for q in kept_pos:
+            alive = alive[np.linalg.norm(pos[alive] - q, axis=2).mean(axis=1) >= min_separation]
+        while len(keep) < top and len(alive):
+            c, alive = alive[0], alive[1:]
+            keep.append(int(chunk[c]))
+            kept_pos.append(pos[c])
+            alive = alive[np.linalg.norm(pos[alive] - pos[c], axis=2).mean(axis=1)
+                          >= min_separation]
     keep_arr = np.asarray(keep, dtype=np.int64)
     return keep_arr, support[keep_arr]
 
@@ -441,11 +453,25 @@ def polish_join(
     transform : ndarray of shape (4, 4)
         The refined motion, b into a.
     """
-    T = np.asarray(transform, dtype=np.float64).copy()
     sa = seam_side(points_a, normals_a, edge_a, h=h, surface_radius=surface_radius)
     sb = seam_side(points_b, normals_b, edge_b, h=h, surface_radius=surface_radius)
+    return polish_sides(sa, sb, transform, h=h, iterations=iterations,
+                        surface_radius=surface_radius, surface_weight=surface_weight,
+                        plane_radius=plane_radius)
+
+
+def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
+                 iterations: int = 15, surface_radius: float = 5.0,
+                 surface_weight: float = 3.0, plane_radius: float = 1.5) -> np.ndarray:
+    """:func:`polish_join` on prebuilt seam sides (:func:`seam_side`, built with the same
+    `surface_radius`): the sides of one contour serve every proposal that involves it.
+
+    Returns the refined motion b -> a, ``(4, 4)``; the other parameters are those of
+    :func:`polish_join`.
+    """
+    T = np.asarray(transform, dtype=np.float64).copy()
     for _ in range(iterations):
-        rows = seam_rows(sa, sb, T, h=h, surface_radius=surface_radius,
+        rows = seam_rows(a, b, T, h=h, surface_radius=surface_radius,
                          surface_weight=surface_weight, plane_radius=plane_radius)
         if rows is None:
             break
@@ -454,6 +480,23 @@ def polish_join(
         if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-5 * h:
             break
     return T
+
+
+def seam_support(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
+                 tol: float = 1.5) -> float:
+    """How well b's edge lies along a's under `transform` (b -> a, ``(4, 4)``).
+
+    ``n exp(-(rms / h)^2)``: ``n`` of b's edge stations lie within ``tol h`` of a's, at RMS
+    distance ``rms`` (coordinate units, like `h`). The gate is that of the edge term of
+    :func:`seam_rows`, so this is the seam a polish step sees. Dimensionless; 0 when no
+    station is that close.
+    """
+    R, t = transform[:3, :3], transform[:3, 3]
+    d, _ = a.edge_tree.query(b.edge @ R.T + t, distance_upper_bound=tol * h)
+    d = d[np.isfinite(d)]
+    if not len(d):
+        return 0.0
+    return float(len(d) * np.exp(-np.mean(d**2) / h**2))
 
 
 @dataclass(frozen=True, eq=False)
