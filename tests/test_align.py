@@ -273,6 +273,19 @@ def test_verify_is_invariant_to_frame_and_point_order(halves):
         assert v2.evidence[key] == pytest.approx(v.evidence[key], rel=1e-6, abs=1e-9), key
 
 
+def test_verify_with_prebuilt_trees_gives_the_same_verdict(halves):
+    from scipy.spatial import cKDTree
+
+    hv = halves
+    trees = (cKDTree(hv["A"]), cKDTree(hv["B"]))
+    S = np.eye(4)
+    S[:3, 3] = [-0.3, 0.05, 0]
+    for T in (hv["T"], S @ hv["T"]):
+        v, v2 = run(hv, T), run(hv, T, trees=trees)
+        assert (v2.accepted, v2.check) == (v.accepted, v.check)
+        assert v2.evidence == pytest.approx(v.evidence)
+
+
 def test_verify_rejects_shifted_pose(halves):
     h = halves["h"]
     S = np.eye(4)

@@ -750,10 +750,13 @@ class Verification:
 
 
 def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: cKDTree,
-                  r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  r: float, to_tree: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per center: principal direction of `nrm` within `r` (unoriented mean normal), the
-    centroid of those points, and their count."""
-    lists = tree.query_ball_point(centers, r=r)
+    centroid of those points, and their count. `tree` indexes `pts` in the frame that the
+    motion `to_tree` (``(4, 4)``; identity if None) takes the centers to."""
+    q = centers if to_tree is None else apply_transform(to_tree, centers)
+    lists = tree.query_ball_point(q, r=r)
     cnt = np.array([len(x) for x in lists], dtype=np.int64)
     m = len(centers)
     cen = np.zeros((m, 3))
@@ -850,6 +853,15 @@ class _SeamFill:
         return self.ca[sel] + cb / self.eb
 
 
+def _within(tree: cKDTree, q: np.ndarray, r: float) -> np.ndarray:
+    """Whether each point of `q` (K, 3) has a point of `tree` within distance `r`
+    (inclusive), ``(K,)`` bool; the bound prunes the search for the many that do not."""
+    if not len(q):
+        return np.zeros(0, dtype=bool)
+    d, _ = tree.query(q, k=1, distance_upper_bound=np.nextafter(r, np.inf))
+    return np.isfinite(d)
+
+
 def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Angle in degrees between unoriented unit directions, row by row (0..90)."""
     return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", u, v)), 0.0, 1.0)))
@@ -866,6 +878,7 @@ def verify_join(
     *,
     h: float,
     thresholds: VerifyThresholds | None = None,
+    trees: tuple[cKDTree, cKDTree] | None = None,
 ) -> Verification:
     """Decide whether fragment B, moved by `transform`, joins fragment A along a seam.
 
@@ -913,6 +926,9 @@ def verify_join(
     h : float
         Point spacing, coordinate units.
     thresholds : VerifyThresholds, optional
+    trees : (cKDTree, cKDTree), optional
+        kd-trees on `points_a` and `points_b`, each in its own frame, for a caller that
+        verifies many motions of the same two fragments; built here if None.
 
     Returns
     -------
@@ -943,9 +959,11 @@ def verify_join(
 
     B = apply_transform(T, B0)
     SB = apply_transform(T, SB0)
-    tree_a, tree_b = cKDTree(A), cKDTree(B)
+    # B's tree stays in B's own frame: points of A are moved there to query it.
+    tree_a, tree_b0 = (cKDTree(A), cKDTree(B0)) if trees is None else trees
+    to_b = np.linalg.inv(T)
     NA = _pca_normals(A, tree=tree_a) if NA is None else NA
-    NB = _pca_normals(B, tree=tree_b) if NB0 is None else NB0 @ R.T
+    NB = (_pca_normals(B0, tree=tree_b0) if NB0 is None else NB0) @ R.T
 
     ev: dict = {"h": h, "n_points_a": len(A), "n_points_b": len(B0),
                 "n_stations_a": len(SA), "n_stations_b": len(SB)}
@@ -990,12 +1008,10 @@ def verify_join(
     # (ii) overlap away from the seam -------------------------------------------------------
     seam_pts = np.vstack([SA[on_a], SB[on_b]])
     tree_s = cKDTree(seam_pts)
-    far_a = tree_s.query(A, k=1)[0] > th.away * h
-    far_b = tree_s.query(B, k=1)[0] > th.away * h
-    ov_b = tree_a.query(B[far_b], k=1)[0] <= th.overlap_dist * h if far_b.any() \
-        else np.zeros(0, bool)
-    ov_a = tree_b.query(A[far_a], k=1)[0] <= th.overlap_dist * h if far_a.any() \
-        else np.zeros(0, bool)
+    far_a = ~_within(tree_s, A, th.away * h)
+    far_b = ~_within(tree_s, B, th.away * h)
+    ov_b = _within(tree_a, B[far_b], th.overlap_dist * h)
+    ov_a = _within(tree_b0, apply_transform(to_b, A[far_a]), th.overlap_dist * h)
     frac_b = float(ov_b.mean()) if ov_b.size else 0.0
     frac_a = float(ov_a.mean()) if ov_a.size else 0.0
     overlap = max(frac_a, frac_b)
@@ -1010,7 +1026,7 @@ def verify_join(
                        f"{other} away from the seam")
 
     # (iv) fit along the seam: A and B together fill the disc around each seam station
-    filler = _SeamFill(A, tree_a, SA, B0, cKDTree(B0), SB0, h=h, r=th.fill_radius * h)
+    filler = _SeamFill(A, tree_a, SA, B0, tree_b0, SB0, h=h, r=th.fill_radius * h)
     fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
                                   window=th.fill_window)
     fill_noise = filler.noise
@@ -1041,7 +1057,7 @@ def verify_join(
         r = th.local_radius * h
         st = SA[sel]
         na, ca, cnta = _local_frames(st, A, NA, tree_a, r)
-        nb, cb, cntb = _local_frames(st, B, NB, tree_b, r)
+        nb, cb, cntb = _local_frames(st, B, NB, tree_b0, r, to_b)
         valid = (cnta >= 3) & (cntb >= 3)
         n_valid = int(valid.sum())
         if n_valid:
@@ -1054,7 +1070,7 @@ def verify_join(
             # between the two discs (a crease of the object is not a wrong join).
             oa, ob = ca - st, cb - st
             na2, ca2, c2a = _local_frames(st + 2 * oa, A, NA, tree_a, r)
-            nb2, cb2, c2b = _local_frames(st + 2 * ob, B, NB, tree_b, r)
+            nb2, cb2, c2b = _local_frames(st + 2 * ob, B, NB, tree_b0, r, to_b)
             da = np.linalg.norm(ca2 - ca, axis=1)
             db = np.linalg.norm(cb2 - cb, axis=1)
             ok2 = (c2a >= 3) & (c2b >= 3) & (da > 0) & (db > 0)

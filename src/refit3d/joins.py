@@ -481,6 +481,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     kg_b = [seam.geodesic_curvature(c.kappa, c.normal, f)
             for c, f in zip(db.curves, db.frames, strict=True)]
     sides_b: dict[int, seam.SeamSide] = {}
+    trees = (cKDTree(da.points), cKDTree(db.points))
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         kga = seam.geodesic_curvature(ca.kappa, ca.normal, da.frames[ia])
@@ -510,7 +511,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             sides = (side_a, _side(db, ib, sides_b, h))
             for T0, done in _screened(motions[order], sides, h):
                 joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol,
-                                            sides=sides, polished_steps=done))
+                                            sides=sides, polished_steps=done, trees=trees))
     joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
     return joins
 
@@ -541,18 +542,19 @@ def _screened(motions: np.ndarray, sides: tuple, h: float) -> list[tuple[np.ndar
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
                    fa: np.ndarray, fb: np.ndarray, T0: np.ndarray, h: float,
-                   tol: float, *, sides: tuple, polished_steps: int) -> Join:
+                   tol: float, *, sides: tuple, polished_steps: int, trees: tuple) -> Join:
     """Refine one motion with the surfaces, verify it, and describe it as a :class:`Join`.
 
     `sides` are the two curves' seam sides (:func:`refit3d.seam.seam_side`);
-    `polished_steps` of the ``POLISH_STEPS`` have already been taken from `T0`."""
+    `polished_steps` of the ``POLISH_STEPS`` have already been taken from `T0`; `trees`
+    index the two fragments' points (:func:`refit3d.align.verify_join`)."""
     from refit3d import align, seam
 
     ca, cb = da.curves[ia], db.curves[ib]
     ea, eb = da.edges[ia], db.edges[ib]
     T = seam.polish_sides(*sides, T0, h=h, iterations=POLISH_STEPS - polished_steps)
     v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
-                          thresholds=VERIFY_THRESHOLDS)
+                          thresholds=VERIFY_THRESHOLDS, trees=trees)
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
