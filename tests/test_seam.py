@@ -101,6 +101,35 @@ def test_rank_motions_counts_only_the_stations_near_the_anchor():
     assert s_open[0] == pytest.approx(21.0)
 
 
+def test_rank_motions_dedupes_like_the_plain_greedy_loop():
+    # reference: walk the motions by support, keep one unless it moves b's probe stations
+    # within min_separation (mean) of a kept one; more than one chunk of candidates
+    rng = np.random.default_rng(5)
+    t = np.linspace(0, 2 * np.pi, 150, endpoint=False)
+    a = np.column_stack([10 * np.cos(t), 10 * np.sin(t), np.sin(3 * t)])
+    motions = np.stack([np.eye(4)] * 400)
+    motions[:, :3, 3] = rng.normal(scale=1.5, size=(400, 3))
+    anchors = rng.integers(0, 150, 400)
+    for top in (10, 60):
+        order, support = seam.rank_motions(motions, a, a, anchors, scale=1.0, half_window=10,
+                                           closed_b=True, top=top, min_separation=1.0)
+        one = [seam.rank_motions(motions[k:k + 1], a, a, anchors[k:k + 1], scale=1.0,
+                                 half_window=10, closed_b=True, top=1,
+                                 min_separation=1.0)[1] for k in range(400)]
+        full = np.array([x[0] if len(x) else 0.0 for x in one])
+        probe = a[:: max(1, len(a) // 100)]
+        keep: list[int] = []
+        for o in np.lexsort((np.arange(400), -full)):
+            if len(keep) == top or full[o] <= 0:
+                break
+            pos = probe + motions[o, :3, 3]
+            if all(np.linalg.norm(pos - (probe + motions[k, :3, 3]), axis=1).mean() >= 1.0
+                   for k in keep):
+                keep.append(int(o))
+        assert list(order) == keep
+        np.testing.assert_allclose(support, full[keep])
+
+
 def test_circle_deviation_of_a_circle_a_line_and_a_wiggle():
     t = np.linspace(0, 1.5, 80)
     circle = np.column_stack([30 * np.cos(t), 30 * np.sin(t), np.full_like(t, 4.0)])

@@ -26,6 +26,7 @@ from refit3d.neighbors import plane_normals, surface_noise
 if TYPE_CHECKING:
     from refit3d.io import Fragment
     from refit3d.pipeline import FragmentFeatures
+    from refit3d.seam import SeamSide
 
 __all__ = [
     "Join",
@@ -175,7 +176,10 @@ VERIFIED_PER_CURVE_PAIR = 10
 #: polishing and verifying all 30 tripled the matching time. True pairs (12 pieces, 5
 #: shapes, noise 0.05 and 0.2 %, seeds 0-1: 20 vessels, pairs sharing 20 h or more of seam)
 #: with an accepted true join: the ten best-ranked 0.584, all thirty 0.619, this screen
-#: 0.610.
+#: 0.610. Replayed through the assembly (those shapes and noises, seeds 0-3: 40 vessels),
+#: part accuracy 0.694 -> 0.712 with no false join; verifying 15 (8 as ranked) gave 0.719,
+#: all 30 0.748 for three times the matching time (one-off runs, BENCHMARKS.md, eighth
+#: session's design measurements).
 PROPOSALS_PER_CURVE_PAIR = 30
 RANKED_VERIFIED = 5
 SCREEN_STEPS = 2
@@ -480,7 +484,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     strings_b = [match.feature_string(c.kappa, c.tau, scale) for c in db.curves]
     kg_b = [seam.geodesic_curvature(c.kappa, c.normal, f)
             for c, f in zip(db.curves, db.frames, strict=True)]
-    sides_b: dict[int, seam.SeamSide] = {}
+    sides_b: dict[int, SeamSide] = {}
     trees = (cKDTree(da.points), cKDTree(db.points))
     for ia, ca in enumerate(da.curves):
         fa = match.feature_string(ca.kappa, ca.tau, scale)
@@ -516,7 +520,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     return joins
 
 
-def _side(d: MatchData, c: int, cache: dict, h: float):
+def _side(d: MatchData, c: int, cache: dict, h: float) -> SeamSide:
     """The seam side of curve `c` of `d` (:func:`refit3d.seam.seam_side`), built once."""
     from refit3d import seam
 
