@@ -490,8 +490,8 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
         fa = match.feature_string(ca.kappa, ca.tau, scale)
         kga = seam.geodesic_curvature(ca.kappa, ca.normal, da.frames[ia])
         ea = da.edges[ia]
-        tree_a = cKDTree(ea)
         side_a = seam.seam_side(da.points, da.normals, ea, h=h)
+        tree_a = side_a.edge_tree
         sa = np.arange(0, len(ca.s), 3)
         for ib, cb in enumerate(db.curves):
             fb, kgb = strings_b[ib], kg_b[ib]
