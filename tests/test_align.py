@@ -15,6 +15,7 @@ from refit3d.align import (
     icp,
     kabsch,
     refine_join,
+    surface_step,
     verify_join,
 )
 from refit3d.errors import InputError
@@ -361,6 +362,53 @@ def test_verify_rejects_hinged_mate(deg):
     assert not v.accepted and "normals" in v.reason and v.check == "normals"
     assert v.evidence["normal_angle_deg"] > deg - 10
     assert v.evidence["bend_excess_deg"] > 25
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.1, 0.3])
+def test_surface_step_measures_the_offset_between_the_halves(offset):
+    """B lifted `offset` h off A's plane (B in its own frame): the fitted step is the lift,
+    and the points' scatter about the fitted surfaces is that of a plane, 0."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    G = rigid(3, scale=2.0)                    # B's own frame
+    lift = np.eye(4)
+    lift[2, 3] = offset * h
+    T = lift @ inv(G)                          # b -> a
+    fits = surface_step(A, cKDTree(A), apply_transform(G, B), cKDTree(apply_transform(G, B)),
+                        SA[::8], inv(T), radius=4 * h)
+    assert len(fits) == len(SA[::8])
+    assert np.median(fits[:, 0]) == pytest.approx(offset * h, rel=0.02, abs=1e-9)
+    assert np.max(fits[:, 1]) < 1e-9
+
+
+def test_surface_step_sees_one_surface_across_a_curved_seam(halves):
+    """On the sphere cap (radius 1, about 40 h), where each half disc's mean normal is
+    tilted by the curvature, the halves are one surface: the step is a small fraction of
+    h, and lifting B by 0.3 h radially (a sphere of radius 1 + 0.3 h) shows as 0.3 h."""
+    hv, h = halves, halves["h"]
+    tree_b = cKDTree(hv["B"])
+    fits = surface_step(hv["A"], cKDTree(hv["A"]), hv["B"], tree_b, hv["SA"][::6],
+                        np.linalg.inv(hv["T"]), radius=4 * h)
+    assert len(fits) >= 10
+    assert np.median(fits[:, 0]) < 0.05 * h
+    lifted = apply_transform(hv["T"], hv["B"]) * (1 + 0.3 * h)
+    fits = surface_step(hv["A"], cKDTree(hv["A"]), lifted, cKDTree(lifted), hv["SA"][::6],
+                        np.eye(4), radius=4 * h)
+    assert np.median(fits[:, 0]) == pytest.approx(0.3 * h, rel=0.1)
+
+
+def test_verify_records_the_step_of_a_mate_lifted_off_the_surface():
+    """Contours within the gate, no overlap away from the seam, outlines filling the discs,
+    normals parallel: the verdict stands, and only the step in the evidence tells that B
+    lies 0.5 h above A's plane (the join's score weighs it)."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    for lift in (0.5, 0.0):
+        S = np.eye(4)
+        S[2, 3] = lift * h
+        v = verify_join(A, NA, SA, B, NB, SB, S, h=h)
+        assert v.accepted, v.reason
+        assert v.evidence["surface_step_h"] == pytest.approx(lift, rel=0.02, abs=1e-9)
+        assert v.evidence["surface_noise_h"] < 1e-9
+        assert v.evidence["step_stations"] >= 12
 
 
 def test_verify_rejects_short_seam():

@@ -18,12 +18,19 @@ def _edge(x0: float, n: int = 40) -> np.ndarray:
     return np.column_stack([np.full(n, x0), np.arange(n, dtype=float), np.zeros(n)])
 
 
-def test_score_rewards_seam_length_and_fill_and_halves_at_the_rms_scale():
+def test_score_rewards_seam_length_and_fill_and_halves_at_the_rms_and_step_scales():
     h = 2.0
     base = joins._score(40.0, 0.0, h, 1.0)
     assert base == pytest.approx(20.0)  # 20 spacings of seam
     assert joins._score(40.0, 0.0, h, 0.5) == pytest.approx(10.0)
     assert joins._score(40.0, joins.RMS_SCALE_H * h, h, 1.0) == pytest.approx(10.0)
+    # a step between the surfaces of the floor plus STEP_SCATTER times their scatter halves
+    # it; three times that divides it by 10
+    scatter = 0.1 * h
+    unit = joins.STEP_FLOOR_H * h + joins.STEP_SCATTER * scatter
+    assert joins._score(40.0, 0.0, h, 1.0, unit, scatter) == pytest.approx(10.0)
+    assert joins._score(40.0, 0.0, h, 1.0, 3 * unit, scatter) == pytest.approx(2.0)
+    assert joins._score(40.0, 0.0, h, 1.0, 0.0, scatter) == pytest.approx(base)
 
 
 def test_contacts_find_edges_the_assembly_brought_together_without_a_join():

@@ -774,6 +774,9 @@ def _local_frames(centers: np.ndarray, pts: np.ndarray, nrm: np.ndarray, tree: c
     return vec[:, :, -1], cen, cnt
 
 
+#: About how many seam stations :func:`verify_join` fits the surface across the seam at.
+STEP_STATIONS = 12
+
 _DISC_CACHE: dict = {}
 _DISC_CACHE_SIZE = 64
 
@@ -867,6 +870,65 @@ def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", u, v)), 0.0, 1.0)))
 
 
+def surface_step(points_a: np.ndarray, tree_a: cKDTree, points_b: np.ndarray,
+                 tree_b: cKDTree, stations: np.ndarray, to_b: np.ndarray, *, radius: float,
+                 min_points: int = 8) -> np.ndarray:
+    """Step between two surfaces across a seam: one smooth surface fitted to both sides.
+
+    At each station, A's points and B's points within `radius` are fitted together, in
+    the principal frame ``(u, v, w)`` of their union centred on the station, by
+    ``w = q(u, v) + s (alpha + beta_u u + beta_v v)``: a shared quadric ``q`` (6
+    coefficients) and, with ``s = -1/2`` on A and ``+1/2`` on B, B's offset ``alpha`` and
+    tilt ``beta`` from A's surface. Where a thin shell broke, the two sides are one
+    surface and ``alpha`` is within the points' scatter; a wrong join that only lays the
+    outlines side by side puts B a little above or below A. The shared curvature is what
+    the tangent planes of :func:`verify_join`'s normal test lack: each half disc's mean
+    normal is tilted by the surface's curvature over the half disc's offset, a few degrees
+    on a curved vessel, more than the step of a wrong join.
+
+    Parameters
+    ----------
+    points_a : ndarray of shape (Na, 3)
+        A's points, A's frame (indexed by `tree_a`).
+    points_b : ndarray of shape (Nb, 3)
+        B's points in B's own frame (indexed by `tree_b`).
+    stations : ndarray of shape (M, 3)
+        Seam stations, A's frame.
+    to_b : ndarray of shape (4, 4)
+        A's frame -> B's frame (the inverse of the join's transform).
+    radius : float
+        Neighbourhood radius, coordinate units.
+    min_points : int
+        Fewest points of each side for a fit.
+
+    Returns
+    -------
+    fits : ndarray of shape (K, 2)
+        Per station with enough points on both sides: ``|alpha|`` and the RMS residual of
+        the fit (the points' scatter about the surfaces, with 9 degrees of freedom taken
+        off), coordinate units.
+    """
+    to_a = np.linalg.inv(to_b)
+    near_a = tree_a.query_ball_point(stations, r=radius)
+    near_b = tree_b.query_ball_point(apply_transform(to_b, stations), r=radius)
+    out = []
+    for st, ia, ib in zip(stations, near_a, near_b, strict=True):
+        if len(ia) < min_points or len(ib) < min_points:
+            continue
+        x = np.vstack([points_a[ia], apply_transform(to_a, points_b[ib])]) - st
+        side = np.r_[np.full(len(ia), -0.5), np.full(len(ib), 0.5)]
+        _, _, frame = np.linalg.svd(x - x.mean(axis=0), full_matrices=False)
+        u, v, w = (x @ frame.T).T
+        design = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u),
+                                  side, side * u, side * v])
+        coef, _, rank, _ = np.linalg.lstsq(design, w, rcond=None)
+        if rank < design.shape[1]:
+            continue
+        res = w - design @ coef
+        out.append((abs(coef[6]), np.sqrt(res @ res / max(1, len(w) - design.shape[1]))))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
 def verify_join(
     points_a: np.ndarray,
     normals_a: np.ndarray | None,
@@ -906,6 +968,13 @@ def verify_join(
        separates a true fracture seam, whose two outlines follow each other's jags, from
        a wrong pose that ICP made coincide with a stretch of A's outline only to within a
        couple of h.
+
+    Past test 2, `evidence` also holds the step between the two surfaces at the seam
+    (:func:`surface_step`, at every ``(n // STEP_STATIONS)``-th of the ``n`` seam
+    stations): ``surface_step_h``, the median offset of B from A's surface, and
+    ``surface_noise_h``, the median scatter of the points about the fitted surfaces, both
+    in h (0 when no station has enough points of both), with ``step_stations`` fits. It
+    is not a test: the join's score weighs it (:func:`refit3d.joins._score`).
 
     The tests are applied in the order 1 (seam length, then residual), 2, 4, 3; the first
     that fails gives `reason`, and the tests after it are not run (their numbers are absent
@@ -1024,6 +1093,14 @@ def verify_join(
         other = "A" if frac_b >= frac_a else "B"
         return verdict("overlap", f"overlap {100 * overlap:.1f}% of {who} {th.overlap_dist:g}h of "
                        f"{other} away from the seam")
+
+    # (v) one surface across the seam: the step between A and B, for the join's score
+    on = SA[on_a]
+    fits = surface_step(A, tree_a, B0, tree_b0, on[:: max(1, len(on) // STEP_STATIONS)],
+                        to_b, radius=th.local_radius * h)
+    step, scatter = np.median(fits, axis=0) if len(fits) else (0.0, 0.0)
+    ev.update({"surface_step_h": float(step / h), "surface_noise_h": float(scatter / h),
+               "step_stations": len(fits)})
 
     # (iv) fit along the seam: A and B together fill the disc around each seam station
     filler = _SeamFill(A, tree_a, SA, B0, tree_b0, SB0, h=h, r=th.fill_radius * h)

@@ -206,6 +206,19 @@ MIN_SHAPED_SEAM_H = 25.0
 MIN_SEAM_DEVIATION_H = 0.5
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
+#: A step between the two surfaces at the seam of ``STEP_FLOOR_H`` h plus ``STEP_SCATTER``
+#: times the points' scatter about them halves a join's score (:func:`_score`). True joins
+#: lie within a fraction of it: on the accepted candidates of 49 cached 12-piece synthetic
+#: vessels (5 shapes; noise 0, 0.05 and 0.2 % of D; 600 true, 3705 wrong), the true joins'
+#: step was at most 0.38 of it in 95 % of them, the wrong ones' median 0.53 at 0.05 %
+#: noise. Replayed through the assembly (the step computed on the cached candidates),
+#: part accuracy 0.690 -> 0.736 with no false join (noise 0: 0.593 -> 0.778, 0.05 %: 0.858
+#: -> 0.875, 0.2 %: 0.567 -> 0.579); ``STEP_SCATTER`` 1 gave 0.696 (0.2 %: 0.508, true
+#: joins' scores fall near the thresholds), a hard rejection above 1 (scatter factor 1)
+#: 0.699 with one false join (one-off replays, BENCHMARKS.md, ninth session's design
+#: measurements).
+STEP_FLOOR_H = 0.05
+STEP_SCATTER = 2.0
 #: Least score of an accepted join: the equivalent of 10 spacings of seam that fit
 #: exactly (:func:`_score`). Below it a fit is too short to tell a join from a
 #: coincidence. On the candidates of five 12-piece vessels that survive :func:`exclusive`,
@@ -384,17 +397,26 @@ def normal_neighbours(sigma: float, h: float) -> int:
     return int(np.clip(round(NORMAL_K_MIN * ratio ** (2.0 / 3.0)), NORMAL_K_MIN, NORMAL_K_MAX))
 
 
-def _score(seam_length: float, rms: float, h: float, fill_ok: float) -> float:
+def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float = 0.0,
+           scatter: float = 0.0) -> float:
     """Ranking score of a join, comparable across fragment pairs (higher is better).
 
-    ``(seam / h) * fill_ok / (1 + (rms / (RMS_SCALE_H h))^2)``: the length of the aligned
-    seam in spacings, times the fraction of it where the two outlines fill each other
-    (:func:`refit3d.align.verify_join`), discounted by the seam residual. On the verified
-    candidates of two 12-piece vessels this ranked true joins above false ones with an AUC
-    of 0.88 and 0.98 (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and
-    0.90; xi along the seam lowered the AUC, so it is reported but not scored).
+    ``(seam / h) * fill_ok / (1 + (rms / (RMS_SCALE_H h))^2) / (1 + z^2)``: the length of
+    the aligned seam in spacings, times the fraction of it where the two outlines fill each
+    other (:func:`refit3d.align.verify_join`), discounted by the seam residual and by the
+    step between the two surfaces at the seam, ``z = step / (STEP_FLOOR_H h +
+    STEP_SCATTER * scatter)`` (:func:`refit3d.align.surface_step`: B's median offset from
+    A's surface and the points' scatter about the fitted surfaces; coordinate units, like
+    `seam_length`, `rms` and `h`). On the verified candidates of two 12-piece vessels the
+    first three factors ranked true joins above false ones with an AUC of 0.88 and 0.98
+    (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and 0.90; xi along the
+    seam lowered the AUC, so it is reported but not scored). The step factor raised the AUC
+    on the accepted candidates of 49 cached 12-piece vessels from 0.927 to 0.96 (noise 0:
+    0.91 -> 0.98; 0.2 % of D: 0.90 -> 0.93); see ``STEP_SCATTER``.
     """
-    return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2))
+    z = step / (STEP_FLOOR_H * h + STEP_SCATTER * scatter)
+    return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2)
+                 / (1.0 + z * z))
 
 
 def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
@@ -575,7 +597,9 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
                   "long (a rim fits any other rim flipped over)")
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
-    score = _score(v.seam_length, v.rms, h, float(v.evidence.get("fill_ok_fraction", 0.0)))
+    score = _score(v.seam_length, v.rms, h, float(v.evidence.get("fill_ok_fraction", 0.0)),
+                   h * float(v.evidence.get("surface_step_h", 0.0)),
+                   h * float(v.evidence.get("surface_noise_h", 0.0)))
     if accepted and score < MIN_SCORE:
         accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "
@@ -705,6 +729,7 @@ def parameters() -> dict:
 
     return dict(pair_eps=PAIR_EPS, max_station_pairs=MAX_STATION_PAIRS,
                 rank_tol_h=RANK_TOL_H, rms_scale_h=RMS_SCALE_H, min_score=MIN_SCORE,
+                step_floor_h=STEP_FLOOR_H, step_scatter=STEP_SCATTER,
                 min_contact_h=MIN_CONTACT_H,
                 normal_k_min=NORMAL_K_MIN, normal_k_max=NORMAL_K_MAX,
                 normal_noise_h=NORMAL_NOISE_H,
