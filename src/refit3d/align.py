@@ -1182,4 +1182,5 @@ def verify_join(
                                 f"{100 * (1 - side_fraction):.0f}% of the seam")
     return verdict("accepted", f"accepted: seam {seam_length / h:.1f}h at rms {rms / h:.2f}h, "
                                f"overlap {100 * overlap:.1f}%, normals {normal_agreement:.3f}, "
-                               f"opposite sides {100 * side_fraction:.0f}%")
+                               f"opposite sides {100 * side_fraction:.0f}%, step between "
+                               f"the surfaces {ev['surface_step_h']:.2f}h")
