@@ -334,3 +334,26 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
         assert rejected[0].reason.startswith("uncorroborated")
         assert rejected[0].check == "uncorroborated"
         assert asm2.placed.all()  # both halves stay assembled
+
+
+def test_a_join_kept_out_by_a_dropped_bridge_gets_another_chance():
+    # the same 2 x 2 tiles; 0-1 and 3-2 strong. A wrong weak join 1-2 (shifted 30 along y)
+    # comes first and puts {3, 2} in the wrong place, so the true 0-3 (weaker) disagrees
+    # with the loop and is left out. 1-2 is then dropped as an uncorroborated bridge; the
+    # assembly is rebuilt without it, 0-3 joins the halves right and the seam 1-2 it closes
+    # corroborates it.
+    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    eye = np.eye(4)
+    wrong = eye.copy()
+    wrong[1, 3] = 30.0
+    weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
+    cand = [[_join(0, 1, eye, 20.0)], [_join(3, 2, eye, 20.0)], [_join(1, 2, wrong, weak)],
+            [_join(0, 3, eye, weak - 3.0)]]
+    names = [f"tile_{k}" for k in range(4)]
+    poses, asm, joins, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
+                                                               names, 0.5)
+    assert asm.n_components == 1 and asm.placed.all()
+    assert sorted((j.a, j.b) for j in joins) == [(0, 1), (0, 3), (3, 2)]
+    assert [(j.a, j.b, j.check) for j in rejected] == [(1, 2, "uncorroborated")]
+    for k in range(4):
+        np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5

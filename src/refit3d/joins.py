@@ -419,6 +419,15 @@ def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float
                  / (1.0 + z * z))
 
 
+def verified_score(v, h: float) -> float:
+    """:func:`_score` of a verdict of :func:`refit3d.align.verify_join` (a
+    :class:`refit3d.align.Verification`) drawn at point spacing `h`."""
+    ev = v.evidence
+    return _score(v.seam_length, v.rms, h, float(ev.get("fill_ok_fraction", 0.0)),
+                  h * float(ev.get("surface_step_h", 0.0)),
+                  h * float(ev.get("surface_noise_h", 0.0)))
+
+
 def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
     """Sorted station indices in traversal order, starting after the largest cyclic gap."""
     idx = np.unique(idx)
@@ -597,9 +606,7 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
                   "long (a rim fits any other rim flipped over)")
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
-    score = _score(v.seam_length, v.rms, h, float(v.evidence.get("fill_ok_fraction", 0.0)),
-                   h * float(v.evidence.get("surface_step_h", 0.0)),
-                   h * float(v.evidence.get("surface_noise_h", 0.0)))
+    score = verified_score(v, h)
     if accepted and score < MIN_SCORE:
         accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "

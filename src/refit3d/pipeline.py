@@ -565,19 +565,36 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
         rejected += [j for j in joins if j is not (acc[0] if acc else None)]
     # Most distinctive first: a join's margin over its best rival (joins.exclusive).
     best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
-    asm = _assemble(best, data, h)
-    used = set(asm.used)
-    reasons = dict(asm.rejected)
-    joins = [j for e, j in enumerate(best) if e in used]
-    asm, joins, rejected = _corroborated_merges(asm, joins, rejected, data, keys, h)
-    asm, joins, rejected = _pruned_bridges(asm, joins, rejected, data, keys, h)
+    # A join dropped as an uncorroborated bridge may have kept others out (they disagreed
+    # with the loop it closed, or collided with what it placed): the assembly is rebuilt
+    # without it, until no join is dropped.
+    dropped: dict = {}
+    while True:
+        use = [j for j in best if _identity(j) not in dropped]
+        asm = _assemble(use, data, h)
+        used = set(asm.used)
+        reasons = dict(asm.rejected)
+        joins = [j for e, j in enumerate(use) if e in used]
+        soft = [j for j in rejected if _identity(j) not in dropped]
+        asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, h)
+        asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, h)
+        new = {_identity(j): j for j in kept_out if j.check == "uncorroborated"}
+        if not new:
+            break
+        dropped.update(new)
+    rejected = kept_out + list(dropped.values())
     poses = _polished(asm, joins, data, keys, POLISH_ITERATIONS).poses
-    for e, j in enumerate(best):
+    for e, j in enumerate(use):
         if e not in used:
             why = reasons.get(e, "redundant")
             rejected.append(_unused(j, why))
     rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     return poses, asm, joins, rejected
+
+
+def _identity(j: Join) -> tuple:
+    """What tells one candidate join from every other: its fragments, curves and motion."""
+    return (j.a, j.b, j.curve_a, j.curve_b, np.asarray(j.transform).tobytes())
 
 
 def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
