@@ -209,9 +209,10 @@ RMS_SCALE_H = 0.5
 #: A step between the two surfaces at the seam of ``STEP_FLOOR_H`` h plus ``STEP_SCATTER``
 #: times the points' scatter about them halves a join's score (:func:`_score`). True joins
 #: lie within a fraction of it: on the accepted candidates of 49 cached 12-piece synthetic
-#: vessels (5 shapes; noise 0, 0.05 and 0.2 % of D; 600 true, 3705 wrong), the true joins'
-#: step was at most 0.38 of it in 95 % of them, the wrong ones' median 0.53 at 0.05 %
-#: noise. Replayed through the assembly (the step computed on the cached candidates),
+#: vessels (5 shapes; noise 0, 0.05 and 0.2 % of D; 600 true, 3705 wrong), 95 % of the
+#: true joins' steps were within 0.43 / 0.32 / 0.26 of it by noise level, the wrong ones'
+#: median 0.89 / 0.51 / 0.23. Replayed through the assembly (the step computed on the
+#: cached candidates),
 #: part accuracy 0.690 -> 0.736 with no false join (noise 0: 0.593 -> 0.778, 0.05 %: 0.858
 #: -> 0.875, 0.2 %: 0.567 -> 0.579); ``STEP_SCATTER`` 1 gave 0.696 (0.2 %: 0.508, true
 #: joins' scores fall near the thresholds), a hard rejection above 1 (scatter factor 1)
@@ -411,8 +412,9 @@ def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float
     first three factors ranked true joins above false ones with an AUC of 0.88 and 0.98
     (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and 0.90; xi along the
     seam lowered the AUC, so it is reported but not scored). The step factor raised the AUC
-    on the accepted candidates of 49 cached 12-piece vessels from 0.927 to 0.96 (noise 0:
-    0.91 -> 0.98; 0.2 % of D: 0.90 -> 0.93); see ``STEP_SCATTER``.
+    on the accepted candidates of 49 cached 12-piece vessels from 0.912 to 0.952 (noise 0:
+    0.923 -> 0.974; 0.05 % of D: 0.933 -> 0.965; 0.2 %: 0.888 -> 0.911); see
+    ``STEP_SCATTER``.
     """
     z = step / (STEP_FLOOR_H * h + STEP_SCATTER * scatter)
     return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2)
