@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from refit3d.align import VerifyThresholds, small_motion
+from refit3d.align import Verification, VerifyThresholds, small_motion
 from refit3d.neighbors import plane_normals, surface_noise
 
 if TYPE_CHECKING:
@@ -421,9 +421,9 @@ def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float
                  / (1.0 + z * z))
 
 
-def verified_score(v, h: float) -> float:
-    """:func:`_score` of a verdict of :func:`refit3d.align.verify_join` (a
-    :class:`refit3d.align.Verification`) drawn at point spacing `h`."""
+def verified_score(v: Verification, h: float) -> float:
+    """:func:`_score` of a verdict of :func:`refit3d.align.verify_join` drawn at point
+    spacing `h` (coordinate units)."""
     ev = v.evidence
     return _score(v.seam_length, v.rms, h, float(ev.get("fill_ok_fraction", 0.0)),
                   h * float(ev.get("surface_step_h", 0.0)),
