@@ -212,11 +212,12 @@ RMS_SCALE_H = 0.5
 #: vessels (5 shapes; noise 0, 0.05 and 0.2 % of D; 600 true, 3705 wrong), 95 % of the
 #: true joins' steps were within 0.43 / 0.32 / 0.26 of it by noise level, the wrong ones'
 #: median 0.89 / 0.51 / 0.23. Replayed through the assembly (the step computed on the
-#: cached candidates),
-#: part accuracy 0.690 -> 0.736 with no false join (noise 0: 0.593 -> 0.778, 0.05 %: 0.858
-#: -> 0.875, 0.2 %: 0.567 -> 0.579); ``STEP_SCATTER`` 1 gave 0.696 (0.2 %: 0.508, true
-#: joins' scores fall near the thresholds), a hard rejection above 1 (scatter factor 1)
-#: 0.699 with one false join (one-off replays, BENCHMARKS.md, ninth session's design
+#: cached candidates), part accuracy 0.690 -> 0.736 with no false join (noise 0: 0.593 ->
+#: 0.778, 0.05 %: 0.858 -> 0.875, 0.2 %: 0.567 -> 0.579); ``STEP_SCATTER`` 1 gave 0.696
+#: (0.2 %: 0.508, true joins' scores fall near the thresholds), 3 gave 0.704, a hard
+#: rejection above 1 (scatter factor 1) 0.699 with one false join. In the 12-piece
+#: benchmark false joins rose from 1 to 4 (bowls at 0.1 and 0.2 %, where the step is
+#: within the noise; one-off replays and runs, BENCHMARKS.md, ninth session's design
 #: measurements).
 STEP_FLOOR_H = 0.05
 STEP_SCATTER = 2.0
