@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _helpers import debris
 from refit3d import neighbors
 from refit3d.joins import NORMAL_K_MAX, NORMAL_K_MIN, normal_neighbours
 
@@ -46,3 +47,23 @@ def test_normal_neighbours_grow_with_the_noise_as_its_two_thirds_power():
     assert normal_neighbours(100.0, h) == NORMAL_K_MAX
     # scale free: the same ratio sigma / h gives the same k
     assert normal_neighbours(2.0, 10.0) == normal_neighbours(0.2, 1.0)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.1])
+def test_outlier_mask_drops_debris_and_keeps_the_surface_and_its_edge(sigma):
+    pts, _ = _plane(sigma)  # a square patch: its edge points have half a disc of neighbours
+    h = neighbors.point_spacing(pts)
+    junk = debris(pts, 40, clearance=8 * h)
+    keep = neighbors.outlier_mask(np.vstack([pts, junk]))
+    assert keep[: len(pts)].all()
+    assert not keep[len(pts):].any()
+
+
+def test_outlier_mask_keeps_a_sparsely_scanned_region():
+    # one half of the patch sampled at a sixteenth of the density: every d_k there is four
+    # times the median, yet its neighbours are as sparse
+    pts, _ = _plane(0.0, n=16000)
+    sparse = pts[:, 0] > 0
+    rng = np.random.default_rng(1)
+    pts = pts[~sparse | (rng.random(len(pts)) < 1 / 16)]
+    assert neighbors.outlier_mask(pts).mean() > 0.999

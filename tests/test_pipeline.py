@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from refit3d import cli, io, pipeline, synth
+from _helpers import debris
+from refit3d import cli, io, neighbors, pipeline, synth
 from refit3d.errors import InputError
 from refit3d.io import Fragment
 from refit3d.joins import Join
@@ -83,6 +85,21 @@ def test_jobs_do_not_change_the_result(result, vessel):
     other = pipeline.reassemble(_fragments(vessel), params=pipeline.Params(jobs=2))
     np.testing.assert_array_equal(other.placed, result.placed)
     np.testing.assert_allclose(other.poses, result.poses, atol=1e-9)
+
+
+def test_stray_scan_points_do_not_change_the_result(result, vessel):
+    frags, strays = [], []
+    for f in _fragments(vessel):
+        h = neighbors.point_spacing(f.points)
+        junk = debris(f.points, len(f.points) // 50, clearance=10 * h, seed=len(f.points))
+        frags.append(replace(f, points=np.vstack([f.points, junk])))
+        strays.append(len(junk))
+    other = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+    assert other.params["outliers"] == strays
+    a, b = _relative_poses(result), _relative_poses(other)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], atol=1e-9)
 
 
 def test_a_closed_surface_has_no_boundary():
@@ -193,6 +210,23 @@ def test_cli_boundary_json_contract_and_coloured_ply(tmp_path, capsys):
     true = set(gt["pieces"][0]["boundary_indices"])
     assert np.mean([i in true for i in b]) > 0.8
     assert len(io.read_fragment(tmp_path / "b.ply").points) == len(b)
+
+
+def test_cli_boundary_drops_stray_points_and_indexes_the_file(tmp_path, capsys):
+    v = synth.make_broken_vessel(shape="plate", pieces=2, noise=0.0, points=6000, seed=2)
+    pts = v.pieces[0][1]
+    junk = debris(pts, 30, clearance=10 * __import__("refit3d.neighbors").neighbors
+                  .point_spacing(pts))
+    outs = []
+    for name, p in (("clean", pts), ("dirty", np.vstack([junk[:15], pts, junk[15:]]))):
+        io.write_ply(tmp_path / f"{name}.ply", p)
+        assert cli.main(["boundary", str(tmp_path / f"{name}.ply"), "--json", "--quiet"]) == 0
+        outs.append(json.loads(capsys.readouterr().out))
+    clean, dirty = outs
+    assert (dirty["n_points"], dirty["outliers"], clean["outliers"]) == (len(pts) + 30, 30, 0)
+    # the same boundary, indexed into the dirty file's points (shifted past the 15 strays)
+    assert dirty["boundary_indices"] == [i + 15 for i in clean["boundary_indices"]]
+    assert dirty["loops"] == [[i + 15 for i in c] for c in clean["loops"]]
 
 
 def test_cli_boundary_of_a_closed_surface_is_bad_input(tmp_path, capsys):

@@ -122,25 +122,28 @@ def _cmd_boundary(a: argparse.Namespace) -> int:
     from refit3d import io, pipeline
 
     frag = io.read_fragment(a.file)
-    br, loops = pipeline.fragment_contours(frag, pipeline.Params(k=a.k, sigma=a.sigma))
+    surface, kept = pipeline.surface_fragment(frag)
+    br, loops = pipeline.fragment_contours(surface, pipeline.Params(k=a.k, sigma=a.sigma))
     bidx = np.flatnonzero(br.mask)
     if not len(bidx):
         why = f" ({br.reason})" if br.reason else ""
         raise InputError(f"{a.file}: no boundary points found (a closed surface?){why}")
     if a.out:
-        pts, cols = pipeline.boundary_cloud(frag, bidx, loops)
+        pts, cols = pipeline.boundary_cloud(surface, bidx, loops)
         io.write_ply(a.out, pts, colors=cols)
-    out = {
+    out = {  # indices into the file's points
         "n_points": int(len(frag.points)),
-        "boundary_indices": [int(i) for i in bidx],
-        "loops": [[int(i) for i in c.indices] for c in loops],
+        "outliers": int(len(frag.points) - len(kept)),
+        "boundary_indices": [int(i) for i in kept[bidx]],
+        "loops": [[int(i) for i in kept[c.indices]] for c in loops],
         "closed": [bool(c.closed) for c in loops],
         "h": float(br.h),
     }
     if a.json:
         _dump(out)
     else:
-        print(f"{frag.file}: {out['n_points']} points, h = {br.h:.4g}, "
+        print(f"{frag.file}: {out['n_points']} points ({out['outliers']} off the surface), "
+              f"h = {br.h:.4g}, "
               f"{len(out['boundary_indices'])} boundary points, {len(out['loops'])} loop(s)")
         for i, c in enumerate(loops):
             print(f"  loop {i}: {len(c.indices)} points, {'closed' if c.closed else 'open'}")

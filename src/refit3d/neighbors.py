@@ -7,7 +7,8 @@ from scipy.spatial import cKDTree
 
 from refit3d._validate import as_points
 
-__all__ = ["SPACING_K", "knn", "plane_normals", "point_spacing", "surface_noise"]
+__all__ = ["OUTLIER_PART", "OUTLIER_RATIO", "SPACING_K", "knn", "outlier_mask",
+           "plane_normals", "point_spacing", "surface_noise"]
 
 #: The neighbour rank whose median distance defines the spacing ``h`` (DESIGN.md,
 #: "Units and scale"). Six neighbours make about one ring around a point on a surface.
@@ -73,6 +74,68 @@ def point_spacing(points: np.ndarray, *, k: int = SPACING_K) -> float:
         nz = dist[dist > 0]
         h = float(np.median(nz)) if nz.size else 0.0
     return h
+
+
+#: A point is an outlier when its distance to its ``SPACING_K``-th neighbour exceeds this
+#: multiple of the median of the same distance over those neighbours (:func:`outlier_mask`).
+#: On the synthetic vessels the ratio stays below 2.1 at every point (noise up to 0.4 % of
+#: the diameter, boundary points included); on the two Stanford bunny scans in
+#: ``shared/data`` below 3.9, with 2 of 80,353 points above 3.
+OUTLIER_RATIO = 4.0
+#: A part of the cloud that links to the rest by no gap shorter than ``OUTLIER_RATIO``
+#: spacings is debris when it holds less than this fraction of the points, or
+#: ``SPACING_K`` points or fewer. The bunny scan ``bun000.ply`` has islands of 889, 388
+#: and 106 points (real surface seen apart: kept) and of 11 and fewer (speckle).
+OUTLIER_PART = 0.001
+
+
+def outlier_mask(points: np.ndarray, *, k: int = SPACING_K,
+                 ratio: float = OUTLIER_RATIO) -> np.ndarray:
+    """Which points lie on the scanned surface, and which float off it (scan debris).
+
+    Two tests on the `k` nearest neighbours, ``d_k`` the distance to the `k`-th:
+
+    - *local density*: point i is an outlier when ``d_k(i) > ratio * median_j d_k(j)``
+      over its neighbours j. A point more than ``ratio`` spacings off the surface, alone
+      or in a clump of fewer than about ``k / 2``, fails it; a sparsely scanned region
+      does not, since its neighbours are as sparse as it is (a threshold on ``d_k`` alone
+      would cut it); a boundary point, with half a disc of neighbours, has a ratio of
+      about 1.4;
+    - *connection*: links to neighbours closer than ``ratio * h`` (h the median ``d_k``)
+      split the cloud into parts; a part with less than ``OUTLIER_PART`` of the points
+      (or `k` points or fewer) is debris: a field of stray points, each of whose neighbours
+      is as stray as it is, passes the first test.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    k : int
+        Neighbour rank (``SPACING_K``: the one that defines the spacing h).
+    ratio : float
+        Largest local ratio of a surface point, and longest link in spacings
+        (``OUTLIER_RATIO``).
+
+    Returns
+    -------
+    keep : ndarray of shape (N,), bool
+        True on the surface; all True when there are `k` points or fewer.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    if n <= k:
+        return np.ones(n, dtype=bool)
+    dist, idx = knn(pts, k)
+    dk = dist[:, -1]
+    keep = dk <= ratio * np.median(dk[idx], axis=1)
+    link = dist <= ratio * np.median(dk)
+    rows = np.repeat(np.arange(n), k).reshape(n, k)[link]
+    graph = coo_matrix((np.ones(len(rows)), (rows, idx[link])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    size = np.bincount(label)
+    return keep & (size[label] >= min(max(OUTLIER_PART * n, k + 1), size.max()))
 
 
 def plane_normals(points: np.ndarray, query: np.ndarray, k: int, *,

@@ -32,6 +32,7 @@ from refit3d.joins import (
     with_rims,
 )
 from refit3d.joins import parameters as join_parameters
+from refit3d.neighbors import OUTLIER_RATIO, outlier_mask
 from refit3d.progress import progress
 
 if TYPE_CHECKING:
@@ -184,6 +185,28 @@ def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str,
         return list(progress(ex.map(fn, items, chunksize=1), desc=desc, total=len(items)))
 
 
+def surface_fragment(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
+    """The fragment without the points that float off its surface (scan debris).
+
+    Every stage works on these points (:func:`refit3d.neighbors.outlier_mask`); poses apply
+    to the fragment's points as read, and outputs keep every point.
+
+    Returns
+    -------
+    fragment : Fragment
+        The same fragment (the same object when nothing is dropped) with the points on its
+        surface, their normals, and no faces.
+    kept : ndarray of shape (M,), int64
+        Indices of those points into ``fragment.points``.
+    """
+    keep = outlier_mask(fragment.points)
+    kept = np.flatnonzero(keep).astype(np.int64)
+    if keep.all():
+        return fragment, kept
+    normals = None if fragment.normals is None else fragment.normals[keep]
+    return replace(fragment, points=fragment.points[keep], normals=normals, faces=None), kept
+
+
 def fragment_contours(fragment: Fragment, params: Params) -> tuple:
     """Boundary points and ordered contour loops of one fragment (paper 2.1.1, 2.1.2).
 
@@ -275,6 +298,7 @@ def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> li
     list of Join
         Accepted joins first, each group by descending score; ``transform`` maps b into a.
     """
+    fragment_a, fragment_b = surface_fragment(fragment_a)[0], surface_fragment(fragment_b)[0]
     fa, fb = fragment_features(fragment_a, params), fragment_features(fragment_b, params)
     for frag, f in ((fragment_a, fa), (fragment_b, fb)):
         if not f.curves:
@@ -630,6 +654,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     if len(set(names)) != len(names):
         raise InputError("fragment names must be unique")
     timings: dict[str, float] = {}
+    n_points = [len(f.points) for f in frags]
+    frags = [surface_fragment(f)[0] for f in frags]
 
     def lap(stage: str, t0: float) -> float:
         t = time.perf_counter()
@@ -660,7 +686,9 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     t = lap("assemble", t)
 
     p = params.to_dict()
-    p.update(h=[f.h for f in feats], h_median=h, feature_scale=scale.tolist(),
+    p.update(h=[f.h for f in feats], h_median=h,
+             outliers=[n - len(f.points) for n, f in zip(n_points, frags, strict=True)],
+             outlier_ratio=OUTLIER_RATIO, feature_scale=scale.tolist(),
              min_curve_length_h=MIN_CURVE_LENGTH_H,
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
