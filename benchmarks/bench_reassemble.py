@@ -9,6 +9,11 @@ best-anchor alignment, unplaced counted wrong), median and RMSE of the rotation 
 are false (a wrong placement: under the join's transform the moving fragment's points land
 more than 5% of the diameter, RMS, from where the truth puts them; a correct pairing that is
 merely imprecise is not counted), and the wall time.
+
+``--scan`` makes the pieces less ideal, as separate real scans are: ``density`` keeps a
+random 40-100 % of each piece's points (each scanned at its own density), ``debris`` adds
+1 % stray points scattered over each piece's bounding box; ``clean`` (the default) leaves
+them as generated.
 """
 
 from __future__ import annotations
@@ -39,10 +44,26 @@ def false_joins(result: pipeline.Reassembly, gt: dict) -> int:
     return bad
 
 
-def run_one(shape: str, pieces: int, noise: float, points: int, seed: int, jobs: int) -> dict:
+SCANS = ("clean", "density", "debris")
+
+
+def scanned(points: np.ndarray, scan: str, rng: np.random.Generator) -> np.ndarray:
+    """A piece's points as a ``scan`` of it (see the module docstring)."""
+    if scan == "density":
+        return points[rng.random(len(points)) < rng.uniform(0.4, 1.0)]
+    if scan == "debris":
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        return np.vstack([points, rng.uniform(lo, hi, (max(1, len(points) // 100), 3))])
+    return points
+
+
+def run_one(shape: str, pieces: int, noise: float, points: int, seed: int, jobs: int,
+            scan: str = "clean") -> dict:
     v = synth.make_broken_vessel(shape=shape, pieces=pieces, noise=noise, points=points,
                                  seed=seed)
-    frags = [Fragment(name=n, file=f"{n}.ply", points=p) for n, p in v.pieces]
+    rng = np.random.default_rng(1000 + seed)
+    frags = [Fragment(name=n, file=f"{n}.ply", points=scanned(p, scan, rng))
+             for n, p in v.pieces]
     t0 = time.perf_counter()
     res = pipeline.reassemble(frags, params=pipeline.Params(jobs=jobs))
     dt = time.perf_counter() - t0
@@ -65,12 +86,14 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--points", type=int, default=30000)
     ap.add_argument("--jobs", type=int, default=0)
+    ap.add_argument("--scan", choices=SCANS, default="clean")
     a = ap.parse_args(argv)
     rows, per = [], []
     for shape in a.shapes:
         for pieces in a.pieces:
             for noise in a.noise:
-                runs = [run_one(shape, pieces, noise, a.points, s, a.jobs) for s in range(a.seeds)]
+                runs = [run_one(shape, pieces, noise, a.points, s, a.jobs, a.scan)
+                        for s in range(a.seeds)]
                 per += runs
                 m = {k: float(np.nanmean([r[k] for r in runs])) for k in runs[0]}
                 rows.append([shape, pieces, noise, a.seeds, m["part_accuracy"],
@@ -82,7 +105,10 @@ def main(argv: list[str]) -> None:
               "rot med (deg)", "rot RMSE", "trans med", "trans RMSE", "joins", "false joins",
               "time (s)"]
     overall = float(np.mean([r["part_accuracy"] for r in per]))
-    record("Reassembly accuracy (synthetic vessels)", markdown_table(header, rows),
+    title = "Reassembly accuracy (synthetic vessels)"
+    if a.scan != "clean":
+        title += f", pieces scanned with {a.scan} (--scan {a.scan})"
+    record(title, markdown_table(header, rows),
            notes=f"Mean part accuracy over all {len(per)} runs: {overall:.3f}; false joins "
                  f"in total: {sum(r['false'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
                  f"{a.points} points per vessel; errors over placed fragments.")
