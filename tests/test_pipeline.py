@@ -126,6 +126,15 @@ def _tree_digest(folder: Path) -> dict:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
 
 
+def test_a_fragment_with_nan_is_bad_input_naming_its_file(vessel):
+    frags = _fragments(vessel)
+    pts = frags[1].points.copy()
+    pts[7, 2] = np.nan
+    frags[1] = replace(frags[1], points=pts)
+    with pytest.raises(InputError, match=rf"{frags[1].file}: .*NaN"):
+        pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+
+
 def test_cli_reassemble_writes_outputs_and_leaves_input_alone(tmp_path, capsys):
     src = tmp_path / "in"
     synth.write_broken_vessel(src, shape="bowl", pieces=3, noise=0.0, points=9000, seed=5)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from refit3d._validate import as_points
 from refit3d.colors import palette
 from refit3d.errors import InputError
 from refit3d.io import Fragment
@@ -198,8 +199,16 @@ def surface_fragment(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
         surface, their normals, and no faces.
     kept : ndarray of shape (M,), int64
         Indices of those points into ``fragment.points``.
+
+    Raises
+    ------
+    InputError
+        Points that are not an (N, 3) array of finite numbers; the message names the file.
     """
-    keep = outlier_mask(fragment.points)
+    try:
+        keep = outlier_mask(as_points(fragment.points, name="points"))
+    except InputError as exc:
+        raise InputError(f"{fragment.file}: {exc}") from None
     kept = np.flatnonzero(keep).astype(np.int64)
     if keep.all():
         return fragment, kept
