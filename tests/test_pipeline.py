@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from _helpers import debris
-from refit3d import cli, io, neighbors, pipeline, synth
+from refit3d import cli, io, neighbors, pipeline, report, synth
 from refit3d.errors import InputError
 from refit3d.io import Fragment
 from refit3d.joins import Join
@@ -87,7 +87,7 @@ def test_jobs_do_not_change_the_result(result, vessel):
     np.testing.assert_allclose(other.poses, result.poses, atol=1e-9)
 
 
-def test_stray_scan_points_do_not_change_the_result(result, vessel):
+def test_stray_scan_points_do_not_change_the_result(result, vessel, tmp_path):
     frags, strays = [], []
     for f in _fragments(vessel):
         h = neighbors.point_spacing(f.points)
@@ -96,6 +96,12 @@ def test_stray_scan_points_do_not_change_the_result(result, vessel):
         strays.append(len(junk))
     other = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
     assert other.params["outliers"] == strays
+    report.write_outputs(tmp_path, frags, other)  # the report lists them per fragment
+    html = (tmp_path / "report.html").read_text()
+    for f, n in zip(frags, strays, strict=True):
+        assert f"<td>{len(f.points)}</td><td>{n}</td>" in html
+    assert len(io.read_fragment(tmp_path / "assembled.ply").points) == sum(
+        len(f.points) for f in frags)  # every point as read, strays included
     a, b = _relative_poses(result), _relative_poses(other)
     assert a.keys() == b.keys()
     for k in a:

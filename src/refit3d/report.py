@@ -452,16 +452,19 @@ def _score_section(score, names: Sequence[str], colors: np.ndarray) -> str:
 
 def _fragments_table(fragments, result, colors) -> str:
     feats = list(getattr(result, "features", []) or [])
+    stray = list((getattr(result, "params", None) or {}).get("outliers", []))
     rows = []
     for i, f in enumerate(fragments):
         ft = feats[i] if i < len(feats) else None
         h = _fmt(float(ft.h)) if ft is not None else "&ndash;"
         nloops = len(ft.contours) if ft is not None else "&ndash;"
+        off = int(stray[i]) if i < len(stray) else "&ndash;"
         rows.append(
             f"<tr><td>{_swatch(colors[i])}{_e(f.name)}</td><td>{_e(f.file)}</td>"
-            f"<td>{len(f.points)}</td><td>{h}</td><td>{nloops}</td>"
+            f"<td>{len(f.points)}</td><td>{off}</td><td>{h}</td><td>{nloops}</td>"
             f"<td>{_fmt(bool(result.placed[i]))}</td><td>{int(result.component[i])}</td></tr>")
     return ('<table id="fragments" class="kv"><tr><th>fragment</th><th>file</th><th>points</th>'
+            '<th title="points set aside as floating off the surface">stray</th>'
             "<th>spacing h</th><th>contours</th><th>placed</th><th>component</th></tr>"
             + "".join(rows) + "</table>")
 
