@@ -529,3 +529,23 @@ def test_verify_on_generated_vessel_rejects_displaced_mates(vessel):
     S[:3, 3] = 3 * h * tan
     v = verify_join(pts[i], None, seams[i], pts[j], None, seams[j], S @ T, h=h)
     assert not v.accepted, v.reason
+
+
+def test_seam_residual_does_not_grow_with_the_mate_contour_step(halves):
+    # the residual is the distance to b's contour, not to its nearest station: sampling
+    # b's contour three times more coarsely must not add the along-curve offset
+    h = halves["h"]
+    full = run(halves, halves["T"])
+    coarse = verify_join(halves["A"], halves["NA"], halves["SA"], halves["B"], halves["NB"],
+                         halves["SB"][::3], halves["T"], h=h)
+    assert abs(coarse.rms - full.rms) < 0.05 * h
+
+
+def test_polyline_distance_is_the_distance_to_the_segments():
+    from refit3d.align import _polyline_distance
+
+    P = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])  # stations on the x axis
+    q = np.array([[1.5, 0.3, 0.0], [2.0, 0.0, 0.4], [-1.0, 0.0, 0.0], [2.49, 0.0, 0.0]])
+    near = np.array([1, 2, 0, 2])
+    np.testing.assert_allclose(_polyline_distance(q, P, near), [0.3, 0.4, 1.0, 0.0],
+                               atol=1e-12)

@@ -720,8 +720,13 @@ class Verification:
     reason : str
         Human-readable: the first failed test, or a summary of an accepted join.
     rms : float
-        RMS distance of a's seam stations to b's contour, over the closest ``rms_quantile``
-        of the seam stations (coordinate units).
+        RMS distance of a's seam stations to b's contour (the polyline through its
+        stations), over the closest ``rms_quantile`` of the seam stations, with the
+        ``h^2 / 12`` that a contour sampled every h adds (coordinate units). The distance
+        to b's nearest station would add the along-curve offset, ``step^2 / 12`` in the
+        mean: it grew with the step of b's stations, which is b's own spacing, so a piece
+        scanned more sparsely fitted worse. The constant keeps the thresholds, set when
+        the residual was measured to the nearest station at step h, where they were.
     seam_length : float
         Length of the stretch of a's contour along which b's contour lies within
         ``seam_tol * h`` (coordinate units).
@@ -854,6 +859,22 @@ class _SeamFill:
         st_b = apply_transform(np.linalg.inv(T), self.SA[sel])  # stations in B's frame
         cb = self.tree_b0.query_ball_point(st_b, r=self.r, return_length=True)
         return self.ca[sel] + cb / self.eb
+
+
+def _polyline_distance(q: np.ndarray, P: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Distance of each point of `q` (K, 3) to the polyline through the stations `P` (M, 3),
+    over the two segments at its nearest station ``P[near]``: free of the along-curve
+    offset (up to half a station step) that the distance to the nearest station adds."""
+    best = np.linalg.norm(q - P[near], axis=1)
+    for other in (near - 1, near + 1):
+        ok = (other >= 0) & (other < len(P))
+        o = np.clip(other, 0, len(P) - 1)
+        p0, seg = P[near], P[o] - P[near]
+        L2 = np.einsum("ij,ij->i", seg, seg)
+        t = np.clip(np.einsum("ij,ij->i", q - p0, seg) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+        d = np.linalg.norm(q - (p0 + t[:, None] * seg), axis=1)
+        best = np.where(ok & (L2 > 0), np.minimum(best, d), best)
+    return best
 
 
 def _within(tree: cKDTree, q: np.ndarray, r: float) -> np.ndarray:
@@ -1038,7 +1059,7 @@ def verify_join(
                 "n_stations_a": len(SA), "n_stations_b": len(SB)}
 
     # (i) coinciding contours ---------------------------------------------------------------
-    d_ab, _ = cKDTree(SB).query(SA, k=1)
+    d_ab, near_b = cKDTree(SB).query(SA, k=1)
     on_a = d_ab <= th.seam_tol * h
     d_ba, _ = cKDTree(SA).query(SB, k=1)
     on_b = d_ba <= th.seam_tol * h
@@ -1046,8 +1067,9 @@ def verify_join(
     # Residual over the closest `rms_quantile` of the seam stations: where b's contour
     # leaves a's, the last stations within the gate add distances up to seam_tol h.
     if n_seam:
-        d_on = np.sort(d_ab[on_a])[: max(1, int(np.ceil(th.rms_quantile * n_seam)))]
-        rms = float(np.sqrt(np.mean(d_on**2)))
+        d_seg = _polyline_distance(SA[on_a], SB, near_b[on_a])
+        d_on = np.sort(d_seg)[: max(1, int(np.ceil(th.rms_quantile * n_seam)))]
+        rms = float(np.sqrt(np.mean(d_on**2) + h**2 / 12.0))
     else:
         rms = float("inf")
     seam_length = _curve_length(SA[on_a], h=h, max_gap=max(3.0 * h, th.seam_tol * h))
