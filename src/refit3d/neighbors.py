@@ -80,12 +80,14 @@ def point_spacing(points: np.ndarray, *, k: int = SPACING_K) -> float:
 #: multiple of the median of the same distance over those neighbours (:func:`outlier_mask`).
 #: On the synthetic vessels the ratio stays below 2.1 at every point (noise up to 0.4 % of
 #: the diameter, boundary points included); on the two Stanford bunny scans in
-#: ``shared/data`` below 3.9, with 2 of 80,353 points above 3.
+#: ``shared/data`` below 3.9, with 2 of 80,353 points above 3 (one-off measurements,
+#: BENCHMARKS.md, tenth session's design measurements).
 OUTLIER_RATIO = 4.0
 #: A part of the cloud that links to the rest by no gap shorter than ``OUTLIER_RATIO``
 #: spacings is debris when it holds less than this fraction of the points, or
 #: ``SPACING_K`` points or fewer. The bunny scan ``bun000.ply`` has islands of 889, 388
-#: and 106 points (real surface seen apart: kept) and of 11 and fewer (speckle).
+#: and 106 points (real surface seen apart: kept) and of 11 and fewer (speckle; a one-off
+#: look, BENCHMARKS.md, tenth session's design measurements).
 OUTLIER_PART = 0.001
 
 

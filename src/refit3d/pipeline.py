@@ -33,7 +33,7 @@ from refit3d.joins import (
     with_rims,
 )
 from refit3d.joins import parameters as join_parameters
-from refit3d.neighbors import OUTLIER_RATIO, outlier_mask
+from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
 from refit3d.progress import progress
 
 if TYPE_CHECKING:
@@ -697,7 +697,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     p = params.to_dict()
     p.update(h=[f.h for f in feats], h_median=h,
              outliers=[n - len(f.points) for n, f in zip(n_points, frags, strict=True)],
-             outlier_ratio=OUTLIER_RATIO, feature_scale=scale.tolist(),
+             outlier_ratio=OUTLIER_RATIO, outlier_part=OUTLIER_PART,
+             feature_scale=scale.tolist(),
              min_curve_length_h=MIN_CURVE_LENGTH_H,
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
