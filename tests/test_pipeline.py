@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from _helpers import debris
-from refit3d import cli, io, neighbors, pipeline, report, synth
+from refit3d import cli, io, joins, neighbors, pipeline, report, synth
 from refit3d.errors import InputError
 from refit3d.io import Fragment
 from refit3d.joins import Join
@@ -403,6 +403,39 @@ def test_a_join_kept_out_by_a_dropped_bridge_gets_another_chance():
                                                                names, 0.5)
     assert asm.n_components == 1 and asm.placed.all()
     assert sorted((j.a, j.b) for j in joins) == [(0, 1), (0, 3), (3, 2)]
-    assert [(j.a, j.b, j.check) for j in rejected] == [(1, 2, "uncorroborated")]
+    # dropped as uncorroborated, 1-2 then contradicts the assembly, which refutes it
+    assert [(j.a, j.b, j.check) for j in rejected] == [(1, 2, "refuted")]
     for k in range(4):
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
+
+
+@pytest.mark.parametrize("shift, revived", [(30.0, True), (0.0, False)])
+def test_a_join_made_ambiguous_by_a_candidate_the_assembly_refutes_counts_again(
+        shift, revived):
+    # tiles 0 | 1 | 2 in a row, 3 on top of 2; 0-1 and 1-2 strong. The true 3-2 and a
+    # candidate 0-2 claim the same stretch of 2's outline about equally well, so
+    # exclusive() rejects both, and no second seam corroborates 3-2. Shifted 30 along y,
+    # 0-2 contradicts the assembly of 0, 1, 2, which refutes it: assembled again, 3-2 is
+    # no longer ambiguous and places 3. Put right, 0-2 agrees with the assembly, the ambiguity
+    # stands and 3 stays unplaced.
+    data = [_square(0, 0), _square(20, 0), _square(40, 0), _square(40, 20)]
+    eye = np.eye(4)
+    other = eye.copy()
+    other[1, 3] = shift
+    stretch = np.arange(80, 120, dtype=np.int64)  # the top side of 2's outline
+    seam = (np.arange(40, dtype=np.int64), stretch)
+    cand = [[_join(0, 1, eye, 30.0)], [_join(1, 2, eye, 30.0)],
+            [replace(_join(3, 2, eye, 20.0), seam=seam)],
+            [replace(_join(0, 2, other, 19.5), seam=seam)]]
+    names = [f"tile_{k}" for k in range(4)]
+    assert [j[0].check for j in joins.exclusive(cand, names)][2:] == ["rival", "rival"]
+    poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
+                                                              names, 0.5)
+    assert bool(asm.placed[3]) is revived
+    assert ((3, 2) in [(j.a, j.b) for j in used]) is revived
+    if revived:
+        np.testing.assert_allclose(np.linalg.inv(poses[2]) @ poses[3], eye, atol=0.1)
+    assert (0, 2) not in [(j.a, j.b) for j in used]
+    j02 = next(j for j in rejected if (j.a, j.b) == (0, 2))
+    assert j02.check == ("refuted" if revived else "rival")
+    assert j02.reason.startswith("contradicts the assembly") is revived

@@ -89,8 +89,9 @@ class Join:
         ``"smooth"`` (the seam runs along a smooth stretch), ``"evidence"`` (score below
         ``MIN_SCORE``), ``"rival"`` (:func:`exclusive`); after assembly
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
-        because a second seam corroborates it), ``"uncorroborated"`` and ``"unused"``;
-        ``"rejected"`` for a rejected join built without a code.
+        because a second seam corroborates it), ``"uncorroborated"``, ``"refuted"`` (it
+        contradicts a first assembly of the candidates) and ``"unused"``; ``"rejected"``
+        for a rejected join built without a code.
     """
 
     a: int

@@ -563,6 +563,16 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
                         h: float) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
     """The assembly of the candidate joins of every fragment pair (paper 2.2, stitching).
 
+    The candidates are assembled once (:func:`_assembly_of`). Accepted candidates that
+    this assembly contradicts (:func:`_refuted`: they would put a fragment of a component
+    far from where the component's joins put it) are then rejected, and the candidates
+    assembled again: a wrong candidate no longer makes a true join it rivals ambiguous
+    (:func:`refit3d.joins.exclusive`), nor competes for the assembly. On candidates
+    replayed from 75 cached vessels (12 and 24 pieces, 5 shapes, noise 0-0.2 % of D), part
+    accuracy went from 0.743 to 0.750 with 6 -> 5 false joins on 23 of them and from 0.700
+    to 0.707 with 8 -> 7 on the other 52 (one-off replays, BENCHMARKS.md, eleventh
+    session's design measurements).
+
     Parameters
     ----------
     cand : list of list of Join
@@ -587,6 +597,49 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     rejected : list of Join
         Every other candidate, with its reason, best score first.
     """
+    first = _assembly_of(cand, data, keys, names, h, polish=False)
+    refuted = _refuted(cand, first[0], first[1], data, names)
+    return _assembly_of([[refuted.get((r, c), j) for c, j in enumerate(row)]
+                         for r, row in enumerate(cand)], data, keys, names, h)
+
+
+def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
+             names: list[str]) -> dict:
+    """The accepted candidates that contradict an assembly, rejected:
+    ``{(pair, index): Join}``.
+
+    A candidate contradicts an assembly that places both its fragments in one component
+    when it would move the second by more than ``loop_tol`` h (RMS over its points;
+    :class:`refit3d.assemble.AssemblyThresholds`, the tolerance of a loop of joins) from
+    where the assembly (`poses`, the components of `asm`) has it.
+    """
+    from refit3d.assemble import AssemblyThresholds
+
+    tol = AssemblyThresholds().loop_tol
+    out = {}
+    for r, row in enumerate(cand):
+        for c, j in enumerate(row):
+            if not (j.accepted and asm.placed[j.a] and asm.placed[j.b]
+                    and asm.component[j.a] == asm.component[j.b]):
+                continue
+            rel = np.linalg.inv(poses[j.a]) @ poses[j.b]
+            d = data[j.b].points @ (rel[:3, :3] - j.transform[:3, :3]).T \
+                + (rel[:3, 3] - j.transform[:3, 3])
+            off = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+            h = 0.5 * (data[j.a].h + data[j.b].h)
+            if off > tol * h:
+                out[(r, c)] = replace(j, accepted=False, check="refuted", reason=(
+                    f"contradicts the assembly: it would put {names[j.b]} {off / h:.0f}h "
+                    f"(RMS) from where the joins of {names[j.a]}'s component put it"))
+    return out
+
+
+def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str],
+                 h: float, *, polish: bool = True
+                 ) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
+    """One assembly of the candidates (:func:`assemble_candidates`, which see); without
+    `polish`, its poses are those of the pruning (``PRUNING_POLISH`` steps), not the
+    ``POLISH_ITERATIONS`` of the result."""
     cand = exclusive(cand, names)
     # The best accepted join of each fragment pair becomes an edge of the pose graph.
     best: list[Join] = []
@@ -616,7 +669,7 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
             break
         dropped.update(new)
     rejected = kept_out + list(dropped.values())
-    poses = _polished(asm, joins, data, keys, POLISH_ITERATIONS).poses
+    poses = _polished(asm, joins, data, keys, POLISH_ITERATIONS).poses if polish else asm.poses
     for e, j in enumerate(use):
         if e not in used:
             why = reasons.get(e, "redundant")
