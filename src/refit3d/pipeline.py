@@ -570,8 +570,10 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     (:func:`refit3d.joins.exclusive`), nor competes for the assembly. On candidates
     replayed from 75 cached vessels (12 and 24 pieces, 5 shapes, noise 0-0.2 % of D), part
     accuracy went from 0.743 to 0.750 with 6 -> 5 false joins on 23 of them and from 0.700
-    to 0.707 with 8 -> 7 on the other 52 (one-off replays, BENCHMARKS.md, eleventh
-    session's design measurements).
+    to 0.707 with 8 -> 7 on the other 52 (these with the first assembly fully polished; the
+    pruning's poses, used here, gave the same on the 23; one-off replays, BENCHMARKS.md,
+    eleventh session's design measurements). On the 12-piece benchmark (60 runs) part
+    accuracy went from 0.803 to 0.814, with the same 2 false joins.
 
     Parameters
     ----------
