@@ -25,7 +25,7 @@ from refit3d.align import apply_transform
 from refit3d.errors import InputError
 from refit3d.neighbors import point_spacing
 
-__all__ = ["Assembly", "AssemblyThresholds", "assemble"]
+__all__ = ["Assembly", "AssemblyThresholds", "assemble", "pose_disagreement"]
 
 
 @dataclass(frozen=True)
@@ -334,13 +334,32 @@ def assemble(
                     rejected=rejected, loops=loops, evidence=evidence)
 
 
+def pose_disagreement(pose_1: np.ndarray, pose_2: np.ndarray, points: np.ndarray) -> float:
+    """RMS distance between a fragment's points placed by two poses.
+
+    Parameters
+    ----------
+    pose_1, pose_2 : ndarray of shape (4, 4)
+        Rigid transforms of the fragment.
+    points : ndarray of shape (N, 3)
+        Its points (or a subsample), in its own coordinates.
+
+    Returns
+    -------
+    float
+        Coordinate units; what the loop-closure test compares with ``loop_tol`` h
+        (:class:`AssemblyThresholds`).
+    """
+    d = apply_transform(pose_1, points) - apply_transform(pose_2, points)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
 def _loop_check(pred: np.ndarray, cur: np.ndarray, j: int, cl: _Clouds | None,
                 th: AssemblyThresholds) -> tuple[str, bool, dict]:
     dR = pred[:3, :3] @ cur[:3, :3].T
     ang = float(np.degrees(Rotation.from_matrix(dR).magnitude()))
     if cl is not None:
-        d = apply_transform(pred, cl.pts[j]) - apply_transform(cur, cl.pts[j])
-        rms_h = float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) / cl.h[j]
+        rms_h = pose_disagreement(pred, cur, cl.pts[j]) / cl.h[j]
         ok = rms_h <= th.loop_tol
         msg = (f"loop closure disagrees: fragment {j} moves {rms_h:.1f}h (rms), "
                f"{ang:.1f} deg")

@@ -615,7 +615,7 @@ def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
     :class:`refit3d.assemble.AssemblyThresholds`, the tolerance of a loop of joins) from
     where the assembly (`poses`, the components of `asm`) has it.
     """
-    from refit3d.assemble import AssemblyThresholds
+    from refit3d.assemble import AssemblyThresholds, pose_disagreement
 
     tol = AssemblyThresholds().loop_tol
     out = {}
@@ -624,10 +624,8 @@ def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
             if not (j.accepted and asm.placed[j.a] and asm.placed[j.b]
                     and asm.component[j.a] == asm.component[j.b]):
                 continue
-            rel = np.linalg.inv(poses[j.a]) @ poses[j.b]
-            d = data[j.b].points @ (rel[:3, :3] - j.transform[:3, :3]).T \
-                + (rel[:3, 3] - j.transform[:3, 3])
-            off = float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+            off = pose_disagreement(np.linalg.inv(poses[j.a]) @ poses[j.b], j.transform,
+                                    data[j.b].points)
             h = 0.5 * (data[j.a].h + data[j.b].h)
             if off > tol * h:
                 out[(r, c)] = replace(j, accepted=False, check="refuted", reason=(
