@@ -320,6 +320,18 @@ def _square(x0: float, y0: float, size: float = 20.0):
                            edges=[edge], rim=[])
 
 
+def _tiles_2x2() -> list:
+    """Four 20 x 20 tiles (40 h): 0 | 1 below, 3 | 2 above."""
+    return [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+
+
+def _moved(x: float = 0.0, y: float = 0.0) -> np.ndarray:
+    """The translation by (x, y, 0), (4, 4)."""
+    T = np.eye(4)
+    T[:2, 3] = x, y
+    return T
+
+
 def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted") -> Join:
     return Join(a=a, b=b, curve_a=0, curve_b=0, transform=T, score=score, lcs_length=0,
                 similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64), rms=0.0,
@@ -340,11 +352,10 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
     # little evidence on its own), never merges.
     from refit3d import assemble
 
-    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    data = _tiles_2x2()
     eye = np.eye(4)
     strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
-    weak_T = eye.copy()
-    weak_T[1, 3] = shift
+    weak_T = _moved(y=shift)
     weak = _join(1, 2, weak_T, score, check)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
@@ -366,10 +377,9 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
     # shifted, nothing does and it goes. The strong joins stay, corroborated or not.
     from refit3d import assemble
 
-    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    data = _tiles_2x2()
     eye = np.eye(4)
-    weak_T = eye.copy()
-    weak_T[1, 3] = shift
+    weak_T = _moved(y=shift)
     weak_score = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
     used = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0), _join(1, 2, weak_T, weak_score)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in used],
@@ -391,10 +401,9 @@ def test_a_join_kept_out_by_a_dropped_bridge_gets_another_chance():
     # with the loop and is left out. 1-2 is then dropped as an uncorroborated bridge; the
     # assembly is rebuilt without it, 0-3 joins the halves right and the seam 1-2 it closes
     # corroborates it.
-    data = [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    data = _tiles_2x2()
     eye = np.eye(4)
-    wrong = eye.copy()
-    wrong[1, 3] = 30.0
+    wrong = _moved(y=30.0)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
     cand = [[_join(0, 1, eye, 20.0)], [_join(3, 2, eye, 20.0)], [_join(1, 2, wrong, weak)],
             [_join(0, 3, eye, weak - 3.0)]]
@@ -420,8 +429,7 @@ def test_a_join_made_ambiguous_by_a_candidate_the_assembly_refutes_counts_again(
     # stands and 3 stays unplaced.
     data = [_square(0, 0), _square(20, 0), _square(40, 0), _square(40, 20)]
     eye = np.eye(4)
-    other = eye.copy()
-    other[1, 3] = shift
+    other = _moved(y=shift)
     stretch = np.arange(80, 120, dtype=np.int64)  # the top side of 2's outline
     seam = (np.arange(40, dtype=np.int64), stretch)
     cand = [[_join(0, 1, eye, 30.0)], [_join(1, 2, eye, 30.0)],
@@ -439,3 +447,65 @@ def test_a_join_made_ambiguous_by_a_candidate_the_assembly_refutes_counts_again(
     j02 = next(j for j in rejected if (j.a, j.b) == (0, 2))
     assert j02.check == ("refuted" if revived else "rival")
     assert j02.reason.startswith("contradicts the assembly") is revived
+
+
+@pytest.mark.parametrize("lands_on_1", [True, False])
+def test_a_candidate_that_would_lay_a_free_fragment_over_the_assembly_is_refuted(lands_on_1):
+    # tiles 0 | 1 | 2 in a row; 0-1 strong. The true 1-2 and a wrong 0-2 claim the same
+    # stretch of 2's outline (its left side), and 0-2 scores enough higher that exclusive()
+    # keeps it and rejects 1-2 as its rival. If 0-2 lays 2 over 1, the first assembly
+    # cannot use it (a collision) and leaves 2 out; 0-2 then contradicts that assembly,
+    # which refutes it, and assembled again 1-2 places 2. If 0-2 puts 2 where nothing
+    # lies (above 0), nothing contradicts it: it stands, and 1-2 is the candidate that
+    # contradicts the assembly (a collision is evidence; a rival's higher score alone
+    # is not).
+    data = [_square(0, 0), _square(20, 0), _square(40, 0)]
+    eye = np.eye(4)
+    wrong = _moved(-20.0) if lands_on_1 else _moved(-40.0, 20.0)
+    left_of_2 = np.arange(120, 160, dtype=np.int64)
+    right_side = np.arange(40, 80, dtype=np.int64)
+    cand = [[_join(0, 1, eye, 30.0)],
+            [replace(_join(1, 2, eye, pipeline.MIN_UNCORROBORATED_SCORE),
+                     seam=(right_side, left_of_2))],
+            [replace(_join(0, 2, wrong, 25.0), seam=(right_side, left_of_2))]]
+    names = [f"tile_{k}" for k in range(3)]
+    assert [row[0].check for row in joins.exclusive(cand, names)] == [
+        "accepted", "rival", "accepted"]
+    poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(3)),
+                                                              names, 0.5)
+    pairs = [(j.a, j.b) for j in used]
+    assert asm.placed.all()
+    assert ((1, 2) in pairs) is lands_on_1 and ((0, 2) in pairs) is not lands_on_1
+    if lands_on_1:
+        np.testing.assert_allclose(np.linalg.inv(poses[1]) @ poses[2], eye, atol=0.1)
+        j02 = next(j for j in rejected if (j.a, j.b) == (0, 2))
+        assert j02.check == "refuted"
+        assert j02.reason.startswith("contradicts the assembly: it would lay tile_2 over tile_1")
+    else:
+        j12 = next(j for j in rejected if (j.a, j.b) == (1, 2))
+        assert j12.check == "refuted" and "(RMS) from where the joins" in j12.reason
+
+
+def test_weak_bridges_are_dropped_one_at_a_time():
+    # the 2 x 2 tiles: 0 | 1 below, 3 | 2 above; 1-2 strong, 0-1 true but weak (a bridge
+    # under MIN_UNCORROBORATED_SCORE), 3-2 true but rejected for its fill, so it can only
+    # come in by corroboration (the seam 0-3 it closes). A wrong weak join 1-3 places 3
+    # first, far off, and so pre-empts that merge. Pruning drops 1-3 (the weakest
+    # uncorroborated bridge); dropping 0-1 in the same pass too (nothing corroborates it
+    # while 3 is away) would lose it. Assembled again without 1-3, 3-2 merges, corroborated
+    # by the seam 0-3, which also corroborates 0-1: every tile is placed.
+    data = _tiles_2x2()
+    eye = np.eye(4)
+    far = _moved(100.0)
+    weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
+    cand = [[_join(1, 2, eye, 30.0)], [_join(0, 1, eye, weak)],
+            [_join(3, 2, eye, 25.0, "fill")], [_join(1, 3, far, 12.0)]]
+    names = [f"tile_{k}" for k in range(4)]
+    poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
+                                                              names, 0.5)
+    assert asm.placed.all() and asm.n_components == 1
+    assert sorted((j.a, j.b, j.check) for j in used) == [
+        (0, 1, "accepted"), (1, 2, "accepted"), (3, 2, "corroborated")]
+    assert [(j.a, j.b) for j in rejected] == [(1, 3)]
+    for k in range(4):
+        np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5

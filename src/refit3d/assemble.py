@@ -14,6 +14,7 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,7 +26,7 @@ from refit3d.align import apply_transform
 from refit3d.errors import InputError
 from refit3d.neighbors import point_spacing
 
-__all__ = ["Assembly", "AssemblyThresholds", "assemble", "pose_disagreement"]
+__all__ = ["Assembly", "AssemblyThresholds", "Clouds", "assemble", "pose_disagreement"]
 
 
 @dataclass(frozen=True)
@@ -144,8 +145,19 @@ def _inv(T: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------- collisions
 
 
-class _Clouds:
-    """Per-fragment trees, centroids, radii and typical ball counts (cached)."""
+class Clouds:
+    """The fragments' points, for collision checks: per fragment its kd-tree, centroid,
+    radius and typical ball count, built once.
+
+    Parameters
+    ----------
+    clouds : list of ndarray of shape (N_f, 3)
+        Per-fragment points (subsampled is fine), each in its own frame; validated.
+    h : ndarray of shape (F,)
+        Point spacing per fragment, positive.
+    th : AssemblyThresholds
+        ``contact_radius``, ``collision_density``.
+    """
 
     def __init__(self, clouds: list[np.ndarray], h: np.ndarray, th: AssemblyThresholds):
         self.pts = clouds
@@ -176,6 +188,18 @@ class _Clouds:
         if len(pk) == len(pm):
             return max(fk, fm)
         return fk if len(pk) < len(pm) else fm
+
+    def worst_collision(self, poses: np.ndarray, members: Sequence[int], k: int,
+                        pose_k: np.ndarray) -> tuple[float, int]:
+        """The largest :meth:`collision` of fragment k, placed by `pose_k` (4, 4), with the
+        fragments `members` placed by `poses` (F, 4, 4), all in one frame; and that member
+        (-1 when none collides at all)."""
+        worst, who = 0.0, -1
+        for m in members:
+            c = self.collision(int(m), k, _inv(poses[m]) @ pose_k)
+            if c > worst:
+                worst, who = c, int(m)
+        return worst, who
 
 
 # ---------------------------------------------------------------------------- assembly
@@ -242,7 +266,7 @@ def assemble(
         raise InputError(f"n_fragments: expected >= 0, got {F}")
     E = [_edge_fields(e, k, F) for k, e in enumerate(edges)]
 
-    cl: _Clouds | None = None
+    cl: Clouds | None = None
     centroid = np.zeros((F, 3))
     if clouds is not None:
         if len(clouds) != F:
@@ -254,7 +278,7 @@ def assemble(
             hh = np.broadcast_to(np.asarray(h, dtype=np.float64), (F,)).copy()
         if not (np.isfinite(hh).all() and (hh > 0).all()):
             raise InputError("h: expected positive finite spacing(s)")
-        cl = _Clouds(pts, hh, th)
+        cl = Clouds(pts, hh, th)
         centroid = cl.centroid
         size = np.array([len(p) for p in pts])
     else:
@@ -295,11 +319,10 @@ def assemble(
         new_pose = {m: M @ pose[m] for m in members[drop]}
         worst, pair = 0.0, None
         if cl is not None:
-            for m in members[keep]:
-                for q in members[drop]:
-                    c = cl.collision(m, q, _inv(pose[m]) @ new_pose[q])
-                    if c > worst:
-                        worst, pair = c, (m, q)
+            for q in members[drop]:
+                c, m = cl.worst_collision(pose, members[keep], q, new_pose[q])
+                if c > worst:
+                    worst, pair = c, (m, q)
         evidence[k] = {"collision": worst}
         if worst > th.max_collision:
             rejected.append((k, f"collision: {100 * worst:.1f}% of a fragment lies on "
@@ -354,7 +377,7 @@ def pose_disagreement(pose_1: np.ndarray, pose_2: np.ndarray, points: np.ndarray
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-def _loop_check(pred: np.ndarray, cur: np.ndarray, j: int, cl: _Clouds | None,
+def _loop_check(pred: np.ndarray, cur: np.ndarray, j: int, cl: Clouds | None,
                 th: AssemblyThresholds) -> tuple[str, bool, dict]:
     dR = pred[:3, :3] @ cur[:3, :3].T
     ang = float(np.degrees(Rotation.from_matrix(dR).magnitude()))

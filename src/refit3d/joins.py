@@ -90,7 +90,8 @@ class Join:
         ``MIN_SCORE``), ``"rival"`` (:func:`exclusive`); after assembly
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
         because a second seam corroborates it), ``"uncorroborated"``, ``"refuted"`` (it
-        contradicts a first assembly of the candidates) and ``"unused"``; ``"rejected"``
+        contradicts a first assembly of the candidates: it would move a fragment that
+        assembly placed, or lay one it left out over a placed one) and ``"unused"``; ``"rejected"``
         for a rejected join built without a code.
     """
 

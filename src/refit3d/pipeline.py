@@ -520,8 +520,13 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
     sherd fits the rim of another flipped over; on replayed candidates of 40 12-piece
     vessels this took false joins from 4 to 0, part accuracy 0.721 -> 0.717, BENCHMARKS.md,
-    seventh session's design measurements); the weakest such join is dropped and the
-    assembly rebuilt, until none is left. On 12-piece
+    seventh session's design measurements). The weakest such join is dropped and the
+    assembly rebuilt without it; :func:`_assembly_of` then assembles again, corroborated
+    merges included, and prunes again, until no join is dropped. One join at a time: a
+    weak join may have blocked a corroborated merge (it placed a fragment first), and
+    the next bridge may find its second seam through that merge once the weak join is
+    gone (eleventh session: dropping all weak bridges of an assembly at once lost such
+    true joins; BENCHMARKS.md, twelfth session's design measurements). On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
     (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design
@@ -529,34 +534,33 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     """
     from refit3d.joins import contacts
 
-    while True:
-        weak, verified = [], {}
-        asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
-        found = contacts(asm.poses, joins, data)
-        for x, j in enumerate(joins):
-            if j.score >= MIN_UNCORROBORATED_SCORE and not rim_seam(j, data):
-                continue
-            label = _bridge_sides(len(data), joins, x)
-            if label is None:
-                continue
-            side_a = set(np.flatnonzero(label == label[j.a]).tolist())
-            side_b = set(np.flatnonzero(label == label[j.b]).tolist())
-            if not _second_seam(asm.poses, found, data, side_a, side_b, verified):
-                weak.append(x)
-        if not weak:
-            return asm, joins, rejected
-        x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
-        j = joins[x]
-        weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
-                    else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
-        rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
-            f"uncorroborated: the only link between its two parts, no second seam between "
-            f"them verifies, and {weak_why}"))]
-        joins = joins[:x] + joins[x + 1:]
-        asm = _assemble(joins, data, h)
-        rejected += [_unused(joins[e], why)
-                     for e, why in asm.rejected]  # a subset of a consistent set: none expected
-        joins = [joins[e] for e in asm.used]
+    weak, verified = [], {}
+    asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
+    found = contacts(asm.poses, joins, data)
+    for x, j in enumerate(joins):
+        if j.score >= MIN_UNCORROBORATED_SCORE and not rim_seam(j, data):
+            continue
+        label = _bridge_sides(len(data), joins, x)
+        if label is None:
+            continue
+        side_a = set(np.flatnonzero(label == label[j.a]).tolist())
+        side_b = set(np.flatnonzero(label == label[j.b]).tolist())
+        if not _second_seam(asm.poses, found, data, side_a, side_b, verified):
+            weak.append(x)
+    if not weak:
+        return asm, joins, rejected
+    x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
+    j = joins[x]
+    weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
+                else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
+    rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
+        f"uncorroborated: the only link between its two parts, no second seam between "
+        f"them verifies, and {weak_why}"))]
+    joins = joins[:x] + joins[x + 1:]
+    asm = _assemble(joins, data, h)
+    rejected += [_unused(joins[e], why)
+                 for e, why in asm.rejected]  # a subset of a consistent set: none expected
+    return asm, [joins[e] for e in asm.used], rejected
 
 
 def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: list[str],
@@ -600,38 +604,64 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
         Every other candidate, with its reason, best score first.
     """
     first = _assembly_of(cand, data, keys, names, h, polish=False)
-    refuted = _refuted(cand, first[0], first[1], data, names)
+    refuted = _refuted(cand, first[0], first[1], data, names, h)
     return _assembly_of([[refuted.get((r, c), j) for c, j in enumerate(row)]
                          for r, row in enumerate(cand)], data, keys, names, h)
 
 
 def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
-             names: list[str]) -> dict:
+             names: list[str], h: float) -> dict:
     """The accepted candidates that contradict an assembly, rejected:
     ``{(pair, index): Join}``.
 
-    A candidate contradicts an assembly that places both its fragments in one component
-    when it would move the second by more than ``loop_tol`` h (RMS over its points;
-    :class:`refit3d.assemble.AssemblyThresholds`, the tolerance of a loop of joins) from
-    where the assembly (`poses`, the components of `asm`) has it.
-    """
-    from refit3d.assemble import AssemblyThresholds, pose_disagreement
+    A candidate contradicts an assembly (`poses`, the components of `asm`) when
+    (:func:`_contradiction`):
 
-    tol = AssemblyThresholds().loop_tol
+    * the assembly places both its fragments in one component, and the candidate would move
+      the second by more than ``loop_tol`` h (RMS over its points;
+      :class:`refit3d.assemble.AssemblyThresholds`, the tolerance of a loop of joins) from
+      where the assembly has it; or
+    * the assembly places one of its fragments and not the other, and the candidate would
+      lay the other on top of a fragment of that component (a collision of
+      :class:`refit3d.assemble.Clouds`, the test the assembly itself makes; `h` is the
+      spacing it uses).
+    """
+    from refit3d.assemble import AssemblyThresholds, Clouds
+
+    th = AssemblyThresholds()
+    clouds = Clouds([d.points for d in data], np.full(len(data), h), th)
     out = {}
     for r, row in enumerate(cand):
         for c, j in enumerate(row):
-            if not (j.accepted and asm.placed[j.a] and asm.placed[j.b]
-                    and asm.component[j.a] == asm.component[j.b]):
-                continue
-            off = pose_disagreement(np.linalg.inv(poses[j.a]) @ poses[j.b], j.transform,
-                                    data[j.b].points)
-            h = 0.5 * (data[j.a].h + data[j.b].h)
-            if off > tol * h:
-                out[(r, c)] = replace(j, accepted=False, check="refuted", reason=(
-                    f"contradicts the assembly: it would put {names[j.b]} {off / h:.0f}h "
-                    f"(RMS) from where the joins of {names[j.a]}'s component put it"))
+            why = _contradiction(j, poses, asm, data, names, clouds, th) if j.accepted else ""
+            if why:
+                out[(r, c)] = replace(j, accepted=False, check="refuted",
+                                      reason=f"contradicts the assembly: {why}")
     return out
+
+
+def _contradiction(j: Join, poses: np.ndarray, asm, data: list, names: list[str],
+                   clouds, th) -> str:
+    """Why the assembly contradicts candidate `j` (:func:`_refuted`); empty if it does not."""
+    from refit3d.assemble import pose_disagreement
+
+    placed_a, placed_b = bool(asm.placed[j.a]), bool(asm.placed[j.b])
+    if placed_a and placed_b and asm.component[j.a] == asm.component[j.b]:
+        off = pose_disagreement(np.linalg.inv(poses[j.a]) @ poses[j.b], j.transform,
+                                data[j.b].points)
+        hh = 0.5 * (data[j.a].h + data[j.b].h)
+        if off > th.loop_tol * hh:
+            return (f"it would put {names[j.b]} {off / hh:.0f}h (RMS) from where the joins of "
+                    f"{names[j.a]}'s component put it")
+    elif placed_a != placed_b:
+        fixed, free = (j.a, j.b) if placed_a else (j.b, j.a)
+        pose = poses[j.a] @ j.transform if placed_a else poses[j.b] @ np.linalg.inv(j.transform)
+        members = np.flatnonzero(asm.placed & (asm.component == asm.component[fixed]))
+        worst, who = clouds.worst_collision(poses, members, free, pose)
+        if worst > th.max_collision:
+            return (f"it would lay {names[free]} over {names[who]} of {names[fixed]}'s "
+                    f"component ({100 * worst:.0f}% of the smaller one)")
+    return ""
 
 
 def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str],
@@ -651,9 +681,10 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
         rejected += [j for j in joins if j is not (acc[0] if acc else None)]
     # Most distinctive first: a join's margin over its best rival (joins.exclusive).
     best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
-    # A join dropped as an uncorroborated bridge may have kept others out (they disagreed
-    # with the loop it closed, or collided with what it placed): the assembly is rebuilt
-    # without it, until no join is dropped.
+    # A join dropped as an uncorroborated bridge (one per pass, _pruned_bridges) may have
+    # kept others out (they disagreed with the loop it closed, collided with what it
+    # placed, or needed a merge it pre-empted): the assembly is rebuilt without it,
+    # corroborated merges included, until no join is dropped.
     dropped: dict = {}
     while True:
         use = [j for j in best if _identity(j) not in dropped]
