@@ -152,7 +152,8 @@ class Clouds:
     Parameters
     ----------
     clouds : list of ndarray of shape (N_f, 3)
-        Per-fragment points (subsampled is fine), each in its own frame; validated.
+        Per-fragment points (subsampled is fine), each in its own frame: finite, at least
+        3 per fragment (:func:`assemble` checks them; other callers pass checked ones).
     h : ndarray of shape (F,)
         Point spacing per fragment, positive.
     th : AssemblyThresholds

@@ -525,8 +525,8 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     merges included, and prunes again, until no join is dropped. One join at a time: a
     weak join may have blocked a corroborated merge (it placed a fragment first), and
     the next bridge may find its second seam through that merge once the weak join is
-    gone (eleventh session: dropping all weak bridges of an assembly at once lost such
-    true joins; BENCHMARKS.md, twelfth session's design measurements). On 12-piece
+    gone (dropping every weak bridge of an assembly in one pass lost such true joins;
+    BENCHMARKS.md, twelfth session's design measurements). On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
     (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design
