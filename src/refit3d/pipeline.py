@@ -526,7 +526,10 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     weak join may have blocked a corroborated merge (it placed a fragment first), and
     the next bridge may find its second seam through that merge once the weak join is
     gone (dropping every weak bridge of an assembly in one pass lost such true joins;
-    BENCHMARKS.md, twelfth session's design measurements). On 12-piece
+    BENCHMARKS.md, twelfth session's design measurements). Each drop costs a whole
+    assembly with its corroborated merges: on 24-piece vessels of 30,000 points, where
+    most joins are weak, the assembly took 2-3 times as long (replays), and the
+    benchmark's bowl without noise took 312 s against 42 s in the ninth session. On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
     (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design
@@ -569,7 +572,8 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
 
     The candidates are assembled once (:func:`_assembly_of`). Accepted candidates that
     this assembly contradicts (:func:`_refuted`: they would put a fragment of a component
-    far from where the component's joins put it) are then rejected, and the candidates
+    far from where the component's joins put it, or lay a fragment that the assembly left
+    out over one of a component's) are then rejected, and the candidates
     assembled again: a wrong candidate no longer makes a true join it rivals ambiguous
     (:func:`refit3d.joins.exclusive`), nor competes for the assembly. On candidates
     replayed from 75 cached vessels (12 and 24 pieces, 5 shapes, noise 0-0.2 % of D), part
@@ -577,7 +581,13 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     to 0.707 with 8 -> 7 on the other 52 (these with the first assembly fully polished; the
     pruning's poses, used here, gave the same on the 23; one-off replays, BENCHMARKS.md,
     eleventh session's design measurements). On the 12-piece benchmark (60 runs) part
-    accuracy went from 0.803 to 0.814, with the same 2 false joins.
+    accuracy went from 0.803 to 0.814, with the same 2 false joins. Refuting also the
+    candidates that would lay a left-out fragment over a component, with weak bridges
+    dropped one at a time (:func:`_pruned_bridges`), took the replays from 0.793 to 0.833
+    (3 false joins before and after; 23 12-piece vessels, candidates regenerated with the
+    current matching) and from 0.743 to 0.787 (6 -> 9 false joins; 49 12-piece vessels),
+    and the 12-piece benchmark from 0.814 to 0.861 with the same 2 false joins (twelfth
+    session's design measurements).
 
     Parameters
     ----------
