@@ -456,9 +456,9 @@ def test_a_candidate_that_would_lay_a_free_fragment_over_the_assembly_is_refuted
     # keeps it and rejects 1-2 as its rival. If 0-2 lays 2 over 1, the first assembly
     # cannot use it (a collision) and leaves 2 out; 0-2 then contradicts that assembly,
     # which refutes it, and assembled again 1-2 places 2. If 0-2 puts 2 where nothing
-    # lies (above 0), nothing contradicts it: it stands, and 1-2 is the candidate that
-    # contradicts the assembly (a collision is evidence; a rival's higher score alone
-    # is not).
+    # lies (above 0), nothing contradicts it: it places 2 there, and it is 1-2 that
+    # contradicts the assembly and is refuted (the synthetic tiles cannot tell which of
+    # two candidates is true; the assembly only keeps the two from both counting).
     data = [_square(0, 0), _square(20, 0), _square(40, 0)]
     eye = np.eye(4)
     wrong = _moved(-20.0) if lands_on_1 else _moved(-40.0, 20.0)
