@@ -37,7 +37,7 @@ from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
 from refit3d.progress import progress
 
 if TYPE_CHECKING:
-    from refit3d.assemble import Assembly
+    from refit3d.assemble import Assembly, AssemblyThresholds, Clouds
 
 __all__ = [
     "FragmentFeatures",
@@ -650,8 +650,8 @@ def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
     return out
 
 
-def _contradiction(j: Join, poses: np.ndarray, asm, data: list, names: list[str],
-                   clouds, th) -> str:
+def _contradiction(j: Join, poses: np.ndarray, asm: Assembly, data: list, names: list[str],
+                   clouds: Clouds, th: AssemblyThresholds) -> str:
     """Why the assembly contradicts candidate `j` (:func:`_refuted`); empty if it does not."""
     from refit3d.assemble import pose_disagreement
 
