@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from _helpers import rigid as _rigid
 from refit3d.align import apply_transform
-from refit3d.assemble import Assembly, assemble
+from refit3d.assemble import Assembly, AssemblyThresholds, Clouds, assemble
 from refit3d.errors import InputError
 
 
@@ -128,15 +128,18 @@ def test_loops_are_closed_by_refinement(seed):
         assert np.degrees(Rotation.from_matrix(R).magnitude()) < 1.5
 
 
-def test_colliding_wrong_edge_is_rejected():
+def grid_with_colliding_edge():
+    """The 3 x 2 grid's true joins and a wrong join with the best score: 5 laid onto 0."""
     clouds, P, adj = cylinder_grid(3, 2)
-    edges = edges_from(P, adj)
-    # a wrong join with the best score: fragment 5 laid onto fragment 0
     c0 = apply_transform(P[0], clouds[0]).mean(axis=0)
     c5 = apply_transform(P[5], clouds[5]).mean(axis=0)
     S = np.eye(4)
     S[:3, 3] = c0 - c5
-    wrong = (0, 5, inv(P[0]) @ S @ P[5], 99.0)
+    return clouds, P, edges_from(P, adj), (0, 5, inv(P[0]) @ S @ P[5], 99.0)
+
+
+def test_colliding_wrong_edge_is_rejected():
+    clouds, P, edges, wrong = grid_with_colliding_edge()
     asm = assemble(6, [*edges, wrong], clouds=clouds)
     assert sorted(asm.used) == list(range(len(edges)))
     rej = dict(asm.rejected)
@@ -146,6 +149,24 @@ def test_colliding_wrong_edge_is_rejected():
     # without clouds there is nothing to check the wrong join against: it is taken
     blind = assemble(6, [*edges, wrong])
     assert len(edges) in blind.used
+
+
+def test_one_prebuilt_clouds_serves_many_assemblies():
+    # the pipeline builds one Clouds and assembles the same fragments many times with it:
+    # every assembly must be the one the raw clouds give, the wrong join refused each time
+    clouds, P, edges, wrong = grid_with_colliding_edge()
+    h = 0.05
+    shared = Clouds(clouds, np.full(6, h), AssemblyThresholds())
+    for trial in ([*edges, wrong], edges[:3] + [wrong], [*edges, wrong]):
+        want = assemble(6, trial, clouds=clouds, h=h)
+        got = assemble(6, trial, clouds=shared)
+        assert got.used == want.used and got.rejected == want.rejected
+        np.testing.assert_array_equal(got.poses, want.poses)
+    assert "collision" in dict(got.rejected)[len(edges)]
+    with pytest.raises(InputError, match="expected Clouds of 5 fragments"):
+        assemble(5, edges[:1], clouds=shared)
+    with pytest.raises(InputError, match="and h"):
+        assemble(6, edges, clouds=shared, h=h)
 
 
 def test_inconsistent_loop_closure_is_rejected():

@@ -360,7 +360,8 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     keys = list(range(4))
-    asm2, used, rejected = pipeline._corroborated_merges(asm, strong, [weak], data, keys, 0.5)
+    asm2, used, rejected = pipeline._corroborated_merges(asm, strong, [weak], data, keys,
+                                                         pipeline._clouds(data, 0.5))
     assert (len(used) == 3) is merged
     assert (asm2.n_components == 1) is merged
     assert (weak in rejected) is not merged
@@ -385,7 +386,8 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in used],
                             clouds=[d.points for d in data], h=0.5)
     assert asm.n_components == 1
-    asm2, out, rejected = pipeline._pruned_bridges(asm, used, [], data, list(range(4)), 0.5)
+    asm2, out, rejected = pipeline._pruned_bridges(asm, used, [], data, list(range(4)),
+                                                   pipeline._clouds(data, 0.5))
     assert (len(out) == 3) is kept
     assert asm2.n_components == (1 if kept else 2)
     if not kept:

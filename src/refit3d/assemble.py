@@ -158,6 +158,15 @@ class Clouds:
         Point spacing per fragment, positive.
     th : AssemblyThresholds
         ``contact_radius``, ``collision_density``.
+
+    Notes
+    -----
+    Build one per set of fragments and pass it to every :func:`assemble` of them: the
+    pipeline assembles the same fragments hundreds of times (trial merges, pruning), and
+    each collision test, a pure function of the two fragments and their relative pose, is
+    remembered. The kd-tree queries run on one thread: the clouds are small (hundreds to a
+    few thousand points), and starting threads for each query cost more than the query
+    (on a 24-piece vessel, threads took most of the assembly's time).
     """
 
     def __init__(self, clouds: list[np.ndarray], h: np.ndarray, th: AssemblyThresholds):
@@ -169,12 +178,20 @@ class Clouds:
         self.radius = np.array([np.linalg.norm(p - c, axis=1).max()
                                 for p, c in zip(clouds, self.centroid, strict=True)])
         self.ball = np.array([
-            float(np.median(t.query_ball_point(p, r=th.contact_radius * hh, workers=-1,
+            float(np.median(t.query_ball_point(p, r=th.contact_radius * hh,
                                                return_length=True)))
             for t, p, hh in zip(self.tree, clouds, h, strict=True)])
+        self._seen: dict[tuple[int, int, bytes], float] = {}
 
     def collision(self, m: int, k: int, T_mk: np.ndarray) -> float:
         """Fraction of the smaller of fragments m, k lying on the other (k mapped by T_mk)."""
+        T_mk = np.asarray(T_mk, dtype=np.float64)
+        key = (m, k, T_mk.tobytes())
+        if key not in self._seen:
+            self._seen[key] = self._collision(m, k, T_mk)
+        return self._seen[key]
+
+    def _collision(self, m: int, k: int, T_mk: np.ndarray) -> float:
         r = self.th.contact_radius * max(self.h[m], self.h[k])
         ck = apply_transform(T_mk, self.centroid[k][None])[0]
         if np.linalg.norm(ck - self.centroid[m]) > self.radius[m] + self.radius[k] + r:
@@ -182,8 +199,8 @@ class Clouds:
         pk = apply_transform(T_mk, self.pts[k])
         pm = apply_transform(_inv(T_mk), self.pts[m])
         # points of k on m, and of m on k
-        cnt_k = self.tree[m].query_ball_point(pk, r=r, workers=-1, return_length=True)
-        cnt_m = self.tree[k].query_ball_point(pm, r=r, workers=-1, return_length=True)
+        cnt_k = self.tree[m].query_ball_point(pk, r=r, return_length=True)
+        cnt_m = self.tree[k].query_ball_point(pm, r=r, return_length=True)
         fk = float(np.mean(cnt_k >= self.th.collision_density * self.ball[m]))
         fm = float(np.mean(cnt_m >= self.th.collision_density * self.ball[k]))
         if len(pk) == len(pm):
@@ -210,7 +227,7 @@ def assemble(
     n_fragments: int,
     edges: list,
     *,
-    clouds: list[np.ndarray] | None = None,
+    clouds: list[np.ndarray] | Clouds | None = None,
     h: float | np.ndarray | None = None,
     thresholds: AssemblyThresholds | None = None,
 ) -> Assembly:
@@ -238,9 +255,12 @@ def assemble(
     edges : list of (i, j, T_ij, score) or of objects with ``a, b, transform, score``
         Verified joins: ``T_ij`` (4, 4) maps fragment j's coordinates into fragment i's;
         higher score is better.
-    clouds : list of ndarray of shape (N_f, 3), optional
+    clouds : list of ndarray of shape (N_f, 3), or Clouds, optional
         Per-fragment points (subsampled is fine) in their own frames, for the collision
         checks and the loop-closure displacement. Without them no collision check is made.
+        A :class:`Clouds` built once serves many assemblies of the same fragments (its
+        `h`, contact radius and collision density are the ones it was built with, and `h`
+        must be None; `thresholds` defaults to its thresholds).
     h : float or array_like of shape (F,), optional
         Point spacing (per fragment or shared); from the clouds when omitted.
     thresholds : AssemblyThresholds, optional
@@ -258,7 +278,10 @@ def assemble(
     ----------
     Huang et al. 2006 [1]_; paper section 2.2 (stitching).
     """
-    th = AssemblyThresholds() if thresholds is None else thresholds
+    if thresholds is not None:
+        th = thresholds
+    else:
+        th = clouds.th if isinstance(clouds, Clouds) else AssemblyThresholds()
     try:
         F = int(n_fragments)
     except (TypeError, ValueError):
@@ -269,7 +292,14 @@ def assemble(
 
     cl: Clouds | None = None
     centroid = np.zeros((F, 3))
-    if clouds is not None:
+    if isinstance(clouds, Clouds):
+        if len(clouds.pts) != F or h is not None:
+            raise InputError(f"clouds: expected Clouds of {F} fragments and no h, got "
+                             f"{len(clouds.pts)} fragments" + (" and h" if h is not None else ""))
+        cl = clouds
+        centroid = cl.centroid
+        size = np.array([len(p) for p in cl.pts])
+    elif clouds is not None:
         if len(clouds) != F:
             raise InputError(f"clouds: expected {F} point clouds, got {len(clouds)}")
         pts = [as_points(c, name=f"clouds[{f}]", min_points=3) for f, c in enumerate(clouds)]

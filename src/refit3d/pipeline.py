@@ -37,7 +37,7 @@ from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
 from refit3d.progress import progress
 
 if TYPE_CHECKING:
-    from refit3d.assemble import Assembly, AssemblyThresholds, Clouds
+    from refit3d.assemble import Assembly, Clouds
 
 __all__ = [
     "FragmentFeatures",
@@ -370,12 +370,21 @@ def _rank(j: Join) -> float:
     return float(j.evidence.get("margin", j.score))
 
 
-def _assemble(joins: list[Join], data: list, h: float):
+def _clouds(data: list, h: float) -> Clouds:
+    """The fragments' points for the assembly's collision tests, at spacing `h`: built once
+    and shared by every assembly of these fragments (:class:`refit3d.assemble.Clouds`)."""
+    from refit3d.assemble import AssemblyThresholds, Clouds
+
+    pts = [as_points(d.points, name=f"fragment {i}", min_points=3) for i, d in enumerate(data)]
+    return Clouds(pts, np.full(len(data), float(h)), AssemblyThresholds())
+
+
+def _assemble(joins: list[Join], data: list, clouds: Clouds):
     """The assembly (:func:`refit3d.assemble.assemble`) of these joins, taken by :func:`_rank`."""
     from refit3d import assemble
 
     edges = [(j.a, j.b, j.transform, _rank(j)) for j in joins]
-    return assemble.assemble(len(data), edges, clouds=[d.points for d in data], h=h)
+    return assemble.assemble(len(data), edges, clouds=clouds)
 
 
 #: Gauss-Newton steps of :func:`refit3d.joins.polish_assembly` before a second seam is
@@ -432,7 +441,7 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
-                         keys: list, h: float):
+                         keys: list, clouds: Clouds):
     """Merge components with weakly verified joins that a second seam corroborates.
 
     A join rejected only for outlines that do not quite fill each other or a rival about
@@ -461,7 +470,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
         trial = joins + [j]
-        new = _assemble(trial, data, h)
+        new = _assemble(trial, data, clouds)
         if len(new.used) != len(trial):
             continue  # it collides, or disagrees with a loop
         side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
@@ -508,7 +517,7 @@ def _bridge_sides(n: int, joins: list[Join], x: int) -> np.ndarray | None:
 
 
 def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, keys: list,
-                    h: float):
+                    clouds: Clouds):
     """Drop weak joins that nothing else in the assembly corroborates.
 
     In an assembly a correctly placed fragment usually meets more of its neighbours than
@@ -560,7 +569,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
         f"uncorroborated: the only link between its two parts, no second seam between "
         f"them verifies, and {weak_why}"))]
     joins = joins[:x] + joins[x + 1:]
-    asm = _assemble(joins, data, h)
+    asm = _assemble(joins, data, clouds)
     rejected += [_unused(joins[e], why)
                  for e, why in asm.rejected]  # a subset of a consistent set: none expected
     return asm, [joins[e] for e in asm.used], rejected
@@ -613,14 +622,15 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     rejected : list of Join
         Every other candidate, with its reason, best score first.
     """
-    first = _assembly_of(cand, data, keys, names, h, polish=False)
-    refuted = _refuted(cand, first[0], first[1], data, names, h)
+    clouds = _clouds(data, h)
+    first = _assembly_of(cand, data, keys, names, clouds, polish=False)
+    refuted = _refuted(cand, first[0], first[1], data, names, clouds)
     return _assembly_of([[refuted.get((r, c), j) for c, j in enumerate(row)]
-                         for r, row in enumerate(cand)], data, keys, names, h)
+                         for r, row in enumerate(cand)], data, keys, names, clouds)
 
 
 def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
-             names: list[str], h: float) -> dict:
+             names: list[str], clouds: Clouds) -> dict:
     """The accepted candidates that contradict an assembly, rejected:
     ``{(pair, index): Join}``.
 
@@ -633,17 +643,12 @@ def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
       where the assembly has it; or
     * the assembly places one of its fragments and not the other, and the candidate would
       lay the other on top of a fragment of that component (a collision of
-      :class:`refit3d.assemble.Clouds`, the test the assembly itself makes; `h` is the
-      spacing it uses).
+      `clouds`, the test the assembly itself makes).
     """
-    from refit3d.assemble import AssemblyThresholds, Clouds
-
-    th = AssemblyThresholds()
-    clouds = Clouds([d.points for d in data], np.full(len(data), h), th)
     out = {}
     for r, row in enumerate(cand):
         for c, j in enumerate(row):
-            why = _contradiction(j, poses, asm, data, names, clouds, th) if j.accepted else ""
+            why = _contradiction(j, poses, asm, data, names, clouds) if j.accepted else ""
             if why:
                 out[(r, c)] = replace(j, accepted=False, check="refuted",
                                       reason=f"contradicts the assembly: {why}")
@@ -651,10 +656,11 @@ def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
 
 
 def _contradiction(j: Join, poses: np.ndarray, asm: Assembly, data: list, names: list[str],
-                   clouds: Clouds, th: AssemblyThresholds) -> str:
+                   clouds: Clouds) -> str:
     """Why the assembly contradicts candidate `j` (:func:`_refuted`); empty if it does not."""
     from refit3d.assemble import pose_disagreement
 
+    th = clouds.th
     placed_a, placed_b = bool(asm.placed[j.a]), bool(asm.placed[j.b])
     if placed_a and placed_b and asm.component[j.a] == asm.component[j.b]:
         off = pose_disagreement(np.linalg.inv(poses[j.a]) @ poses[j.b], j.transform,
@@ -675,7 +681,7 @@ def _contradiction(j: Join, poses: np.ndarray, asm: Assembly, data: list, names:
 
 
 def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str],
-                 h: float, *, polish: bool = True
+                 clouds: Clouds, *, polish: bool = True
                  ) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
     """One assembly of the candidates (:func:`assemble_candidates`, which see); without
     `polish`, its poses are those of the pruning (``PRUNING_POLISH`` steps), not the
@@ -698,13 +704,13 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     dropped: dict = {}
     while True:
         use = [j for j in best if _identity(j) not in dropped]
-        asm = _assemble(use, data, h)
+        asm = _assemble(use, data, clouds)
         used = set(asm.used)
         reasons = dict(asm.rejected)
         joins = [j for e, j in enumerate(use) if e in used]
         soft = [j for j in rejected if _identity(j) not in dropped]
-        asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, h)
-        asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, h)
+        asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, clouds)
+        asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, clouds)
         new = {_identity(j): j for j in kept_out if j.check == "uncorroborated"}
         if not new:
             break
