@@ -154,11 +154,47 @@ def test_cli_reassemble_writes_outputs_and_leaves_input_alone(tmp_path, capsys):
     assert {"transforms.json", "assembled.ply", "report.html"} <= names
     assert not [n for n in names if n.endswith(".tmp")]
     d = json.loads((out / "transforms.json").read_text())
-    assert len(d["fragments"]) == 3 and "parameters" in d
+    assert len(d["fragments"]) == 3 and "parameters" in d and "warnings" in d
     placed = [f for f in d["fragments"] if f["placed"]]
     if placed:
         assert len(io.read_fragment(out / "assembled.ply").points) > 0
     assert "part accuracy" in capsys.readouterr().out
+
+
+def _circle_features(outline_h: float, h: float = 0.5) -> pipeline.FragmentFeatures:
+    """A fragment whose one contour is a circle `outline_h` spacings long."""
+    from refit3d.curve import fit_curve
+
+    r = outline_h * h / (2 * np.pi)
+    t = np.linspace(0, 2 * np.pi, int(outline_h), endpoint=False)
+    cv = fit_curve(np.column_stack([r * np.cos(t), r * np.sin(t), 0 * t]), closed=True, h=h)
+    return pipeline.FragmentFeatures(name="c", h=h, normals=np.zeros((0, 3)),
+                                     boundary_indices=np.zeros(0, np.int64), contours=[],
+                                     curves=[cv])
+
+
+def test_a_coarse_scan_is_warned_about():
+    # the bar: MEAN_SIDES seams of MIN_UNCORROBORATED_SCORE spacings each, 6 x 20 = 120
+    need = pipeline.MEAN_SIDES * pipeline.MIN_UNCORROBORATED_SCORE
+    assert need == 120
+    long_ones = [_circle_features(L) for L in (130, 200, 125)]
+    np.testing.assert_allclose([f.outline_h for f in long_ones], [130, 200, 125], rtol=2e-3)
+    assert pipeline.coarse_scan_warning(long_ones) == ""
+    short = [_circle_features(L) for L in (60, 60, 200)]  # median outline 60 spacings
+    w = pipeline.coarse_scan_warning(short)
+    assert "median outline is 60 point spacings" in w
+    assert "about 4.0 times the points" in w  # (120 / 60)^2
+
+
+def test_cli_warns_about_a_coarse_scan(tmp_path, capsys):
+    src = tmp_path / "in"  # about 1,000 points per piece: outlines of 70-90 spacings
+    synth.write_broken_vessel(src, shape="bowl", pieces=3, noise=0.0, points=3000, seed=5)
+    out = tmp_path / "out"
+    assert cli.main(["reassemble", str(src), "-o", str(out), "--jobs", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "refit3d reassemble: warning: the fragments are scanned coarsely" in err
+    (w,) = json.loads((out / "transforms.json").read_text())["warnings"]
+    assert w in err and "scanned coarsely" in (out / "report.html").read_text()
 
 
 @pytest.mark.parametrize("setup, message", [

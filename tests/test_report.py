@@ -93,7 +93,8 @@ def case():
         names=[f.name for f in frags], files=[f.file for f in frags], poses=poses,
         placed=placed, component=np.array([0, 0, 0, 1]), joins=joins[:2], rejected=rejected,
         features=feats, params={"k": 12, "sigma": None, "h": h, "eps": np.float64(0.1)},
-        timings={"boundary": 0.5, "match": np.float64(1.25)})
+        timings={"boundary": 0.5, "match": np.float64(1.25)},
+        warnings=["scanned <coarsely> & more"])
     score = metrics.score_assembly(gt, result.transforms_dict(), source="test")
     return {"frags": frags, "result": result, "score": score, "gt": gt, "h": h}
 
@@ -131,7 +132,8 @@ def test_all_files_written_and_no_temporaries(out):
 def test_transforms_json_is_the_contract(out, case):
     r = case["result"]
     doc = json.loads((out / "transforms.json").read_text())
-    assert set(doc) == {"fragments", "joins", "parameters", "score"}
+    assert set(doc) == {"fragments", "joins", "parameters", "warnings", "score"}
+    assert doc["warnings"] == r.warnings
     assert [f["name"] for f in doc["fragments"]] == r.names
     assert [f["file"] for f in doc["fragments"]] == r.files
     for f, T, p, c in zip(doc["fragments"], r.poses, r.placed, r.component, strict=True):
@@ -233,6 +235,13 @@ def test_html_tables_and_escaping(out, case):
     assert 'id="timings-table"' in html and "<th>total</th><td>1.75</td>" in html
     assert html.count('<svg class="profile"') == 2 * len(r.joins)  # kappa and tau per join
     assert "How to read this report" in html
+    assert "<strong>Warning:</strong> scanned &lt;coarsely&gt; &amp; more." in html
+    # the outline of each fragment in spacings: the longest of its curves (two seams each)
+    frag = html[html.index('id="fragments"'):]
+    assert "outline / h</th>" in frag
+    for ft in r.features[:3]:
+        L = max(c.length for c in ft.curves) / case["h"]
+        assert ft.outline_h == pytest.approx(L) and f"<td>{L:.0f}</td>" in frag
 
 
 def test_html_is_self_contained(out):

@@ -209,6 +209,13 @@ def _cmd_score(a: argparse.Namespace) -> int:
     return 0
 
 
+def _warn(a: argparse.Namespace, result) -> None:
+    """The reassembly's warnings on stderr (they are also in transforms.json and the report)."""
+    if not a.quiet:
+        for w in result.warnings:
+            print(f"refit3d {a.command}: warning: {w}", file=sys.stderr)
+
+
 def _cmd_reassemble(a: argparse.Namespace) -> int:
     from refit3d import io, metrics, pipeline, report
 
@@ -224,6 +231,7 @@ def _cmd_reassemble(a: argparse.Namespace) -> int:
         gt = _read_json(a.ground_truth)
         score = metrics.score_assembly(gt, result.transforms_dict(), source=a.ground_truth)
     report.write_outputs(out_dir, frags, result, score=score)
+    _warn(a, result)
     placed = int(result.placed.sum())
     print(f"{len(frags)} fragments, {placed} placed in {result.n_components} component(s), "
           f"{len(result.joins)} join(s), {time.perf_counter() - t0:.1f} s")
@@ -249,6 +257,7 @@ def _cmd_demo(a: argparse.Namespace) -> int:
                                  verbose=a.verbose)
     score = metrics.score_assembly(gt, result.transforms_dict(), source="demo")
     report.write_outputs(out_dir, frags, result, score=score, ground_truth=gt)
+    _warn(a, result)
     dt = time.perf_counter() - t0
     print(f"refit3d demo: a {a.shape} broken into {len(frags)} pieces, "
           f"noise {a.noise:g} x diameter")

@@ -9,7 +9,7 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -46,6 +46,7 @@ __all__ = [
     "Reassembly",
     "assemble_candidates",
     "boundary_cloud",
+    "coarse_scan_warning",
     "fragment_contours",
     "fragment_features",
     "match_pair",
@@ -104,6 +105,11 @@ class FragmentFeatures:
     contours: list
     curves: list
 
+    @property
+    def outline_h(self) -> float:
+        """Length of the longest fitted curve in spacings h (0 without a curve)."""
+        return max((float(c.length) for c in self.curves), default=0.0) / self.h
+
 
 @dataclass(frozen=True, eq=False)
 class Reassembly:
@@ -127,6 +133,8 @@ class Reassembly:
         The parameters used, the derived defaults included.
     timings : dict
         Seconds per stage.
+    warnings : list of str
+        What the user should know about the input (:func:`coarse_scan_warning`).
     """
 
     names: list
@@ -139,6 +147,7 @@ class Reassembly:
     features: list
     params: dict
     timings: dict
+    warnings: list = field(default_factory=list)
 
     @property
     def n_components(self) -> int:
@@ -155,6 +164,7 @@ class Reassembly:
             ],
             "joins": [j.to_dict(self.names) for j in self.joins],
             "parameters": self.params,
+            "warnings": list(self.warnings),
         }
 
 
@@ -368,6 +378,47 @@ def _rank(j: Join) -> float:
     A candidate that never passed verification has no rivals; its score stands in.
     """
     return float(j.evidence.get("margin", j.score))
+
+
+#: Sides of a typical fragment: where three cracks meet at each corner of a fracture
+#: network on a surface, its cells have six sides on average (Euler's formula). Seams are
+#: about an outline over this long (:func:`coarse_scan_warning`).
+MEAN_SIDES = 6
+
+
+def coarse_scan_warning(feats: Sequence[FragmentFeatures]) -> str:
+    """A warning when the fragments are scanned too coarsely for their seams to join alone.
+
+    A seam between two fragments is about one side of a fragment's outline, and a typical
+    fragment has ``MEAN_SIDES`` sides; a join whose seam fits over fewer than
+    ``MIN_UNCORROBORATED_SCORE`` spacings is kept only where a second seam corroborates it
+    (:func:`_pruned_bridges`). When the median outline is shorter than the two together,
+    most joins fall under that bar: the result will leave many fragments unplaced, and a
+    denser scan (the outline in spacings grows as the square root of the points per
+    fragment) is the remedy. On generated vessels of 30,000 points (noise 0.05 % of D) the
+    median outline was 184-190 spacings for 6 pieces, 128-141 for 12 and 87-88 for 24
+    (part accuracy about 0.1 there; 177 spacings at 100,000 points, 0.87).
+
+    Parameters
+    ----------
+    feats : sequence of FragmentFeatures
+
+    Returns
+    -------
+    str
+        The warning, or ``""`` when the outlines are long enough.
+    """
+    L = np.array([f.outline_h for f in feats])
+    need = MEAN_SIDES * MIN_UNCORROBORATED_SCORE
+    med = float(np.median(L)) if len(L) else 0.0
+    if med >= need:
+        return ""
+    more = (need / max(med, 1.0)) ** 2
+    return (f"the fragments are scanned coarsely for their size: the median outline is "
+            f"{med:.0f} point spacings long, so a seam (about 1/{MEAN_SIDES} of an outline) is "
+            f"shorter than the {MIN_UNCORROBORATED_SCORE:.0f} spacings a join needs to stand "
+            f"on its own; expect fragments left unplaced. A scan with about {more:.1f} times "
+            f"the points per fragment would give seams that long")
 
 
 def _clouds(data: list, h: float) -> Clouds:
@@ -805,4 +856,5 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              **join_parameters())
     return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
                       placed=asm.placed, component=asm.component, joins=joins,
-                      rejected=rejected, features=list(feats), params=p, timings=timings)
+                      rejected=rejected, features=list(feats), params=p, timings=timings,
+                      warnings=[w for w in (coarse_scan_warning(feats),) if w])

@@ -450,6 +450,11 @@ def _score_section(score, names: Sequence[str], colors: np.ndarray) -> str:
     return "\n".join(parts)
 
 
+def _warnings(result) -> str:
+    return "".join(f'<p class="warning"><strong>Warning:</strong> {_e(w)}.</p>'
+                   for w in getattr(result, "warnings", []) or [])
+
+
 def _fragments_table(fragments, result, colors) -> str:
     feats = list(getattr(result, "features", []) or [])
     stray = list((getattr(result, "params", None) or {}).get("outliers", []))
@@ -459,13 +464,16 @@ def _fragments_table(fragments, result, colors) -> str:
         h = _fmt(float(ft.h)) if ft is not None else "&ndash;"
         nloops = len(ft.contours) if ft is not None else "&ndash;"
         off = int(stray[i]) if i < len(stray) else "&ndash;"
+        outline = f"{ft.outline_h:.0f}" if ft is not None and ft.curves else "&ndash;"
         rows.append(
             f"<tr><td>{_swatch(colors[i])}{_e(f.name)}</td><td>{_e(f.file)}</td>"
-            f"<td>{len(f.points)}</td><td>{off}</td><td>{h}</td><td>{nloops}</td>"
+            f"<td>{len(f.points)}</td><td>{off}</td><td>{h}</td><td>{nloops}</td><td>{outline}</td>"
             f"<td>{_fmt(bool(result.placed[i]))}</td><td>{int(result.component[i])}</td></tr>")
     return ('<table id="fragments" class="kv"><tr><th>fragment</th><th>file</th><th>points</th>'
             '<th title="points set aside as floating off the surface">stray</th>'
-            "<th>spacing h</th><th>contours</th><th>placed</th><th>component</th></tr>"
+            "<th>spacing h</th><th>contours</th>"
+            '<th title="length of the longest contour, in spacings h">outline / h</th>'
+            "<th>placed</th><th>component</th></tr>"
             + "".join(rows) + "</table>")
 
 
@@ -491,6 +499,7 @@ svg .band{fill:#fafafa;stroke:#ddd}svg .zero{stroke:#bbb;stroke-dasharray:3 3}
 svg .match{stroke:#999;stroke-width:.6;opacity:.7}svg .lcs{fill:#000;opacity:.75}
 svg .tick{font-size:10px;fill:#666}svg .lab{font-size:11px;fill:#333}
 p.headline{font-size:16px}
+p.warning{background:#fff7e0;border:1px solid #e8c66a;padding:6px 10px;border-radius:4px}
 pre.summary{background:#f7f7f7;padding:8px;border:1px solid #eee;overflow:auto}
 """
 
@@ -721,6 +730,7 @@ def _html(fragments, result, score, ground_truth, colors, views: dict) -> str:
 <h1>refit3d reassembly report</h1>
 <p class="muted">{F} fragment(s), {placed} placed in {result.n_components} component(s),
 {len(result.joins)} accepted join(s), {len(result.rejected)} rejected candidate(s).</p>
+{_warnings(result)}
 <h2 id="how">How to read this report</h2>
 {_HOW_TO_READ}
 <h2 id="scores">Scores</h2>
