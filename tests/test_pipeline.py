@@ -407,6 +407,33 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
         np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)
 
 
+def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
+    # the pruning repeats the same trial merges after each drop: the verdict of a trial is
+    # remembered, keyed by the merged component's joins, its two sides and its poses
+    from refit3d import assemble
+
+    data, eye = _tiles_2x2(), np.eye(4)
+    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
+    weak = _join(1, 2, eye, 12.0, "fill")
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    clouds, seen = pipeline._clouds(data, 0.5), {}
+    args = (asm, strong, [weak], data, list(range(4)), clouds)
+    first = pipeline._corroborated_merges(*args, seen)
+    (verdict,) = seen.values()
+    assert verdict is True and len(first[1]) == 3
+    again = pipeline._corroborated_merges(*args, seen)
+    assert len(seen) == 1 and len(again[1]) == 3
+    np.testing.assert_array_equal(again[0].poses, first[0].poses)
+    # the remembered verdict is what decides (here, forged: the merge no longer happens)
+    seen[next(iter(seen))] = False
+    assert len(pipeline._corroborated_merges(*args, seen)[1]) == 2
+    # another pose of the merged component is another trial
+    moved = [strong[0], _join(3, 2, _moved(x=1e-3), 20.0)]
+    pipeline._corroborated_merges(asm, moved, [weak], data, list(range(4)), clouds, seen)
+    assert len(seen) == 2
+
+
 @pytest.mark.parametrize("shift, kept", [(0.0, True), (30.0, False)])
 def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept):
     # the same 2 x 2 tiles; 1-2 is accepted but weak (below MIN_UNCORROBORATED_SCORE) and

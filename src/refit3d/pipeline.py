@@ -492,7 +492,7 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
-                         keys: list, clouds: Clouds):
+                         keys: list, clouds: Clouds, seen: dict | None = None):
     """Merge components with weakly verified joins that a second seam corroborates.
 
     A join rejected only for outlines that do not quite fill each other or a rival about
@@ -505,8 +505,14 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Returns
     the new assembly, the joins used and the rejected joins.
+
+    Only the merged component is polished and searched for the second seam; the verdict,
+    a function of its joins, its two sides and its poses, is remembered in `seen`: the
+    pruning (:func:`_assembly_of`) repeats most trial merges after each join it drops.
     """
     from refit3d.joins import contacts
+
+    seen = {} if seen is None else seen
 
     soft = {}
     for j in rejected:
@@ -526,8 +532,15 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
             continue  # it collides, or disagrees with a loop
         side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
         side_b = set(np.flatnonzero(comp == comp[j.b]).tolist()) if asm.placed[j.b] else {j.b}
-        P = _polished(new, trial, data, keys, CORROBORATION_POLISH).poses
-        if _second_seam(P, contacts(P, trial, data), data, side_a, side_b, {}):
+        # only the merged component's poses bear on a seam between its two sides
+        merged = sorted(side_a | side_b)
+        sub = [t for t in trial if t.a in side_a or t.a in side_b]
+        key = (tuple(sorted(_identity(t) for t in sub)), tuple(sorted(side_a)),
+               new.poses[merged].tobytes())
+        if key not in seen:
+            P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
+            seen[key] = _second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
+        if seen[key]:
             asm, joins = new, trial
             taken.append(j)
     if taken:
@@ -589,7 +602,10 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     BENCHMARKS.md, twelfth session's design measurements). Each drop costs a whole
     assembly with its corroborated merges: on 24-piece vessels of 30,000 points, where
     most joins are weak, the assembly took 2-3 times as long (replays), and the
-    benchmark's bowl without noise took 312 s against 42 s in the ninth session. On 12-piece
+    benchmark's bowl without noise took 312 s against 42 s in the ninth session. Since
+    the trial merges' verdicts are remembered across drops and one set of collision
+    clouds serves them all, a replayed 24-piece bowl (26 drops) assembles in 16 s, not
+    140 s, with the same result (thirteenth session's design measurements). On 12-piece
     synthetic vessels (40 runs), none of 24 wrong joins had such a second seam; 78 of 364
     true joins had none either, mostly joins that attach a single fragment, scoring 14-35
     (the wrong ones 8-26; a one-off measurement, BENCHMARKS.md, fourth session's design
@@ -673,11 +689,11 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     rejected : list of Join
         Every other candidate, with its reason, best score first.
     """
-    clouds = _clouds(data, h)
-    first = _assembly_of(cand, data, keys, names, clouds, polish=False)
+    clouds, seen = _clouds(data, h), {}
+    first = _assembly_of(cand, data, keys, names, clouds, polish=False, seen=seen)
     refuted = _refuted(cand, first[0], first[1], data, names, clouds)
     return _assembly_of([[refuted.get((r, c), j) for c, j in enumerate(row)]
-                         for r, row in enumerate(cand)], data, keys, names, clouds)
+                         for r, row in enumerate(cand)], data, keys, names, clouds, seen=seen)
 
 
 def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
@@ -732,11 +748,13 @@ def _contradiction(j: Join, poses: np.ndarray, asm: Assembly, data: list, names:
 
 
 def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str],
-                 clouds: Clouds, *, polish: bool = True
+                 clouds: Clouds, *, polish: bool = True, seen: dict | None = None
                  ) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
     """One assembly of the candidates (:func:`assemble_candidates`, which see); without
     `polish`, its poses are those of the pruning (``PRUNING_POLISH`` steps), not the
-    ``POLISH_ITERATIONS`` of the result."""
+    ``POLISH_ITERATIONS`` of the result. `seen` holds the verdicts of trial merges
+    (:func:`_corroborated_merges`) across assemblies of these fragments."""
+    seen = {} if seen is None else seen
     cand = exclusive(cand, names)
     # The best accepted join of each fragment pair becomes an edge of the pose graph.
     best: list[Join] = []
@@ -760,7 +778,8 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
         reasons = dict(asm.rejected)
         joins = [j for e, j in enumerate(use) if e in used]
         soft = [j for j in rejected if _identity(j) not in dropped]
-        asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, clouds)
+        asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, clouds,
+                                                    seen)
         asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, clouds)
         new = {_identity(j): j for j in kept_out if j.check == "uncorroborated"}
         if not new:
