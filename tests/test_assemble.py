@@ -163,10 +163,16 @@ def test_one_prebuilt_clouds_serves_many_assemblies():
         assert got.used == want.used and got.rejected == want.rejected
         np.testing.assert_array_equal(got.poses, want.poses)
     assert "collision" in dict(got.rejected)[len(edges)]
-    with pytest.raises(InputError, match="expected Clouds of 5 fragments"):
+    with pytest.raises(InputError, match="expected Clouds of 5 fragments, got 6"):
         assemble(5, edges[:1], clouds=shared)
-    with pytest.raises(InputError, match="and h"):
+    with pytest.raises(InputError, match="h: not taken"):
         assemble(6, edges, clouds=shared, h=h)
+    with pytest.raises(InputError, match="collision_density differ"):
+        assemble(6, edges, clouds=shared, thresholds=AssemblyThresholds(contact_radius=3.0))
+    # other thresholds are the caller's: a lower max_collision refuses more, never fewer
+    strict = assemble(6, [*edges, wrong], clouds=shared,
+                      thresholds=AssemblyThresholds(max_collision=0.0))
+    assert len(edges) in dict(strict.rejected)
 
 
 def test_inconsistent_loop_closure_is_rejected():

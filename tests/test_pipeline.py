@@ -432,6 +432,17 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     moved = [strong[0], _join(3, 2, _moved(x=1e-3), 20.0)]
     pipeline._corroborated_merges(asm, moved, [weak], data, list(range(4)), clouds, seen)
     assert len(seen) == 2
+    # but a join elsewhere in the assembly is not part of it: two more tiles far off,
+    # joined one way or another, leave the trial as it was (one verdict, the true one)
+    data6 = data + [_square(200, 0), _square(220, 0)]
+    seen6: dict = {}
+    for shift in (0.0, 1e-3):
+        far = _join(4, 5, _moved(y=shift), 20.0)
+        asm6 = assemble.assemble(6, [(j.a, j.b, j.transform, j.score) for j in [*strong, far]],
+                                 clouds=[d.points for d in data6], h=0.5)
+        got = pipeline._corroborated_merges(asm6, [*strong, far], [weak], data6,
+                                            list(range(6)), pipeline._clouds(data6, 0.5), seen6)
+        assert len(seen6) == 1 and list(seen6.values()) == [True] and len(got[1]) == 4
 
 
 @pytest.mark.parametrize("shift, kept", [(0.0, True), (30.0, False)])

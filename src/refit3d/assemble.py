@@ -153,7 +153,8 @@ class Clouds:
     ----------
     clouds : list of ndarray of shape (N_f, 3)
         Per-fragment points (subsampled is fine), each in its own frame: finite, at least
-        3 per fragment (:func:`assemble` checks them; other callers pass checked ones).
+        3 per fragment (:func:`assemble` checks raw clouds; whoever builds a Clouds passes
+        checked ones). They are copied: the remembered collisions stay true.
     h : ndarray of shape (F,)
         Point spacing per fragment, positive.
     th : AssemblyThresholds
@@ -170,7 +171,8 @@ class Clouds:
     """
 
     def __init__(self, clouds: list[np.ndarray], h: np.ndarray, th: AssemblyThresholds):
-        self.pts = clouds
+        self.pts = [np.array(p, dtype=np.float64) for p in clouds]
+        clouds = self.pts
         self.h = h
         self.th = th
         self.tree = [cKDTree(p) for p in clouds]
@@ -293,9 +295,14 @@ def assemble(
     cl: Clouds | None = None
     centroid = np.zeros((F, 3))
     if isinstance(clouds, Clouds):
-        if len(clouds.pts) != F or h is not None:
-            raise InputError(f"clouds: expected Clouds of {F} fragments and no h, got "
-                             f"{len(clouds.pts)} fragments" + (" and h" if h is not None else ""))
+        if len(clouds.pts) != F:
+            raise InputError(f"clouds: expected Clouds of {F} fragments, got {len(clouds.pts)}")
+        if h is not None:
+            raise InputError("h: not taken with a prebuilt Clouds (it holds its spacings)")
+        if (th.contact_radius, th.collision_density) != (clouds.th.contact_radius,
+                                                         clouds.th.collision_density):
+            raise InputError("thresholds: contact_radius and collision_density differ from "
+                             "those the Clouds was built with")
         cl = clouds
         centroid = cl.centroid
         size = np.array([len(p) for p in cl.pts])

@@ -210,10 +210,10 @@ def _cmd_score(a: argparse.Namespace) -> int:
 
 
 def _warn(a: argparse.Namespace, result) -> None:
-    """The reassembly's warnings on stderr (they are also in transforms.json and the report)."""
-    if not a.quiet:
-        for w in result.warnings:
-            print(f"refit3d {a.command}: warning: {w}", file=sys.stderr)
+    """The reassembly's warnings on stderr, with or without --quiet (which silences progress
+    only); they are also in transforms.json and at the top of the report."""
+    for w in result.warnings:
+        print(f"refit3d {a.command}: warning: {w}.", file=sys.stderr)
 
 
 def _cmd_reassemble(a: argparse.Namespace) -> int:

@@ -390,14 +390,15 @@ def coarse_scan_warning(feats: Sequence[FragmentFeatures]) -> str:
     """A warning when the fragments are scanned too coarsely for their seams to join alone.
 
     A seam between two fragments is about one side of a fragment's outline, and a typical
-    fragment has ``MEAN_SIDES`` sides; a join whose seam fits over fewer than
-    ``MIN_UNCORROBORATED_SCORE`` spacings is kept only where a second seam corroborates it
-    (:func:`_pruned_bridges`). When the median outline is shorter than the two together,
-    most joins fall under that bar: the result will leave many fragments unplaced, and a
-    denser scan (the outline in spacings grows as the square root of the points per
-    fragment) is the remedy. On generated vessels of 30,000 points (noise 0.05 % of D) the
-    median outline was 184-190 spacings for 6 pieces, 128-141 for 12 and 87-88 for 24
-    (part accuracy about 0.1 there; 177 spacings at 100,000 points, 0.87).
+    fragment has ``MEAN_SIDES`` sides; a join that is the only link between two parts of
+    the assembly and scores under ``MIN_UNCORROBORATED_SCORE`` (spacings of closely fitting
+    seam) is kept only where a second seam corroborates it (:func:`_pruned_bridges`). When
+    the median outline is shorter than the two together, most joins fall under that bar:
+    fragments are likely to be left unplaced, and a denser scan (the outline in spacings
+    grows as the square root of the points per fragment) is the remedy. On generated
+    vessels of 30,000 points (noise 0.05 % of D) the median outline was 184-190 spacings
+    for 6 pieces, 128-141 for 12 and 87-88 for 24 (part accuracy about 0.1 there; 177
+    spacings at 100,000 points, 0.87).
 
     Parameters
     ----------
@@ -415,10 +416,11 @@ def coarse_scan_warning(feats: Sequence[FragmentFeatures]) -> str:
         return ""
     more = (need / max(med, 1.0)) ** 2
     return (f"the fragments are scanned coarsely for their size: the median outline is "
-            f"{med:.0f} point spacings long, so a seam (about 1/{MEAN_SIDES} of an outline) is "
-            f"shorter than the {MIN_UNCORROBORATED_SCORE:.0f} spacings a join needs to stand "
-            f"on its own; expect fragments left unplaced. A scan with about {more:.1f} times "
-            f"the points per fragment would give seams that long")
+            f"{med:.0f} point spacings long, so a typical seam (about 1/{MEAN_SIDES} of an "
+            f"outline, {med / MEAN_SIDES:.0f} spacings) is shorter than the "
+            f"{MIN_UNCORROBORATED_SCORE:.0f} spacings of closely fitting seam that a join "
+            f"needs to stand on its own, and some fragments may be left unplaced; a scan with "
+            f"about {more:.1f} times the points per fragment would give seams that long")
 
 
 def _clouds(data: list, h: float) -> Clouds:
@@ -532,7 +534,9 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
             continue  # it collides, or disagrees with a loop
         side_a = set(np.flatnonzero(comp == comp[j.a]).tolist()) if asm.placed[j.a] else {j.a}
         side_b = set(np.flatnonzero(comp == comp[j.b]).tolist()) if asm.placed[j.b] else {j.b}
-        # only the merged component's poses bear on a seam between its two sides
+        # only the merged component's poses bear on a seam between its two sides (polished
+        # alone, they differ from a polish of the whole trial by its shared damping and
+        # stopping test only: 1e-9 of a spacing after 3 steps on test tiles)
         merged = sorted(side_a | side_b)
         sub = [t for t in trial if t.a in side_a or t.a in side_b]
         key = (tuple(sorted(_identity(t) for t in sub)), tuple(sorted(side_a)),
