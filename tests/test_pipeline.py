@@ -201,6 +201,7 @@ def test_cli_warns_about_a_coarse_scan(tmp_path, capsys):
     ("missing", "no such folder"),
     ("one", "at least 2 needed"),
     ("nan", "NaN"),
+    ("line", "b.npy: its 200 points coincide or lie on one line"),
 ])
 def test_cli_reassemble_bad_input_exit_2(tmp_path, capsys, setup, message):
     src = tmp_path / "in"
@@ -212,6 +213,8 @@ def test_cli_reassemble_bad_input_exit_2(tmp_path, capsys, setup, message):
             pts2 = pts.copy()
             pts2[5, 1] = np.nan
             np.save(src / "b.npy", pts2)
+        if setup == "line":
+            np.save(src / "b.npy", np.outer(np.linspace(0, 50, 200), [1.0, 2.0, 3.0]))
     rc = cli.main(["reassemble", str(src), "-o", str(tmp_path / "out"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2

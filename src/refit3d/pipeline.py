@@ -423,6 +423,19 @@ def coarse_scan_warning(feats: Sequence[FragmentFeatures]) -> str:
             f"about {more:.1f} times the points per fragment would give seams that long")
 
 
+def _no_contour(fragment: Fragment, feats: FragmentFeatures) -> str:
+    """Why a fragment has no curve to match (`feats.curves` is empty), for the user."""
+    p = fragment.points
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False) if len(p) > 1 else np.zeros(1)
+    if len(s) < 2 or s[1] <= 1e-9 * max(s[0], 1e-300):
+        return (f"its {len(p)} points coincide or lie on one line: not a surface, no "
+                "boundary contour")
+    if not len(feats.boundary_indices):
+        return "no boundary points were found (a closed surface: a join needs an open edge)"
+    return (f"no boundary contour long enough to match was found (every loop is shorter "
+            f"than {MIN_CURVE_LENGTH_H:.0f} spacings h: too few points?)")
+
+
 def _clouds(data: list, h: float) -> Clouds:
     """The fragments' points for the assembly's collision tests, at spacing `h`: built once
     and shared by every assembly of these fragments (:class:`refit3d.assemble.Clouds`)."""
@@ -851,10 +864,10 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     feats = _pool_map(_features_task, [(f, params) for f in frags], jobs=params.jobs,
                       desc="boundaries and curves")
     t = lap("boundary, contour, curve", t)
-    empty = [f.file for f, ft in zip(frags, feats, strict=True) if not ft.curves]
+    empty = [f"{f.file}: {_no_contour(f, ft)}" for f, ft in zip(frags, feats, strict=True)
+             if not ft.curves]
     if empty:
-        raise InputError(f"{', '.join(empty)}: no boundary contour long enough to match was "
-                         "found (a closed surface, or too few points?)")
+        raise InputError("; ".join(empty))
     data = with_rims([match_data(f, ft) for f, ft in zip(frags, feats, strict=True)])
     scale = feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
