@@ -5,6 +5,7 @@ This is the one place that chains the stages; every stage is a module of pure fu
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -788,7 +789,7 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     # placed, or needed a merge it pre-empted): the assembly is rebuilt without it,
     # corroborated merges included, until no join is dropped.
     dropped: dict = {}
-    while True:
+    for _ in progress(itertools.count(), desc="assembling (passes; one join dropped each)"):
         use = [j for j in best if _identity(j) not in dropped]
         asm = _assemble(use, data, clouds)
         used = set(asm.used)
