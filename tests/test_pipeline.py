@@ -410,6 +410,29 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
         np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)
 
 
+@pytest.mark.parametrize("above", [False, True])
+def test_a_second_seam_corroborates_only_with_enough_evidence(monkeypatch, above):
+    # the 0-3 seam that the weak join 1-2 closes on the 2 x 2 tiles corroborates it only
+    # if it scores at least MIN_SECOND_SEAM_SCORE (a wrong pose closes short, loose seams)
+    from refit3d import align, assemble
+    from refit3d.joins import VERIFY_THRESHOLDS, verified_score
+
+    data, eye = _tiles_2x2(), np.eye(4)
+    v = align.verify_join(data[0].points, data[0].normals, data[0].edges[0], data[3].points,
+                          data[3].normals, data[3].edges[0], eye, h=0.5,
+                          thresholds=VERIFY_THRESHOLDS)
+    seam = verified_score(v, 0.5)
+    assert v.accepted and seam > pipeline.MIN_SECOND_SEAM_SCORE == 0.5 * joins.MIN_SCORE
+    # (polished, the trial poses fit that seam to within a few per cent of its exact score)
+    monkeypatch.setattr(pipeline, "MIN_SECOND_SEAM_SCORE", seam * (1.05 if above else 0.95))
+    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    got = pipeline._corroborated_merges(asm, strong, [_join(1, 2, eye, 12.0, "fill")], data,
+                                        list(range(4)), pipeline._clouds(data, 0.5))
+    assert len(got[1]) == (2 if above else 3)
+
+
 def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     # the pruning repeats the same trial merges after each drop: the verdict of a trial is
     # remembered, keyed by the merged component's joins, its two sides and its poses

@@ -495,16 +495,31 @@ def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b
     return False
 
 
+#: Least score (:func:`refit3d.joins._score`) of a second seam that corroborates a join
+#: (:func:`_seam_verifies`): half of what a join needs on its own. Of the second seams
+#: that passed :func:`refit3d.align.verify_join` in replays of 19 cached vessels (10 of 12
+#: pieces, 9 of 24), all 35 that a wrong pose had brought together scored under 6 (7 under
+#: 2), 10 of the 166 true ones under 4; with this bar the 24-piece replays made no false
+#: join instead of 7 (part accuracy 0.094 -> 0.063 on 8 of them), the 12-piece ones lost
+#: 0.015 (two bowls, 0.917 -> 0.833 and 0.5 -> 0.417; 11 vessels), and 10 held-out
+#: 12-piece vessels (seed 1, noise 0 and 0.1 %) came out the same (thirteenth session's
+#: design measurements, BENCHMARKS.md). With the full MIN_SCORE the 12-piece replays lost
+#: 0.09 (0.867 -> 0.775).
+MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
+
+
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
-    """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join."""
+    """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
+    scores at least ``MIN_SECOND_SEAM_SCORE``."""
     from refit3d import align
-    from refit3d.joins import VERIFY_THRESHOLDS
+    from refit3d.joins import VERIFY_THRESHOLDS, verified_score
 
     T = np.linalg.inv(poses[i]) @ poses[k]
+    h = 0.5 * (data[i].h + data[k].h)
     v = align.verify_join(data[i].points, data[i].normals, data[i].edges[ci], data[k].points,
-                          data[k].normals, data[k].edges[ck], T,
-                          h=0.5 * (data[i].h + data[k].h), thresholds=VERIFY_THRESHOLDS)
-    return bool(v.accepted)
+                          data[k].normals, data[k].edges[ck], T, h=h,
+                          thresholds=VERIFY_THRESHOLDS)
+    return bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
@@ -889,6 +904,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              feature_scale=scale.tolist(),
              min_curve_length_h=MIN_CURVE_LENGTH_H,
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
+             min_second_seam_score=MIN_SECOND_SEAM_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
              **join_parameters())
     return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
