@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from benchmarks._record import markdown_table, record
-from refit3d import synth
+from refit3d import pipeline, synth
+from refit3d.io import Fragment
 
 
 def main(argv: list[str]) -> None:
@@ -24,7 +25,7 @@ def main(argv: list[str]) -> None:
     load0 = os.getloadavg()[0]
     rows = []
     for shape in synth.SHAPES:
-        times, cpu, smallest, bfrac, seams, degree, diam = [], [], [], [], [], [], []
+        times, cpu, smallest, bfrac, seams, degree, diam, outline = ([] for _ in range(8))
         for seed in range(a.seeds):
             t0, c0 = time.perf_counter(), time.process_time()
             v = synth.make_broken_vessel(shape=shape, pieces=a.pieces, points=a.points,
@@ -38,18 +39,26 @@ def main(argv: list[str]) -> None:
             seams.append(np.mean([s for *_, s in gt["adjacency"]]) / gt["h"])
             degree.append(2 * len(gt["adjacency"]) / a.pieces)
             diam.append(gt["diameter"])
+            # the outline in spacings that coarse_scan_warning judges (not timed)
+            outline.append(np.median([
+                pipeline.fragment_features(Fragment(n, n, p), pipeline.Params()).outline_h
+                for n, p in v.pieces]))
         rows.append([shape, float(np.median(times)), float(np.max(times)),
                      float(np.median(cpu)),
                      float(np.mean(diam)), float(np.min(smallest)), float(np.mean(bfrac)),
-                     float(np.mean(seams)), float(np.mean(degree))])
+                     float(np.mean(seams)), float(np.mean(degree)), float(np.mean(outline))])
     body = markdown_table(
         ["shape", "median wall (s)", "max wall (s)", "median CPU (s)", "diameter",
-         "min piece / mean", "boundary fraction", "mean seam / h", "mean degree"], rows)
+         "min piece / mean", "boundary fraction", "mean seam / h", "mean degree",
+         "median outline / h"], rows)
     record(f"synth: make_broken_vessel, {a.points} points, {a.pieces} pieces, "
            f"{a.seeds} seeds per shape", body,
            notes="Time of one `make_broken_vessel` call (sampling, fracture, ground truth); "
                  "CPU = process time of all threads. "
                  "Boundary fraction: true boundary points (fracture border + rim) / all "
-                 "points. Mean degree: adjacent pieces per piece. Load average (1 min) at "
+                 "points. Mean degree: adjacent pieces per piece. Median outline / h: the "
+                 "longest fitted contour of each piece in its spacings (FragmentFeatures."
+                 "outline_h; the coarse-scan warning fires under 120), mean over seeds. "
+                 "Load average (1 min) at "
                  f"start / end: {load0:.1f} / {os.getloadavg()[0]:.1f} (other jobs share the "
                  "machine).")

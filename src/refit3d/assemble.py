@@ -154,7 +154,8 @@ class Clouds:
     clouds : list of ndarray of shape (N_f, 3)
         Per-fragment points (subsampled is fine), each in its own frame: finite, at least
         3 per fragment (:func:`assemble` checks raw clouds; whoever builds a Clouds passes
-        checked ones). They are copied: the remembered collisions stay true.
+        checked ones). Kept, not copied, and never to be changed afterwards (the collisions
+        are remembered): pass copies, as :func:`refit3d._validate.as_points` makes.
     h : ndarray of shape (F,)
         Point spacing per fragment, positive.
     th : AssemblyThresholds
@@ -171,8 +172,7 @@ class Clouds:
     """
 
     def __init__(self, clouds: list[np.ndarray], h: np.ndarray, th: AssemblyThresholds):
-        self.pts = [np.array(p, dtype=np.float64) for p in clouds]
-        clouds = self.pts
+        self.pts = clouds
         self.h = h
         self.th = th
         self.tree = [cKDTree(p) for p in clouds]
