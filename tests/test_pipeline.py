@@ -87,6 +87,45 @@ def test_jobs_do_not_change_the_result(result, vessel):
     np.testing.assert_allclose(other.poses, result.poses, atol=1e-9)
 
 
+def _between_moved(T: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Motion `T` (b into a) between the frames of a and b moved by `a` and `b`."""
+    A, B = np.eye(4), np.eye(4)
+    A[:3, 3], B[:3, 3] = a, -b
+    return A @ T @ B
+
+
+@pytest.mark.parametrize("unit, offset", [(1e-3, 0.0), (25.4, 0.0), (1.0, 2000.0)])
+def test_the_unit_and_the_origin_of_the_scans_do_not_change_the_result(result, vessel, unit,
+                                                                       offset):
+    # millimetres read as metres or as inches; scans in scanner coordinates, each piece
+    # some 12 diameters off the origin
+    rng = np.random.default_rng(5)
+    shift = offset * rng.normal(size=(len(vessel.pieces), 3))
+    frags = [replace(f, points=f.points * unit + d) for f, d in zip(_fragments(vessel), shift,
+                                                                  strict=True)]
+    other = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
+    assert [(j.a, j.b) for j in other.joins] == [(j.a, j.b) for j in result.joins]
+    np.testing.assert_allclose([j.score for j in other.joins],
+                               [j.score for j in result.joins], rtol=1e-5)
+    size = 200 * unit  # about the vessel's diameter
+    for j, k in zip(result.joins, other.joins, strict=True):  # in the fragments' own frames
+        T = _between_moved(np.diag([unit, unit, unit, 1.0]) @ j.transform
+                   @ np.diag([1 / unit] * 3 + [1.0]), shift[j.a], shift[j.b])
+        np.testing.assert_allclose(k.transform[:3, :3], T[:3, :3], atol=1e-4)
+        np.testing.assert_allclose(k.transform[:3, 3], T[:3, 3], atol=1e-4 * size)
+    for fa, fb, d in zip(result.features, other.features, shift, strict=True):
+        np.testing.assert_allclose(fb.curves[0].points, unit * fa.curves[0].points + d,
+                                   atol=1e-6 * size)
+    a, b = _relative_poses(result), _relative_poses(other)
+    assert a.keys() == b.keys() and len(a) > len(frags)
+    idx = {n: i for i, n in enumerate(result.names)}
+    for (ni, nj), T in a.items():
+        S = _between_moved(np.diag([unit, unit, unit, 1.0]) @ T @ np.diag([1 / unit] * 3 + [1.0]),
+                   shift[idx[ni]], shift[idx[nj]])
+        np.testing.assert_allclose(b[(ni, nj)][:3, :3], S[:3, :3], atol=1e-4)
+        np.testing.assert_allclose(b[(ni, nj)][:3, 3], S[:3, 3], atol=1e-4 * size)
+
+
 def test_stray_scan_points_do_not_change_the_result(result, vessel, tmp_path):
     frags, strays = [], []
     for f in _fragments(vessel):
@@ -243,6 +282,23 @@ def test_cli_match_lists_candidates(tmp_path, capsys):
         T = np.asarray(j["transform"])
         assert T.shape == (4, 4)
     assert all(np.isfinite(scores))
+
+
+def test_match_pair_gives_transforms_in_the_fragments_own_frames(vessel):
+    a, b = _fragments(vessel)[0], _fragments(vessel)[3]
+    da, db = np.array([1500.0, -900.0, 400.0]), np.array([-2000.0, 700.0, 1200.0])
+    near = pipeline.match_pair(a, b, pipeline.Params())
+    far = pipeline.match_pair(replace(a, points=a.points + da),
+                              replace(b, points=b.points + db), pipeline.Params())
+    assert near[0].accepted and far[0].accepted
+    assert far[0].score == pytest.approx(near[0].score, rel=1e-5)
+    T = _between_moved(near[0].transform, da, db)
+    np.testing.assert_allclose(far[0].transform, T, atol=1e-3)
+    # it lays b's points, moved, where a's moved frame expects them
+    moved = b.points[:50] + db
+    np.testing.assert_allclose(moved @ far[0].transform[:3, :3].T + far[0].transform[:3, 3],
+                               b.points[:50] @ near[0].transform[:3, :3].T
+                               + near[0].transform[:3, 3] + da, atol=1e-3)
 
 
 def test_cli_boundary_json_contract_and_coloured_ply(tmp_path, capsys):

@@ -43,6 +43,7 @@ __all__ = [
     "IcpResult",
     "Verification",
     "VerifyThresholds",
+    "add_ridge",
     "apply_transform",
     "icp",
     "kabsch",
@@ -604,9 +605,25 @@ def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np
     M = np.vstack([A1, A2])
     b = np.concatenate([b1, b2])
     AtA = M.T @ M
-    AtA += 1e-9 * (np.trace(AtA) / 6 + 1e-30) * np.eye(6)  # tiny ridge: degenerate geometry
+    add_ridge(AtA)  # degenerate geometry
     x = np.linalg.solve(AtA, M.T @ b)
     return small_motion(x)
+
+
+def add_ridge(H: np.ndarray, *, ratio: float = 1e-9) -> None:
+    """Add a tiny ridge to the normal matrix of rigid-motion unknowns, in place.
+
+    `H` is ``(6 K, 6 K)``, the unknowns ``(rotation vector, translation)`` of K motions. The
+    ridge is `ratio` times the mean diagonal of each kind (rotation entries grow with the
+    squared lengths, translation entries do not), so that it does not depend on the unit
+    of the coordinates. It keeps a degenerate geometry (a straight seam, whose hinge only
+    the surfaces fix) solvable.
+    """
+    d = np.diag(H)
+    rot = np.arange(len(d)) % 6 < 3
+    ridge = np.where(rot, d[rot].mean() if rot.any() else 0.0,
+                     d[~rot].mean() if (~rot).any() else 0.0)
+    H[np.diag_indices_from(H)] += ratio * np.maximum(ridge, 1e-300)
 
 
 def small_motion(x: np.ndarray) -> np.ndarray:

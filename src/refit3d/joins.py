@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from refit3d.align import Verification, VerifyThresholds, small_motion
+from refit3d.align import Verification, VerifyThresholds, add_ridge, small_motion
 from refit3d.neighbors import plane_normals, surface_noise
 
 if TYPE_CHECKING:
@@ -865,7 +865,7 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         for i in fixed:
             free[col[i]:col[i] + 6] = False
         Hf = H[np.ix_(free, free)]
-        Hf += 1e-9 * max(1.0, float(np.trace(Hf))) * np.eye(len(Hf))
+        add_ridge(Hf)
         x = np.zeros(len(g))
         x[free] = np.linalg.solve(Hf, g[free])
         for i in members:

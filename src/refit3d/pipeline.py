@@ -47,6 +47,7 @@ __all__ = [
     "Reassembly",
     "assemble_candidates",
     "boundary_cloud",
+    "centred",
     "coarse_scan_warning",
     "fragment_contours",
     "fragment_features",
@@ -227,6 +228,73 @@ def surface_fragment(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
     return replace(fragment, points=fragment.points[keep], normals=normals, faces=None), kept
 
 
+# --------------------------------------------------------------- the fragments' own frames
+
+def centred(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
+    """The fragment moved so that the median of its points is the origin, and that median.
+
+    Scans come in the scanner's coordinates, often far from the origin. Every pose update
+    of the method (the Gauss-Newton steps of :func:`refit3d.seam.polish_sides`,
+    :func:`refit3d.joins.polish_assembly`, :func:`refit3d.align.icp`) linearises a rotation
+    about the origin of a fragment's frame, so a fragment far from it turns each small
+    rotation into a large translation and the steps stop converging: a 4-piece bowl with
+    each piece moved about 12 diameters off the origin gave no join at all. The stages run
+    on centred fragments; :func:`reassemble` and :func:`match_pair` give their results back
+    in the fragments' own frames (:func:`_in_scan_frames`). The median of each coordinate
+    does not depend on the order of the points.
+
+    Returns
+    -------
+    fragment : Fragment
+        The same fragment with ``points - centre``.
+    centre : ndarray of shape (3,), float64
+    """
+    centre = np.median(fragment.points, axis=0)
+    return replace(fragment, points=fragment.points - centre), centre
+
+
+def _translation(offset: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = offset
+    return T
+
+
+def _join_in_scan_frames(j: Join, centres: Sequence[np.ndarray]) -> Join:
+    """Join `j` found between centred fragments (:func:`centred`), its transform mapping
+    b's own coordinates into a's."""
+    return replace(j, transform=_translation(centres[j.a]) @ j.transform
+                   @ _translation(-centres[j.b]))
+
+
+def _curve_moved(curve, offset: np.ndarray):
+    """A :class:`refit3d.curve.Curve` moved by `offset` (its stations and its spline)."""
+    spline = curve.spline
+    return replace(curve, points=curve.points + offset,
+                   spline=replace(spline, c=spline.c + offset))
+
+
+def _in_scan_frames(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
+                    joins: list[Join], rejected: list[Join], feats: list,
+                    centres: Sequence[np.ndarray]) -> tuple:
+    """Poses, joins and features of a run on centred fragments (:func:`centred`), in the
+    fragments' own frames.
+
+    The assembled frame of a component is the scan frame of its fragment whose centred pose
+    is nearest the identity (the assembly's anchor, whose pose is the identity, when there
+    is one); unplaced fragments keep the identity.
+    """
+    out = np.array(poses, dtype=np.float64, copy=True)
+    for c in np.unique(component[placed]):
+        members = np.flatnonzero(placed & (component == c))
+        ref = min(members, key=lambda i: (np.abs(poses[i] - np.eye(4)).max(), i))
+        for i in members:
+            out[i] = _translation(centres[ref]) @ poses[i] @ _translation(-centres[i])
+    feats = [replace(f, curves=[_curve_moved(c, centres[i]) for c in f.curves])
+             for i, f in enumerate(feats)]
+    return (out, [_join_in_scan_frames(j, centres) for j in joins],
+            [_join_in_scan_frames(j, centres) for j in rejected], feats)
+
+
 def fragment_contours(fragment: Fragment, params: Params) -> tuple:
     """Boundary points and ordered contour loops of one fragment (paper 2.1.1, 2.1.2).
 
@@ -318,14 +386,16 @@ def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> li
     list of Join
         Accepted joins first, each group by descending score; ``transform`` maps b into a.
     """
-    fragment_a, fragment_b = surface_fragment(fragment_a)[0], surface_fragment(fragment_b)[0]
+    (fragment_a, ca), (fragment_b, cb) = (centred(surface_fragment(f)[0])
+                                          for f in (fragment_a, fragment_b))
     fa, fb = fragment_features(fragment_a, params), fragment_features(fragment_b, params)
     for frag, f in ((fragment_a, fa), (fragment_b, fb)):
         if not f.curves:
             raise InputError(f"{frag.file}: no boundary contour long enough to match was found")
     scale = feature_scale([fa, fb])
-    return candidate_joins(match_data(fragment_a, fa), match_data(fragment_b, fb), 0, 1,
-                           scale)
+    joins = candidate_joins(match_data(fragment_a, fa), match_data(fragment_b, fb), 0, 1,
+                            scale)
+    return [_join_in_scan_frames(j, (ca, cb)) for j in joins]
 
 
 # Worker-process state for the pairwise stage (sent once per worker, not once per task).
@@ -868,6 +938,9 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     timings: dict[str, float] = {}
     n_points = [len(f.points) for f in frags]
     frags = [surface_fragment(f)[0] for f in frags]
+    # content keys (the order of matching and of assembly) of the points as scanned
+    keys = [content_key(f.points) for f in frags]
+    frags, centres = zip(*[centred(f) for f in frags], strict=True)
 
     def lap(stage: str, t0: float) -> float:
         t = time.perf_counter()
@@ -887,7 +960,6 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     data = with_rims([match_data(f, ft) for f, ft in zip(frags, feats, strict=True)])
     scale = feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
-    keys = [content_key(f.points) for f in frags]
     cand = _pool_map(_pair_task, pairs, jobs=params.jobs, desc="matching pairs",
                      initializer=_init_shared, initargs=(data, keys, scale))
     _SHARED.clear()
@@ -895,6 +967,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
 
     h = float(np.median([f.h for f in feats]))
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
+    poses, joins, rejected, feats = _in_scan_frames(poses, asm.placed, asm.component, joins,
+                                                    rejected, list(feats), centres)
     t = lap("assemble", t)
 
     p = params.to_dict()
