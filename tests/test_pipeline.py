@@ -116,6 +116,18 @@ def test_the_unit_and_the_origin_of_the_scans_do_not_change_the_result(result, v
     for fa, fb, d in zip(result.features, other.features, shift, strict=True):
         np.testing.assert_allclose(fb.curves[0].points, unit * fa.curves[0].points + d,
                                    atol=1e-6 * size)
+        sa, sb = fa.curves[0].spline, fb.curves[0].spline  # parameter ~ arc length
+        np.testing.assert_allclose(sb(np.linspace(*sb.domain, 7)),
+                                   unit * sa(np.linspace(*sa.domain, 7)) + d, atol=1e-6 * size)
+    for j in other.joins:  # the poses and the joins agree, in the fragments' own frames
+        T = np.linalg.inv(other.poses[j.a]) @ other.poses[j.b]
+        p = frags[j.b].points
+        gap = p @ (T[:3, :3] - j.transform[:3, :3]).T + T[:3, 3] - j.transform[:3, 3]
+        assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.02 * size
+    for c in set(other.component[other.placed]):  # each component's largest piece stays put
+        members = [i for i in np.flatnonzero(other.component == c) if other.placed[i]]
+        big = max(members, key=lambda i: len(frags[i].points))
+        np.testing.assert_allclose(other.poses[big], np.eye(4), atol=1e-12)
     a, b = _relative_poses(result), _relative_poses(other)
     assert a.keys() == b.keys() and len(a) > len(frags)
     idx = {n: i for i, n in enumerate(result.names)}

@@ -613,17 +613,23 @@ def _weighted_increment(p: np.ndarray, q: np.ndarray, n: np.ndarray, w_point: np
 def add_ridge(H: np.ndarray, *, ratio: float = 1e-9) -> None:
     """Add a tiny ridge to the normal matrix of rigid-motion unknowns, in place.
 
-    `H` is ``(6 K, 6 K)``, the unknowns ``(rotation vector, translation)`` of K motions. The
-    ridge is `ratio` times the mean diagonal of each kind (rotation entries grow with the
-    squared lengths, translation entries do not), so that it does not depend on the unit
-    of the coordinates. It keeps a degenerate geometry (a straight seam, whose hinge only
-    the surfaces fix) solvable.
+    It keeps a degenerate geometry (a straight seam, whose hinge only the surfaces fix)
+    solvable. The ridge is `ratio` times the mean diagonal of each kind of unknown
+    (rotation entries grow with the squared lengths, translation entries do not), so that
+    it does not depend on the unit of the coordinates.
+
+    Parameters
+    ----------
+    H : ndarray of shape (6K, 6K), float64
+        Normal matrix ``J^T J`` of K motions, each ``(rotation vector, translation)``.
+    ratio : float
+        Ridge relative to the mean diagonal of each kind.
     """
     d = np.diag(H)
     rot = np.arange(len(d)) % 6 < 3
     ridge = np.where(rot, d[rot].mean() if rot.any() else 0.0,
                      d[~rot].mean() if (~rot).any() else 0.0)
-    H[np.diag_indices_from(H)] += ratio * np.maximum(ridge, 1e-300)
+    H[np.diag_indices_from(H)] += np.maximum(ratio * ridge, np.finfo(float).tiny)
 
 
 def small_motion(x: np.ndarray) -> np.ndarray:

@@ -39,6 +39,7 @@ from refit3d.progress import progress
 
 if TYPE_CHECKING:
     from refit3d.assemble import Assembly, Clouds
+    from refit3d.curve import Curve
 
 __all__ = [
     "FragmentFeatures",
@@ -233,21 +234,27 @@ def surface_fragment(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
 def centred(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
     """The fragment moved so that the median of its points is the origin, and that median.
 
-    Scans come in the scanner's coordinates, often far from the origin. Every pose update
+    Scans come in the scanner's coordinates, often far from the origin. The pose updates
     of the method (the Gauss-Newton steps of :func:`refit3d.seam.polish_sides`,
-    :func:`refit3d.joins.polish_assembly`, :func:`refit3d.align.icp`) linearises a rotation
-    about the origin of a fragment's frame, so a fragment far from it turns each small
-    rotation into a large translation and the steps stop converging: a 4-piece bowl with
-    each piece moved about 12 diameters off the origin gave no join at all. The stages run
-    on centred fragments; :func:`reassemble` and :func:`match_pair` give their results back
-    in the fragments' own frames (:func:`_in_scan_frames`). The median of each coordinate
-    does not depend on the order of the points.
+    :func:`refit3d.joins.polish_assembly`, :func:`refit3d.align.icp`) linearise a rotation
+    about the origin of a frame (a fragment's, or the assembled frame, which is one
+    fragment's), so a fragment far from it turns each small rotation into a large
+    translation and the steps stop converging: a 4-piece bowl with each piece moved about
+    12 diameters off the origin gave no join at all. The stages run on centred fragments;
+    :func:`reassemble` and :func:`match_pair` give their results back in the fragments'
+    own frames (:func:`_in_scan_frames`). The median of each coordinate does not depend on
+    the order of the points.
+
+    Parameters
+    ----------
+    fragment : Fragment
 
     Returns
     -------
     fragment : Fragment
-        The same fragment with ``points - centre``.
+        The same fragment with ``points - centre`` (normals and faces unchanged).
     centre : ndarray of shape (3,), float64
+        The median of the points, per coordinate, in the fragment's own frame.
     """
     centre = np.median(fragment.points, axis=0)
     return replace(fragment, points=fragment.points - centre), centre
@@ -266,29 +273,32 @@ def _join_in_scan_frames(j: Join, centres: Sequence[np.ndarray]) -> Join:
                    @ _translation(-centres[j.b]))
 
 
-def _curve_moved(curve, offset: np.ndarray):
+def _curve_moved(curve: Curve, offset: np.ndarray) -> Curve:
     """A :class:`refit3d.curve.Curve` moved by `offset` (its stations and its spline)."""
     spline = curve.spline
-    return replace(curve, points=curve.points + offset,
-                   spline=replace(spline, c=spline.c + offset))
+    if spline is not None:
+        spline = replace(spline, c=spline.c + offset)
+    return replace(curve, points=curve.points + offset, spline=spline)
 
 
 def _in_scan_frames(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
                     joins: list[Join], rejected: list[Join], feats: list,
-                    centres: Sequence[np.ndarray]) -> tuple:
+                    centres: Sequence[np.ndarray], keys: list) -> tuple:
     """Poses, joins and features of a run on centred fragments (:func:`centred`), in the
     fragments' own frames.
 
-    The assembled frame of a component is the scan frame of its fragment whose centred pose
-    is nearest the identity (the assembly's anchor, whose pose is the identity, when there
-    is one); unplaced fragments keep the identity.
+    The assembled frame of a component is the own frame of its fragment with the largest
+    content key (:func:`refit3d.joins.content_key`: the most points), whose pose is then
+    the identity; unplaced fragments keep the identity.
     """
     out = np.array(poses, dtype=np.float64, copy=True)
     for c in np.unique(component[placed]):
         members = np.flatnonzero(placed & (component == c))
-        ref = min(members, key=lambda i: (np.abs(poses[i] - np.eye(4)).max(), i))
+        ref = max(members, key=keys.__getitem__)
+        base = _translation(centres[ref]) @ np.linalg.inv(poses[ref])
         for i in members:
-            out[i] = _translation(centres[ref]) @ poses[i] @ _translation(-centres[i])
+            out[i] = base @ poses[i] @ _translation(-centres[i])
+        out[ref] = np.eye(4)
     feats = [replace(f, curves=[_curve_moved(c, centres[i]) for c in f.curves])
              for i, f in enumerate(feats)]
     return (out, [_join_in_scan_frames(j, centres) for j in joins],
@@ -968,7 +978,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     h = float(np.median([f.h for f in feats]))
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
     poses, joins, rejected, feats = _in_scan_frames(poses, asm.placed, asm.component, joins,
-                                                    rejected, list(feats), centres)
+                                                    rejected, list(feats), centres, keys)
     t = lap("assemble", t)
 
     p = params.to_dict()
