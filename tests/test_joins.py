@@ -214,3 +214,24 @@ def test_screen_keeps_the_best_ranked_and_adds_the_best_supported_of_the_rest():
     assert np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()) < 0.5
     # fewer proposals than ranked slots: all of them, nothing screened
     assert [s for _, s in joins._screened(motions[:3], sides, 1.0)] == [0, 0, 0]
+
+
+def test_check_points_thin_a_dense_scan_evenly_edge_included():
+    rng = np.random.default_rng(3)  # a dense disc of radius 50
+    r, t = 50 * np.sqrt(rng.uniform(0, 1, 80000)), rng.uniform(0, 2 * np.pi, 80000)
+    pts = np.column_stack([r * np.cos(t), r * np.sin(t), rng.normal(scale=0.01, size=80000)])
+    h = 0.5
+    full, one = joins.check_points(pts, h, 10**9)
+    idx, scale = joins.check_points(pts, h, 6000)
+    assert one == 1.0 and len(idx) == 6000
+    assert scale == pytest.approx(np.sqrt(len(full) / 6000))
+    assert set(idx.tolist()) <= set(full.tolist())
+
+    def edge_share(sel):  # share of the points within 3 (thinned) spacings of the rim
+        return np.mean(np.linalg.norm(pts[sel, :2], axis=1) > 50 - 3 * h * scale)
+
+    # even thinning keeps the edge as dense as one point per h voxel has it; growing the
+    # voxel (the earlier method) kept 16 % more there, a point for each voxel the rim cuts
+    assert edge_share(idx) == pytest.approx(edge_share(full), rel=0.06)
+    again, _ = joins.check_points(pts[::-1].copy(), h, 6000)  # any point order
+    np.testing.assert_array_equal(np.sort(len(pts) - 1 - again), idx)

@@ -424,7 +424,7 @@ def _square(x0: float, y0: float, size: float = 20.0):
                          np.column_stack([0 * s, size - s])])
     edge = np.column_stack([outline + [x0, y0], np.zeros(len(outline))])
     return SimpleNamespace(h=0.5, points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
-                           edges=[edge], rim=[])
+                           edges=[edge], rim=[], check_scale=1.0)
 
 
 def _tiles_2x2() -> list:
@@ -679,3 +679,17 @@ def test_weak_bridges_are_dropped_one_at_a_time():
     assert [(j.a, j.b) for j in rejected] == [(1, 3)]
     for k in range(4):
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
+
+
+def test_a_densely_scanned_bowl_broken_in_two_joins():
+    # 40,000 points per piece: the check points are thinned (check_points), and the long
+    # smooth rims of the two halves fit each other anywhere along them
+    v = synth.make_broken_vessel(shape="bowl", pieces=2, noise=0.0005, points=80000, seed=0)
+    a, b = _fragments(v)
+    joins = pipeline.match_pair(a, b, pipeline.Params())
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    true = np.linalg.inv(pose[a.name]) @ pose[b.name]
+    best = joins[0]
+    assert best.accepted
+    gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
+    assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.01 * v.ground_truth["diameter"]

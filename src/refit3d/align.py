@@ -985,6 +985,7 @@ def verify_join(
     h: float,
     thresholds: VerifyThresholds | None = None,
     trees: tuple[cKDTree, cKDTree] | None = None,
+    fill_scale: float = 1.0,
 ) -> Verification:
     """Decide whether fragment B, moved by `transform`, joins fragment A along a seam.
 
@@ -1042,6 +1043,11 @@ def verify_join(
     trees : (cKDTree, cKDTree), optional
         kd-trees on `points_a` and `points_b`, each in its own frame, for a caller that
         verifies many motions of the same two fragments; built here if None.
+    fill_scale : float
+        The discs of the jigsaw fit have radius ``fill_radius h fill_scale``: points
+        thinned to one per ``fill_scale h`` voxel (a dense scan, see
+        :func:`refit3d.joins.match_data`) hold as many points per disc as points one per
+        ``h`` hold at 1. Below 1 counts as 1.
 
     Returns
     -------
@@ -1148,7 +1154,8 @@ def verify_join(
                "step_stations": len(fits)})
 
     # (iv) fit along the seam: A and B together fill the disc around each seam station
-    filler = _SeamFill(A, tree_a, SA, B0, tree_b0, SB0, h=h, r=th.fill_radius * h)
+    filler = _SeamFill(A, tree_a, SA, B0, tree_b0, SB0, h=h,
+                       r=th.fill_radius * h * max(1.0, fill_scale))
     fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
                                   window=th.fill_window)
     fill_noise = filler.noise

@@ -244,27 +244,62 @@ class MatchData:
     points: np.ndarray  # (P, 3) voxel-subsampled points for overlap / collision checks
     normals: np.ndarray  # (P, 3)
     rim: list = field(default_factory=list)  # per curve (M,) bool, by with_rims; [] = unknown
+    # spacing of `points` relative to one per h voxel (check_points): above 1 for dense scans
+    check_scale: float = 1.0
 
 
-def _voxel_subsample(points: np.ndarray, size: float, max_points: int) -> np.ndarray:
-    """Indices of one point per voxel (the one nearest the voxel centre): order independent.
-
-    The voxel grows until at most `max_points` remain.
-    """
+def _voxel_subsample(points: np.ndarray, size: float) -> np.ndarray:
+    """Indices of one point per voxel of `size` (the one nearest the voxel centre), sorted:
+    independent of the order of the points."""
     size = max(size, 1e-12)
     lo = points.min(axis=0)
-    while True:
-        cell = np.floor((points - lo) / size)
-        off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
-        keys = np.ascontiguousarray(cell.astype(np.int64))
-        order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
-        k = keys[order]
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = np.any(k[1:] != k[:-1], axis=1)
-        idx = np.sort(order[first])
-        if len(idx) <= max_points:
-            return idx
-        size *= 1.3
+    cell = np.floor((points - lo) / size)
+    off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
+    keys = np.ascontiguousarray(cell.astype(np.int64))
+    order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
+    k = keys[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(k[1:] != k[:-1], axis=1)
+    return np.sort(order[first])
+
+
+def _point_hash(points: np.ndarray) -> np.ndarray:
+    """A pseudo-random uint64 per point from its coordinates' bits (splitmix64 of each)."""
+    x = np.ascontiguousarray(points, dtype=np.float64).view(np.uint64)
+    out = np.zeros(len(points), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for c in range(x.shape[1]):
+            z = x[:, c] + out + np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            out = z ^ (z >> np.uint64(31))
+    return out
+
+
+def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndarray, float]:
+    """The points that the overlap, collision and fill checks use: one per ``h`` voxel,
+    thinned evenly to at most `max_points` for a dense scan.
+
+    The thinning keeps the points of smallest :func:`_point_hash` (a function of the
+    points, not of their order), so it keeps the same fraction everywhere, the fragment's
+    edge included; growing the voxel instead (the earlier method) kept a point for every
+    voxel the edge cuts, so the outlines of dense scans looked denser than the inside and
+    true joins failed the jigsaw fit (a bowl broken in two, 160,000 points: fill 2.4 at the
+    true pose, 1.1 at 30,000 points).
+
+    Returns
+    -------
+    indices : ndarray of shape (P,), int64
+        Sorted indices into `points`.
+    scale : float
+        The spacing of those points relative to one per ``h`` voxel, >= 1:
+        ``sqrt(voxels / P)``.
+    """
+    idx = _voxel_subsample(points, h)
+    if len(idx) <= max_points:
+        return idx, 1.0
+    keep = np.argsort(_point_hash(points[idx]), kind="stable")[:max_points]
+    return np.sort(idx[keep]), float(np.sqrt(len(idx) / max_points))
 
 
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
@@ -281,7 +316,8 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
     MatchData
         Per curve: Darboux frames (:func:`refit3d.seam.station_frames`), edge stations
         (:func:`refit3d.seam.edge_stations`) and smooth-stretch flags; the fragment's points
-        and normals thinned to one per ``h`` voxel (at most ``MAX_CHECK_POINTS``).
+        and normals thinned to one per ``h`` voxel, at most ``MAX_CHECK_POINTS``
+        (:func:`check_points`; ``check_scale`` records how much sparser a dense scan's are).
     """
     from scipy.spatial import cKDTree
 
@@ -297,11 +333,12 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
     smooth = [seam.smooth_stations(c.points, closed=c.closed,
                                    half_window=_smooth_half_window(c, feats.h),
                                    tol=SMOOTH_DEV_H * feats.h) for c in feats.curves]
-    idx = _voxel_subsample(fragment.points, feats.h, MAX_CHECK_POINTS)
+    idx, check_scale = check_points(fragment.points, feats.h, MAX_CHECK_POINTS)
     k = normal_neighbours(surface_noise(fragment.points, tree=tree), feats.h)
     normals = plane_normals(fragment.points, fragment.points[idx], k, tree=tree)
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
-                      smooth=smooth, points=fragment.points[idx], normals=normals)
+                      smooth=smooth, points=fragment.points[idx], normals=normals,
+                      check_scale=check_scale)
 
 
 def _smooth_half_window(curve, h: float) -> int:
@@ -486,7 +523,12 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     For each pair of curves: the station pairs whose signed geodesic curvatures are "the
     same character" (eq 14 on ``kappa_g``, mates of opposite sign, ``PAIR_EPS``; the paper's
     (kappa, tau) agree less across true seams) each propose the motion that lays their
-    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`). The
+    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`), unless both
+    stations lie on smooth circular stretches (``MatchData.smooth``): two such stretches,
+    a rim and a rim, fit each other anywhere along them, a seam that runs mostly along them
+    is rejected as ambiguous anyway (``MAX_SMOOTH_SEAM``), and their many equally good
+    slides filled the ranked list (a bowl broken in two, 80,000 points: no candidate
+    within 60 % of D of the truth; without them the best candidate is the true pose). The
     ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
     proposing station) are screened down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
@@ -536,7 +578,9 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             both = np.concatenate([kga, kgb])
             spread = max(match.robust_spread(both), 1e-300)
             dk = np.abs(kga[sa][:, None] + kgb[sb][None, :]) / spread
-            pi, pj = np.nonzero(dk < PAIR_EPS)
+            # two smooth stretches (a rim and a rim) fit each other anywhere along them
+            slide = da.smooth[ia][sa][:, None] & db.smooth[ib][sb][None, :]
+            pi, pj = np.nonzero((dk < PAIR_EPS) & ~slide)
             if len(pi) > MAX_STATION_PAIRS:
                 keep = np.linspace(0, len(pi) - 1, MAX_STATION_PAIRS).round().astype(int)
                 pi, pj = pi[keep], pj[keep]
@@ -594,7 +638,8 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ea, eb = da.edges[ia], db.edges[ib]
     T = seam.polish_sides(*sides, T0, h=h, iterations=POLISH_STEPS - polished_steps)
     v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
-                          thresholds=VERIFY_THRESHOLDS, trees=trees)
+                          thresholds=VERIFY_THRESHOLDS, trees=trees,
+                          fill_scale=max(da.check_scale, db.check_scale))
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0

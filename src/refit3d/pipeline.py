@@ -598,7 +598,8 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
     h = 0.5 * (data[i].h + data[k].h)
     v = align.verify_join(data[i].points, data[i].normals, data[i].edges[ci], data[k].points,
                           data[k].normals, data[k].edges[ck], T, h=h,
-                          thresholds=VERIFY_THRESHOLDS)
+                          thresholds=VERIFY_THRESHOLDS,
+                          fill_scale=max(data[i].check_scale, data[k].check_scale))
     return bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
 
 
