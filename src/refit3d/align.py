@@ -1044,10 +1044,13 @@ def verify_join(
         kd-trees on `points_a` and `points_b`, each in its own frame, for a caller that
         verifies many motions of the same two fragments; built here if None.
     fill_scale : float
-        The discs of the jigsaw fit have radius ``fill_radius h fill_scale``: points
-        thinned to one per ``fill_scale h`` voxel (a dense scan, see
-        :func:`refit3d.joins.match_data`) hold as many points per disc as points one per
-        ``h`` hold at 1. Below 1 counts as 1.
+        The jigsaw fit's discs have radius ``fill_radius h fill_scale`` and are averaged
+        over ``fill_window h fill_scale``: points thinned to ``fill_scale`` times the
+        spacing of one per ``h`` voxel (a dense scan, :func:`refit3d.joins.check_points`)
+        then hold as many points per disc, and as many discs per window, as points one per
+        ``h`` voxel do at 1 (a bowl broken in two, 400,000 points: fill median 1.01 at the
+        true pose, 70 % of the stations within tolerance with the window unscaled, 83 %
+        scaled). Below 1 counts as 1.
 
     Returns
     -------
@@ -1157,7 +1160,7 @@ def verify_join(
     filler = _SeamFill(A, tree_a, SA, B0, tree_b0, SB0, h=h,
                        r=th.fill_radius * h * max(1.0, fill_scale))
     fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
-                                  window=th.fill_window)
+                                  window=th.fill_window * max(1.0, fill_scale))
     fill_noise = filler.noise
     fill_tol = th.fill_tol + fill_noise
     max_fill_error = th.max_fill_error + 0.5 * fill_noise
