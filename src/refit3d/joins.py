@@ -523,12 +523,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     For each pair of curves: the station pairs whose signed geodesic curvatures are "the
     same character" (eq 14 on ``kappa_g``, mates of opposite sign, ``PAIR_EPS``; the paper's
     (kappa, tau) agree less across true seams) each propose the motion that lays their
-    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`), unless both
-    stations lie on smooth circular stretches (``MatchData.smooth``): two such stretches,
-    a rim and a rim, fit each other anywhere along them, a seam that runs mostly along them
-    is rejected as ambiguous anyway (``MAX_SMOOTH_SEAM``), and their many equally good
-    slides filled the ranked list (a bowl broken in two, 80,000 points: no candidate
-    within 60 % of D of the truth; without them the best candidate is the true pose). The
+    Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`). The
     ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
     proposing station) are screened down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
@@ -578,9 +573,7 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             both = np.concatenate([kga, kgb])
             spread = max(match.robust_spread(both), 1e-300)
             dk = np.abs(kga[sa][:, None] + kgb[sb][None, :]) / spread
-            # two smooth stretches (a rim and a rim) fit each other anywhere along them
-            slide = da.smooth[ia][sa][:, None] & db.smooth[ib][sb][None, :]
-            pi, pj = np.nonzero((dk < PAIR_EPS) & ~slide)
+            pi, pj = np.nonzero(dk < PAIR_EPS)
             if len(pi) > MAX_STATION_PAIRS:
                 keep = np.linspace(0, len(pi) - 1, MAX_STATION_PAIRS).round().astype(int)
                 pi, pj = pi[keep], pj[keep]
