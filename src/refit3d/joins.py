@@ -287,6 +287,14 @@ def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndar
     true joins failed the jigsaw fit (a bowl broken in two, 160,000 points: fill 2.4 at the
     true pose, 1.1 at 30,000 points).
 
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        A fragment's points (centred, :func:`refit3d.pipeline.centred`).
+    h : float
+        Its point spacing, coordinate units.
+    max_points : int
+
     Returns
     -------
     indices : ndarray of shape (P,), int64
