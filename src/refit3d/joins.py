@@ -33,6 +33,7 @@ __all__ = [
     "parameters",
     "MatchData",
     "candidate_joins",
+    "check_points",
     "contacts",
     "content_key",
     "exclusive",
@@ -40,6 +41,7 @@ __all__ = [
     "match_data",
     "polish_assembly",
     "swap",
+    "verify_edges",
 ]
 
 #: Most points of a fragment used for the overlap and collision checks.
@@ -625,6 +627,19 @@ def _screened(motions: np.ndarray, sides: tuple, h: float) -> list[tuple[np.ndar
     return out + [(rest[i], SCREEN_STEPS) for i in best]
 
 
+def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, *,
+                 h: float, trees: tuple | None = None) -> Verification:
+    """:func:`refit3d.align.verify_join` of curve `ia` of `da` and curve `ib` of `db`, b
+    moved into a's frame by `T` ``(4, 4)``: with ``VERIFY_THRESHOLDS`` and the jigsaw-fit
+    scale of the two fragments' check points (:func:`check_points`); `h` is the pair's
+    spacing, coordinate units."""
+    from refit3d import align
+
+    return align.verify_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
+                             db.edges[ib], T, h=h, thresholds=VERIFY_THRESHOLDS, trees=trees,
+                             fill_scale=max(da.check_scale, db.check_scale))
+
+
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
                    fa: np.ndarray, fb: np.ndarray, T0: np.ndarray, h: float,
                    tol: float, *, sides: tuple, polished_steps: int, trees: tuple) -> Join:
@@ -633,14 +648,12 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     `sides` are the two curves' seam sides (:func:`refit3d.seam.seam_side`);
     `polished_steps` of the ``POLISH_STEPS`` have already been taken from `T0`; `trees`
     index the two fragments' points (:func:`refit3d.align.verify_join`)."""
-    from refit3d import align, seam
+    from refit3d import seam
 
     ca, cb = da.curves[ia], db.curves[ib]
     ea, eb = da.edges[ia], db.edges[ib]
     T = seam.polish_sides(*sides, T0, h=h, iterations=POLISH_STEPS - polished_steps)
-    v = align.verify_join(da.points, da.normals, ea, db.points, db.normals, eb, T, h=h,
-                          thresholds=VERIFY_THRESHOLDS, trees=trees,
-                          fill_scale=max(da.check_scale, db.check_scale))
+    v = verify_edges(da, ia, db, ib, T, h=h, trees=trees)
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0

@@ -591,15 +591,10 @@ MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
     scores at least ``MIN_SECOND_SEAM_SCORE``."""
-    from refit3d import align
-    from refit3d.joins import VERIFY_THRESHOLDS, verified_score
+    from refit3d.joins import verified_score, verify_edges
 
-    T = np.linalg.inv(poses[i]) @ poses[k]
     h = 0.5 * (data[i].h + data[k].h)
-    v = align.verify_join(data[i].points, data[i].normals, data[i].edges[ci], data[k].points,
-                          data[k].normals, data[k].edges[ck], T, h=h,
-                          thresholds=VERIFY_THRESHOLDS,
-                          fill_scale=max(data[i].check_scale, data[k].check_scale))
+    v = verify_edges(data[i], ci, data[k], ck, np.linalg.inv(poses[i]) @ poses[k], h=h)
     return bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
 
 
