@@ -865,28 +865,17 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     (:func:`_corroborated_merges`) across assemblies of these fragments."""
     seen = {} if seen is None else seen
     cand = exclusive(cand, names)
-    # The best accepted join of each fragment pair becomes an edge of the pose graph.
-    best: list[Join] = []
-    rejected: list[Join] = []
-    for joins in cand:
-        acc = [j for j in joins if j.accepted]
-        if acc:
-            best.append(acc[0])
-        rejected += [j for j in joins if j is not (acc[0] if acc else None)]
-    # Most distinctive first: a join's margin over its best rival (joins.exclusive).
-    best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
     # A join dropped as an uncorroborated bridge (one per pass, _pruned_bridges) may have
     # kept others out (they disagreed with the loop it closed, collided with what it
-    # placed, or needed a merge it pre-empted): the assembly is rebuilt without it,
-    # corroborated merges included, until no join is dropped.
+    # placed, or needed a merge it pre-empted, or it was its pair's best): the assembly is
+    # rebuilt without it, corroborated merges included, until no join is dropped.
     dropped: dict = {}
     for _ in progress(itertools.count(), desc="assembling (passes; one join dropped each)"):
-        use = [j for j in best if _identity(j) not in dropped]
+        use, soft = _pair_edges(cand, dropped, keys)
         asm = _assemble(use, data, clouds)
         used = set(asm.used)
         reasons = dict(asm.rejected)
         joins = [j for e, j in enumerate(use) if e in used]
-        soft = [j for j in rejected if _identity(j) not in dropped]
         asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, clouds,
                                                     seen)
         asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, clouds)
@@ -902,6 +891,34 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
             rejected.append(_unused(j, why))
     rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
     return poses, asm, joins, rejected
+
+
+def _pair_edges(cand: list[list[Join]], dropped: dict, keys: list
+                ) -> tuple[list[Join], list[Join]]:
+    """The edges of the pose graph, and the other candidates.
+
+    Of each fragment pair, the best accepted candidate that is not `dropped` (keyed by
+    :func:`_identity`) is an edge; edges are taken most distinctive first (a join's margin
+    over its best rival, :func:`refit3d.joins.exclusive`; ties by the fragments' `keys`).
+    When a pair's best is dropped as an uncorroborated bridge, its next accepted candidate
+    is an edge in the next pass: a wrong motion of two fragments can outscore their true
+    one. Before, only a pair's first accepted candidate was ever an edge; on candidates
+    replayed from 37 cached vessels (12 and 24 pieces, 5 shapes, noise 0-0.2 % of D), part
+    accuracy went from 0.689 to 0.705 with no false join either way (a 12-piece bowl from
+    0.33 to 0.92, the others unchanged; one-off replays, BENCHMARKS.md, fifteenth
+    session's design measurements). Returns ``(edges, others)``; the others, dropped ones
+    left out, are what a second seam may corroborate (:func:`_corroborated_merges`).
+    """
+    best: list[Join] = []
+    rest: list[Join] = []
+    for joins in cand:
+        live = [j for j in joins if _identity(j) not in dropped]
+        top = next((j for j in live if j.accepted), None)
+        if top is not None:
+            best.append(top)
+        rest += [j for j in live if j is not top]
+    best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
+    return best, rest
 
 
 def _identity(j: Join) -> tuple:
