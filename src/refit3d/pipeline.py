@@ -903,10 +903,10 @@ def _pair_edges(cand: list[list[Join]], dropped: dict, keys: list
     When a pair's best is dropped as an uncorroborated bridge, its next accepted candidate
     is an edge in the next pass: a wrong motion of two fragments can outscore their true
     one. Before, only a pair's first accepted candidate was ever an edge; on candidates
-    replayed from 37 cached vessels (12 and 24 pieces, 5 shapes, noise 0-0.2 % of D), part
-    accuracy went from 0.689 to 0.705 with no false join either way (a 12-piece bowl from
-    0.33 to 0.92, the others unchanged; one-off replays, BENCHMARKS.md, fifteenth
-    session's design measurements). Returns ``(edges, others)``; the others, dropped ones
+    replayed from 41 cached vessels (33 of 12 pieces, 8 of 24; 5 shapes, noise 0-0.2 % of
+    D), part accuracy went from 0.654 to 0.668 with no false join either way (a 12-piece
+    bowl from 0.33 to 0.92, the others unchanged; one-off replays, BENCHMARKS.md,
+    fifteenth session's design measurements). Returns ``(edges, others)``; the others, dropped ones
     left out, are what a second seam may corroborate (:func:`_corroborated_merges`).
     """
     best: list[Join] = []
