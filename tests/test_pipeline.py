@@ -588,17 +588,19 @@ def test_a_join_kept_out_by_a_dropped_bridge_gets_another_chance():
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
 
 
-def test_a_pair_whose_best_join_is_dropped_offers_its_next_one():
+@pytest.mark.parametrize("wrong_y", [30.0, -20.0])
+def test_a_pair_whose_best_join_fails_offers_its_next_one(wrong_y):
     # the same 2 x 2 tiles; 0-1 and 3-2 strong. Tiles 1 and 2 have two weak candidates:
-    # a wrong one (shifted 30 along y) that scores a little better, and the true one. The
-    # wrong one, the pair's best, is dropped as an uncorroborated bridge; the pair's next
-    # candidate then becomes its edge, and the seam 0-3 it closes corroborates it. Before,
-    # only a pair's first accepted candidate was ever an edge: the halves stayed apart.
+    # a wrong one that scores a little better, and the true one. Shifted 30 along y, the
+    # wrong one is dropped as an uncorroborated bridge; shifted -20, it lays 2 on top of 1
+    # and the merge collides. Either way the pair's next candidate then becomes its edge,
+    # and the seam 0-3 it closes corroborates it. Before, only a pair's first accepted
+    # candidate was ever an edge: the halves stayed apart.
     data = _tiles_2x2()
     eye = np.eye(4)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
     cand = [[_join(0, 1, eye, 20.0)], [_join(3, 2, eye, 20.0)],
-            [_join(1, 2, _moved(y=30.0), weak), _join(1, 2, eye, weak - 1.0)]]
+            [_join(1, 2, _moved(y=wrong_y), weak), _join(1, 2, eye, weak - 1.0)]]
     names = [f"tile_{k}" for k in range(4)]
     poses, asm, joins, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
                                                                names, 0.5)

@@ -869,10 +869,17 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     # kept others out (they disagreed with the loop it closed, collided with what it
     # placed, or needed a merge it pre-empted, or it was its pair's best): the assembly is
     # rebuilt without it, corroborated merges included, until no join is dropped.
+    # A pair's best edge that collides with what the assembly placed before it gives way
+    # to the pair's next accepted candidate, if it has one (_collided).
     dropped: dict = {}
+    collided: dict = {}
     for _ in progress(itertools.count(), desc="assembling (passes; one join dropped each)"):
-        use, soft = _pair_edges(cand, dropped, keys)
+        use, soft = _pair_edges(cand, dropped | collided, keys)
         asm = _assemble(use, data, clouds)
+        more = _collided(asm, use, cand, dropped | collided, clouds)
+        if more:
+            collided.update(more)
+            continue
         used = set(asm.used)
         reasons = dict(asm.rejected)
         joins = [j for e, j in enumerate(use) if e in used]
@@ -883,7 +890,7 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
         if not new:
             break
         dropped.update(new)
-    rejected = kept_out + list(dropped.values())
+    rejected = kept_out + list(dropped.values()) + list(collided.values())
     poses = _polished(asm, joins, data, keys, POLISH_ITERATIONS).poses if polish else asm.poses
     for e, j in enumerate(use):
         if e not in used:
@@ -919,6 +926,22 @@ def _pair_edges(cand: list[list[Join]], dropped: dict, keys: list
         rest += [j for j in live if j is not top]
     best.sort(key=lambda j: (-_rank(j), keys[j.a], keys[j.b]))
     return best, rest
+
+
+def _collided(asm: Assembly, use: list[Join], cand: list[list[Join]], skip: dict,
+              clouds: Clouds) -> dict:
+    """The edges `use` of the assembly `asm` that it rejected because they collide, of
+    pairs with another accepted candidate not in `skip`: ``{identity: rejected Join}``
+    (:func:`_identity`). A wrong motion of two fragments can outscore their true one."""
+    out = {}
+    for e, why in asm.rejected:
+        j = use[e]
+        if asm.evidence.get(e, {}).get("collision", 0.0) <= clouds.th.max_collision:
+            continue
+        row = next(r for r in cand if any(x is j for x in r))
+        if any(x.accepted and x is not j and _identity(x) not in skip for x in row):
+            out[_identity(j)] = _unused(j, why)
+    return out
 
 
 def _identity(j: Join) -> tuple:
