@@ -904,17 +904,19 @@ def _pair_edges(cand: list[list[Join]], dropped: dict, keys: list
                 ) -> tuple[list[Join], list[Join]]:
     """The edges of the pose graph, and the other candidates.
 
-    Of each fragment pair, the best accepted candidate that is not `dropped` (keyed by
+    Of each fragment pair, the best accepted candidate that is not in `dropped` (keyed by
     :func:`_identity`) is an edge; edges are taken most distinctive first (a join's margin
     over its best rival, :func:`refit3d.joins.exclusive`; ties by the fragments' `keys`).
-    When a pair's best is dropped as an uncorroborated bridge, its next accepted candidate
-    is an edge in the next pass: a wrong motion of two fragments can outscore their true
-    one. Before, only a pair's first accepted candidate was ever an edge; on candidates
-    replayed from 41 cached vessels (33 of 12 pieces, 8 of 24; 5 shapes, noise 0-0.2 % of
-    D), part accuracy went from 0.654 to 0.668 with no false join either way (a 12-piece
-    bowl from 0.33 to 0.92, the others unchanged; one-off replays, BENCHMARKS.md,
-    fifteenth session's design measurements). Returns ``(edges, others)``; the others, dropped ones
-    left out, are what a second seam may corroborate (:func:`_corroborated_merges`).
+    When a pair's best is dropped as an uncorroborated bridge, or its merge collides
+    (:func:`_collided`), its next accepted candidate is an edge in the next pass: a wrong
+    motion of two fragments can outscore their true one. Before, only a pair's first
+    accepted candidate was ever an edge; on candidates replayed from 41 cached vessels (33
+    of 12 pieces, 8 of 24; 5 shapes, noise 0-0.2 % of D), the dropped case took part
+    accuracy from 0.654 to 0.668 with no false join either way (a 12-piece bowl from 0.33
+    to 0.92, the others unchanged), the collision case changed none of them (one-off
+    replays, BENCHMARKS.md, fifteenth session's design measurements). Returns ``(edges,
+    others)``; the others, the skipped ones left out, are what a second seam may
+    corroborate (:func:`_corroborated_merges`).
     """
     best: list[Join] = []
     rest: list[Join] = []
