@@ -873,7 +873,7 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     # to the pair's next accepted candidate, if it has one (_collided).
     dropped: dict = {}
     collided: dict = {}
-    for _ in progress(itertools.count(), desc="assembling (passes; one join dropped each)"):
+    for _ in progress(itertools.count(), desc="assembling (passes; joins dropped or retried)"):
         use, soft = _pair_edges(cand, dropped | collided, keys)
         asm = _assemble(use, data, clouds)
         more = _collided(asm, use, cand, dropped | collided, clouds)
