@@ -257,3 +257,55 @@ def test_fit_circles_recovers_centre_axis_and_radius():
     assert np.allclose(centre[0], [3, -2, 7], atol=1e-8)
     assert abs(axis[0] @ R[:, 2]) == pytest.approx(1.0, abs=1e-12)
     assert radius[1] > 1e6  # a straight set: no finite circle
+
+
+def _cut_sheet(height):
+    """A sheet ``z = height(x, y)`` on a 0.5 grid, cut along the x axis: the two sides'
+    points, analytic normals and edge rows, in one frame (the true join is the identity)."""
+    g = np.arange(-15.0, 15.0 + 1e-9, 0.5)
+    x, y = np.meshgrid(g, np.arange(-9.75, 10.0, 0.5))
+    x, y = x.ravel(), y.ravel()
+    eps = 1e-4
+
+    def point(x, y):
+        return np.column_stack([x, y, height(x, y)])
+
+    def normal(x, y):
+        zx = (height(x + eps, y) - height(x - eps, y)) / (2 * eps)
+        zy = (height(x, y + eps) - height(x, y - eps)) / (2 * eps)
+        n = np.column_stack([-zx, -zy, np.ones_like(x)])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    sides = []
+    for mask, row in ((y > 0, 0.25), (y < 0, -0.25)):
+        edge = point(g, np.full_like(g, row))
+        sides.append(seam.seam_side(point(x[mask], y[mask]), normal(x[mask], y[mask]), edge,
+                                    h=0.5))
+    return sides
+
+
+def test_slide_motions_move_a_circle_along_itself():
+    t = np.linspace(0.0, 1.0, 40)
+    circle = np.column_stack([10 * np.cos(t), 10 * np.sin(t), 3 + 0 * t])
+    for M in seam.slide_motions(circle, 2.0):
+        moved = circle @ M[:3, :3].T + M[:3, 3]
+        np.testing.assert_allclose(np.hypot(moved[:, 0], moved[:, 1]), 10.0, atol=1e-9)
+        np.testing.assert_allclose(moved[:, 2], 3.0, atol=1e-9)
+        # each point moves by the chord of an arc of length 2
+        np.testing.assert_allclose(np.linalg.norm(moved - circle, axis=1), 20 * np.sin(0.1))
+    line = np.column_stack([np.linspace(0, 9, 10), np.zeros(10), np.zeros(10)])
+    shifts = sorted(M[0, 3] for M in seam.slide_motions(line, 1.5))
+    assert shifts == pytest.approx([-1.5, 1.5])
+
+
+def test_slide_return_tells_a_locked_seam_from_a_sliding_one():
+    # seams that map onto themselves slid along them, across surfaces that do too: a
+    # straight cut across a cylinder-like sheet, a circular cut of a sphere (the rim of a
+    # bowl); the polish leaves them slid
+    for height in (lambda x, y: 0.4 * y + 0.03 * y**2,
+                   lambda x, y: 30.0 - np.sqrt(900.0 - x**2 - y**2)):
+        a, b = _cut_sheet(height)
+        assert seam.slide_return(a, b, np.eye(4), b.edge, h=0.5, slide=2.5) < 0.1
+    # a seam that wiggles by about one spacing: slid 5 h, the polish pulls it back
+    a, b = _cut_sheet(lambda x, y: 0.4 * y + np.cos(x / 2.0) * np.cos(y / 2.0))
+    assert seam.slide_return(a, b, np.eye(4), b.edge, h=0.5, slide=2.5) > 0.7

@@ -208,6 +208,18 @@ MAX_SMOOTH_SEAM = 0.4
 MIN_SHAPED_SEAM_H = 25.0
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
+#: A smooth seam (either test above) is ambiguous only if the surfaces beside it let it
+#: slide: slid ``SLIDE_H`` spacings along itself either way (:func:`refit3d.seam.slide_return`),
+#: the polish must pull it at least ``MIN_SLIDE_RETURN`` of the way back, both times, for
+#: the join to stand.
+#: Only a join that scores at least ``MIN_LOCKED_SCORE`` is tried so (twice the least score
+#: of a join, the bar a join uncorroborated by a second seam must clear in the assembly,
+#: :data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`): a wrong fit along a smooth stretch
+#: is as locked in its own local optimum as a true one, and only strong evidence tells them
+#: apart.
+SLIDE_H = 5.0
+MIN_SLIDE_RETURN = 0.5
+MIN_LOCKED_SCORE = 20.0
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
 #: A step between the two surfaces at the seam of ``STEP_FLOOR_H`` h plus ``STEP_SCATTER``
@@ -405,10 +417,12 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
 
     The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
-    counted as smooth. False without rim labels.
+    counted as smooth. False without rim labels, and for a join that the polish pulled
+    back when it was slid along its seam (``evidence["slide_return"]``, see
+    ``MIN_SLIDE_RETURN``): the surfaces lock it, however smooth the seam.
     """
     da, db = data[j.a], data[j.b]
-    if not (da.rim and db.rim):
+    if not (da.rim and db.rim) or j.evidence.get("slide_return", 0.0) >= MIN_SLIDE_RETURN:
         return False
     frac = _smooth_fraction(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
                             db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
@@ -659,18 +673,28 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
     smooth = _smooth_fraction(da.smooth[ia], seam_a, db.smooth[ib], seam_b)
     accepted, reason, check = v.accepted, v.reason, v.check
+    ambiguous = ""
     if accepted and dev < MIN_SEAM_DEVIATION_H:
-        accepted, check = False, "smooth"
-        reason = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
-                  "(a smooth stretch such as the rim slides along itself)")
+        ambiguous = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
+                     "(a smooth stretch such as the rim slides along itself)")
     elif accepted and _smooth_seam(smooth, v.seam_length, h):
-        accepted, check = False, "smooth"
-        reason = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
-                  f"stretches and its shaped part is only {(1 - smooth) * v.seam_length / h:.0f}h "
-                  "long (a rim fits any other rim flipped over)")
+        ambiguous = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
+                     f"stretches and its shaped part is only "
+                     f"{(1 - smooth) * v.seam_length / h:.0f}h long (a rim fits any other rim "
+                     "flipped over)")
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = verified_score(v, h)
+    if ambiguous and score >= MIN_LOCKED_SCORE and len(seam_b) >= 3:
+        back = seam.slide_return(*sides, T, eb[seam_b], h=h, slide=SLIDE_H * h,
+                                 iterations=POLISH_STEPS)
+        ev.update(slide_return=back)
+        if back < MIN_SLIDE_RETURN:
+            ambiguous += f", and slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back)"
+        else:
+            ambiguous = ""
+    if ambiguous:
+        accepted, check, reason = False, "smooth", ambiguous
     if accepted and score < MIN_SCORE:
         accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "
@@ -813,6 +837,8 @@ def parameters() -> dict:
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
                 max_smooth_seam=MAX_SMOOTH_SEAM,
                 min_shaped_seam_h=MIN_SHAPED_SEAM_H, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
+                slide_h=SLIDE_H, min_slide_return=MIN_SLIDE_RETURN,
+                min_locked_score=MIN_LOCKED_SCORE,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
                 polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,

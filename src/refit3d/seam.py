@@ -482,6 +482,92 @@ def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
     return T
 
 
+def slide_motions(seam_points: np.ndarray, slide: float) -> np.ndarray:
+    """The two rigid motions that slide a seam along itself by `slide`, one either way.
+
+    A seam that lies on a circle maps onto itself under a rotation about the circle's axis
+    (through its centre); a straight one, under a translation along its line. These are
+    the motions a smooth seam cannot tell from the join itself by the contours alone.
+
+    Parameters
+    ----------
+    seam_points : ndarray of shape (M, 3)
+        Points along the seam (M >= 3), in the frame the motions act in.
+    slide : float
+        Arc length of the slide, coordinate units.
+
+    Returns
+    -------
+    motions : ndarray of shape (2, 4, 4)
+        Rotations by ``+-slide / r`` about the best-fitting circle's axis (:func:`fit_circles`),
+        or translations by ``+-slide`` along the principal line of a straight seam.
+    """
+    p = np.asarray(seam_points, dtype=np.float64)
+    centre, axis, radius = (x[0] for x in fit_circles(p[None]))
+    out = np.tile(np.eye(4), (2, 1, 1))
+    for k, sign in enumerate((1.0, -1.0)):
+        if np.isfinite(radius):
+            R = small_motion(np.concatenate([axis * (sign * slide / radius), np.zeros(3)]))[:3, :3]
+            out[k, :3, :3] = R
+            out[k, :3, 3] = centre - R @ centre
+        else:
+            _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
+            out[k, :3, 3] = sign * slide * vt[0]
+    return out
+
+
+def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.ndarray, *,
+                 h: float, slide: float, iterations: int = 15) -> float:
+    """How far the polish pulls a join back after it is slid along its own seam.
+
+    A smooth seam (near a circle or a line) fits itself slid along it, so the tests of
+    its shape cannot tell whether anything fixes the join along it. The polish
+    (:func:`polish_sides`) can: it pulls a slid join back when what it fits (the seam's
+    departure from its circle, the contours where they part at the seam's ends, the
+    surfaces beside it) changes along the slide. A vessel's rim on a surface of
+    revolution, slid about the vessel's axis, still fits everywhere (the ambiguity is
+    real) and stays where it is put; a cut across a free-form surface, such as a real
+    scan cut in pieces, comes back. Each of the two slides of :func:`slide_motions`
+    is polished for `iterations` steps; the result is the smaller of the two fractions
+    ``1 - d_back / d_slid`` (mean displacement of b's seam points from where `transform`
+    puts them): 1 when both slides come all the way back, 0 or less when the polish leaves
+    them where they were.
+
+    Parameters
+    ----------
+    a, b : SeamSide
+        The seam sides of the join (:func:`seam_side`).
+    transform : ndarray of shape (4, 4)
+        The polished join, b into a.
+    seam_b : ndarray of shape (M, 3)
+        b's seam points (M >= 3) in b's frame.
+    h : float
+        Point spacing, coordinate units.
+    slide : float
+        Arc length of each slide, coordinate units.
+    iterations : int
+        Polish steps after each slide.
+
+    Returns
+    -------
+    fraction : float
+        Dimensionless, at most 1.
+    """
+    T = np.asarray(transform, dtype=np.float64)
+    here = seam_b @ T[:3, :3].T + T[:3, 3]
+    worst = np.inf
+    for M in slide_motions(here, slide):
+        slid = M @ T
+        back = polish_sides(a, b, slid, h=h, iterations=iterations)
+
+        def gap(X: np.ndarray) -> float:
+            return float(np.mean(np.linalg.norm(seam_b @ X[:3, :3].T + X[:3, 3] - here, axis=1)))
+
+        d0 = gap(slid)
+        worst = min(worst, 1.0 - gap(back) / d0 if d0 > 0 else 1.0)
+    return float(worst)
+
+
 def seam_support(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
                  tol: float = 1.5) -> float:
     """How well b's edge lies along a's under `transform` (b -> a, ``(4, 4)``).
