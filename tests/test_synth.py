@@ -339,3 +339,59 @@ def test_seam_length_of_a_straight_cut():
     assert len(adj) == 1 and adj[0][:2] == [0, 1]
     # the rim rises to z = 8.6 at r = 112: the seam's true length is a bit above 224 mm
     assert adj[0][2] == pytest.approx(226.2, rel=0.04)
+
+
+def _sheet_scan(seed=0):
+    """An open, curved sheet sampled on a jittered grid (a range scan's stand-in), with a
+    small patch apart from it (scan debris that is not part of the object)."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(0.0, 60.0, 1.0)
+    x, y = (a.ravel() for a in np.meshgrid(g, g))
+    x, y = x + rng.uniform(-0.2, 0.2, x.size), y + rng.uniform(-0.2, 0.2, y.size)
+    sheet = np.column_stack([x, y, 5 * np.sin(x / 9) * np.cos(y / 13)])
+    patch = np.column_stack([rng.uniform(0, 5, 40), rng.uniform(0, 5, 40), np.full(40, 30.0)])
+    return np.vstack([sheet, patch])
+
+
+def test_break_scan_cuts_the_scan_into_moved_pieces_of_its_own_points():
+    scan = _sheet_scan()
+    before = scan.copy()
+    v = synth.break_scan(scan, pieces=5, seed=2)
+    np.testing.assert_array_equal(scan, before)  # input not modified
+    gt = v.ground_truth
+    assert gt["shape"] == "scan" and len(v.pieces) == len(gt["pieces"]) == 5
+    # the patch apart from the sheet is left out; the pieces cover the sheet exactly once
+    assert len(v.object_points) == 3600 and gt["points"] == 3600
+    back = np.concatenate([_to_object(r, p) for r, (_, p) in zip(gt["pieces"], v.pieces,
+                                                                   strict=True)])
+    d, idx = cKDTree(scan[:3600]).query(back)
+    assert d.max() < 1e-9 and len(np.unique(idx)) == 3600
+    # every piece is moved away from where it was, and touches another one
+    for (_, p), rec in zip(v.pieces, gt["pieces"], strict=True):
+        assert np.linalg.norm(p.mean(axis=0) - _to_object(rec, p).mean(axis=0)) > 1.0
+    touching = {i for a, b, _ in gt["adjacency"] for i in (a, b)}
+    assert touching == set(range(5))
+    same = synth.break_scan(scan, pieces=5, seed=2)
+    for (_, p), (_, q) in zip(v.pieces, same.pieces, strict=True):
+        np.testing.assert_array_equal(p, q)
+
+
+def test_break_scan_bad_input():
+    with pytest.raises(InputError, match="pieces"):
+        synth.break_scan(_sheet_scan(), pieces=1)
+    with pytest.raises(InputError, match="pieces"):
+        synth.break_scan(_sheet_scan(), pieces=13)  # 3600 points: at most 12
+    with pytest.raises(InputError):
+        synth.break_scan(np.full((2000, 3), np.nan), pieces=3)
+
+
+def test_cli_synth_from_a_scan(tmp_path, capsys):
+    np.save(tmp_path / "scan.npy", _sheet_scan())
+    out = tmp_path / "o"
+    assert main(["synth", str(out), "--from", str(tmp_path / "scan.npy"), "--pieces", "3",
+                 "--quiet"]) == 0
+    assert "scan.npy broken: 3 piece(s), 3600 points" in capsys.readouterr().out
+    assert len(io.read_folder(out)) == 3
+    assert json.loads((out / "ground_truth.json").read_text())["shape"] == "scan"
+    assert main(["synth", str(tmp_path / "p"), "--from", str(tmp_path / "none.ply")]) == 2
+    assert "none.ply" in capsys.readouterr().err

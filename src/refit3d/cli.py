@@ -81,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=30000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--format", default="ply", choices=["ply", "xyz", "npy"])
+    p.add_argument("--from", dest="scan", metavar="SCAN",
+                   help="break this scan (one open sheet of surface, such as a range scan) "
+                        "instead of a generated vessel; --shape and --points are not used")
     _add_common(p)
 
     p = sub.add_parser("score", help="score a transforms.json against a ground_truth.json")
@@ -191,7 +194,7 @@ def _cmd_synth(a: argparse.Namespace) -> int:
 
     summary = synth.write_broken_vessel(
         a.out_dir, shape=a.shape, pieces=a.pieces, noise=a.noise, points=a.points,
-        seed=a.seed, fmt=a.format,
+        seed=a.seed, fmt=a.format, scan=a.scan,
     )
     print(summary)
     return 0

@@ -455,7 +455,7 @@ def _adjacency(labels: np.ndarray, to_label: np.ndarray, n_labels: int, h: float
 
 
 def _check(shape, pieces, noise, points, fmt=None) -> None:
-    if shape not in SHAPES:
+    if shape is not None and shape not in SHAPES:
         raise InputError(f"shape: unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
     if not isinstance(points, (int, np.integer)) or points < 1000:
         raise InputError(f"points: expected an integer >= 1000, got {points!r}")
@@ -467,6 +467,52 @@ def _check(shape, pieces, noise, points, fmt=None) -> None:
         raise InputError(f"noise: expected a fraction of the diameter in [0, 0.05], got {noise!r}")
     if fmt is not None and fmt not in ("ply", "npy", "xyz"):
         raise InputError(f"fmt: unknown format {fmt!r} (expected ply, npy or xyz)")
+
+
+def _moved_pieces(obj: np.ndarray, labels: np.ndarray, pieces: int, h: float, area: float,
+                  on_rim: np.ndarray, sigma: float, diameter: float, rng) -> tuple:
+    """Each piece of a labelled surface moved by its own rigid motion, noised by `sigma`
+    (coordinate units) and shuffled: the ground-truth records, the ``(name, points)``
+    pieces and the adjacency (see :func:`make_broken_vessel`)."""
+    to_label = _distance_to_labels(obj, labels, pieces, 4.0 * h)
+    on_border = to_label.min(axis=1) <= 2.0 * BOUNDARY_BAND * h
+    facing = np.argmin(to_label, axis=1)  # the other piece nearest to each point
+    adjacency = _adjacency(labels, to_label, pieces, h, area / len(obj))
+
+    recs, out_pieces = [], []
+    for k in range(pieces):
+        idx = np.flatnonzero(labels == k)
+        rot = random_rotation(rng)
+        trans = rng.uniform(-1.0, 1.0, size=3) * diameter
+        moved = obj[idx] @ rot.T + trans
+        moved = moved + rng.normal(scale=sigma, size=moved.shape)
+        perm = rng.permutation(len(idx))
+        pts = moved[perm]
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))  # old position -> new position
+        bnd = np.sort(inv[np.flatnonzero(on_border[idx] | on_rim[idx])])
+        rim = np.sort(inv[np.flatnonzero(on_rim[idx])])
+        seam_idx = {}
+        for j in np.unique(facing[idx][on_border[idx]]):
+            local = np.flatnonzero(on_border[idx] & (facing[idx] == j))
+            seam_idx[f"piece_{int(j):02d}"] = np.sort(inv[local]).tolist()
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rot.T, -rot.T @ trans
+        name = f"piece_{k:02d}"
+        recs.append({
+            "name": name,
+            "file": f"{name}.ply",
+            "n_points": int(len(idx)),
+            "pose": pose.tolist(),
+            "rotation": rot.tolist(),
+            "translation": trans.tolist(),
+            "boundary_indices": bnd.tolist(),
+            "rim_indices": rim.tolist(),
+            "seam_indices": seam_idx,
+            "sample_points": pts[:_SAMPLES_PER_PIECE].tolist(),
+        })
+        out_pieces.append((name, pts))
+    return recs, out_pieces, adjacency
 
 
 def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0.0,
@@ -524,44 +570,8 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     else:
         labels = np.zeros(points, dtype=np.int64)
 
-    to_label = _distance_to_labels(obj, labels, pieces, 4.0 * h)
-    on_border = to_label.min(axis=1) <= 2.0 * BOUNDARY_BAND * h
-    facing = np.argmin(to_label, axis=1)  # the other piece nearest to each point
-    adjacency = _adjacency(labels, to_label, pieces, h, area / points)
-
-    recs, out_pieces = [], []
-    for k in range(pieces):
-        idx = np.flatnonzero(labels == k)
-        rot = random_rotation(rng)
-        trans = rng.uniform(-1.0, 1.0, size=3) * diameter
-        moved = obj[idx] @ rot.T + trans
-        moved = moved + rng.normal(scale=noise * diameter, size=moved.shape)
-        perm = rng.permutation(len(idx))
-        pts = moved[perm]
-        inv = np.empty_like(perm)
-        inv[perm] = np.arange(len(perm))  # old position -> new position
-        bnd = np.sort(inv[np.flatnonzero(on_border[idx] | on_rim[idx])])
-        rim = np.sort(inv[np.flatnonzero(on_rim[idx])])
-        seam_idx = {}
-        for j in np.unique(facing[idx][on_border[idx]]):
-            local = np.flatnonzero(on_border[idx] & (facing[idx] == j))
-            seam_idx[f"piece_{int(j):02d}"] = np.sort(inv[local]).tolist()
-        pose = np.eye(4)
-        pose[:3, :3], pose[:3, 3] = rot.T, -rot.T @ trans
-        name = f"piece_{k:02d}"
-        recs.append({
-            "name": name,
-            "file": f"{name}.ply",
-            "n_points": int(len(idx)),
-            "pose": pose.tolist(),
-            "rotation": rot.tolist(),
-            "translation": trans.tolist(),
-            "boundary_indices": bnd.tolist(),
-            "rim_indices": rim.tolist(),
-            "seam_indices": seam_idx,
-            "sample_points": pts[:_SAMPLES_PER_PIECE].tolist(),
-        })
-        out_pieces.append((name, pts))
+    recs, out_pieces, adjacency = _moved_pieces(obj, labels, pieces, h, area, on_rim,
+                                                noise * diameter, diameter, rng)
     gt = {
         "shape": shape, "seed": int(seed), "noise": float(noise), "points": int(points),
         "diameter": float(diameter), "h": float(h), "area": float(area),
@@ -570,9 +580,74 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
 
 
+def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
+               seed: int = 0) -> BrokenVessel:
+    """Break a scanned surface, as :func:`make_broken_vessel` breaks a vessel (pure).
+
+    A real scan (one open sheet of surface, such as a single-view range scan) is cut into
+    `pieces` pieces by the vessels' fracture (jagged, connected, see the module
+    docstring), each moved by its own rigid motion, noised and shuffled; patches cut off
+    from the scan's largest part (on the graph of each point's 8 nearest neighbours) are
+    left out. The pieces carry the scan's own sampling (scan lines, holes, density
+    changes) and its own surface, which no generated vessel has. The typical piece size
+    is taken from the cloud's area estimated as ``N h^2`` (``h`` the point spacing); the
+    scan's own edge plays the rim's part, as found by
+    :func:`refit3d.boundary.detect_boundary` (so ``rim_indices`` are the detector's, not a
+    ground truth).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        The scan, finite, N >= 1000 and at least 300 points per piece. Not modified.
+    pieces : int
+        Number of pieces, 2 .. N / 300.
+    noise : float
+        Standard deviation of the added Gaussian noise per coordinate, as a fraction of
+        the scan's diameter (0 .. 0.05), on top of the scan's own.
+    seed : int
+        Seed of every random draw.
+
+    Returns
+    -------
+    BrokenVessel
+        As :func:`make_broken_vessel`; ``ground_truth["shape"]`` is ``"scan"``, and
+        ``object_points`` is the scan's largest connected part, which the pieces cover.
+
+    Raises
+    ------
+    InputError
+        Points that are not a finite (N, 3) array, too few of them, or `pieces` or `noise`
+        out of range.
+    """
+    from refit3d._validate import as_points
+    from refit3d.boundary import detect_boundary
+
+    obj = as_points(points, name="points").astype(np.float64, copy=True)
+    _check(None, pieces, noise, len(obj))
+    if pieces < 2:
+        raise InputError(f"pieces: expected at least 2, got {pieces}")
+    _, comp = connected_components(_knn_graph(obj, _GRAPH_K)[0], directed=False)
+    obj = obj[comp == np.argmax(np.bincount(comp))]
+    _check(None, pieces, noise, len(obj))
+    rng = np.random.default_rng(seed)
+    h = point_spacing(obj)
+    diameter = _diameter(obj)
+    area = len(obj) * h**2
+    on_rim = detect_boundary(obj).mask
+    labels, _ = _fracture(obj, pieces, area, h, on_rim, rng)
+    recs, out_pieces, adjacency = _moved_pieces(obj, labels, pieces, h, area, on_rim,
+                                                noise * diameter, diameter, rng)
+    gt = {
+        "shape": "scan", "seed": int(seed), "noise": float(noise), "points": len(obj),
+        "diameter": float(diameter), "h": float(h), "area": float(area),
+        "pieces": recs, "adjacency": adjacency,
+    }
+    return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
+
+
 def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", pieces: int = 6,
                         noise: float = 0.0, points: int = 30000, seed: int = 0,
-                        fmt: str = "ply") -> str:
+                        fmt: str = "ply", scan: str | os.PathLike | None = None) -> str:
     """Make a broken vessel and write one file per piece plus ``ground_truth.json``.
 
     Parameters
@@ -585,6 +660,10 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
         As in :func:`make_broken_vessel`.
     fmt : {"ply", "npy", "xyz"}
         Binary PLY (float64), ``numpy.save`` arrays, or "x y z" text lines.
+    scan : path-like, optional
+        A fragment file (any format :func:`refit3d.io.read_fragment` reads) to break
+        instead of a generated vessel (:func:`break_scan`); `shape` and `points` are then
+        not used. The file is only read.
 
     Returns
     -------
@@ -598,7 +677,10 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
     """
     from refit3d import io
 
-    _check(shape, pieces, noise, points, fmt)
+    if scan is None:
+        _check(shape, pieces, noise, points, fmt)
+    else:  # the pieces are checked against the scan's points once it is read
+        _check(None, 1, noise, 1000, fmt)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
@@ -609,8 +691,16 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
         if stray:
             raise InputError(f"{out}: already holds other fragment files ({', '.join(stray[:3])}"
                              f"{', ...' if len(stray) > 3 else ''}); choose an empty folder")
-    vessel = make_broken_vessel(shape=shape, pieces=pieces, noise=noise, points=points,
-                                seed=seed)
+    if scan is not None:
+        source = io.read_fragment(scan)
+        try:
+            vessel = break_scan(source.points, pieces=pieces, noise=noise, seed=seed)
+        except InputError as exc:
+            raise InputError(f"{source.file}: {exc}") from None
+        shape = f"{source.file} broken"
+    else:
+        vessel = make_broken_vessel(shape=shape, pieces=pieces, noise=noise, points=points,
+                                    seed=seed)
     out.mkdir(parents=True, exist_ok=True)
     gt = vessel.ground_truth
     for rec, (name, pts) in zip(gt["pieces"], vessel.pieces, strict=True):
