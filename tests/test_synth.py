@@ -395,3 +395,28 @@ def test_cli_synth_from_a_scan(tmp_path, capsys):
     assert json.loads((out / "ground_truth.json").read_text())["shape"] == "scan"
     assert main(["synth", str(tmp_path / "p"), "--from", str(tmp_path / "none.ply")]) == 2
     assert "none.ply" in capsys.readouterr().err
+
+
+def _border_plane_rms(v) -> list[float]:
+    """RMS distance of the border points of each adjacent pair from their best plane."""
+    obj, labels = v.object_points, v.labels
+    tree = cKDTree(obj)
+    out = []
+    for a, b, _ in v.ground_truth["adjacency"]:
+        pa = obj[labels == a]
+        _, idx = tree.query(pa, k=6)
+        border = pa[(labels[idx] == b).any(axis=1)]
+        out.append(np.linalg.svd(border - border.mean(axis=0), compute_uv=False)[2]
+                   / np.sqrt(len(border)))
+    return out
+
+
+def test_break_scan_straight_cuts_are_plane_sections():
+    # grid spacing 1: a plane section's border points lie within about a spacing of it
+    straight = _border_plane_rms(synth.break_scan(_sheet_scan(), pieces=4, seed=1,
+                                                  fracture="straight"))
+    jagged = _border_plane_rms(synth.break_scan(_sheet_scan(), pieces=4, seed=1))
+    assert max(straight) < 0.7
+    assert max(jagged) > 1.0
+    with pytest.raises(InputError, match="fracture"):
+        synth.break_scan(_sheet_scan(), pieces=4, fracture="shattered")

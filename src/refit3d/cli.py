@@ -84,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="scan", metavar="SCAN",
                    help="break this scan (one open sheet of surface, such as a range scan) "
                         "instead of a generated vessel; --shape and --points are not used")
+    p.add_argument("--fracture", default="jagged", choices=["jagged", "straight"],
+                   help="with --from: jagged borders, or straight ones (plane cuts)")
     _add_common(p)
 
     p = sub.add_parser("score", help="score a transforms.json against a ground_truth.json")
@@ -194,7 +196,7 @@ def _cmd_synth(a: argparse.Namespace) -> int:
 
     summary = synth.write_broken_vessel(
         a.out_dir, shape=a.shape, pieces=a.pieces, noise=a.noise, points=a.points,
-        seed=a.seed, fmt=a.format, scan=a.scan,
+        seed=a.seed, fmt=a.format, scan=a.scan, fracture=a.fracture,
     )
     print(summary)
     return 0

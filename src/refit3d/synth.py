@@ -372,8 +372,12 @@ def _count_holes(labels: np.ndarray, nbr: np.ndarray, n_labels: int,
 
 
 def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np.ndarray,
-              rng) -> tuple[np.ndarray, int]:
+              rng, straight: bool = False) -> tuple[np.ndarray, int]:
     """Labels (N,) of a jagged, connected partition into `pieces` pieces.
+
+    With `straight`, the pieces are the cells of the seeds' plain Voronoi diagram in space
+    (no perturbation): every border is a plane section of the surface, as a saw cut or a
+    clean break of a brittle sheet gives.
 
     Up to 4 attempts are drawn; the first whose pieces enclose nothing (no island, no
     belt round the vessel; see ``_count_holes``) and are at least ``_MIN_PIECE_FRACTION``
@@ -402,8 +406,11 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
             dist.append(d)
             mind = np.minimum(mind, d)
         cost = np.stack(dist, axis=1)  # (N, K) geodesic distances
-        for k in range(pieces):
-            cost[:, k] += _smooth_field(points, wavelengths, rng)
+        if straight:
+            cost = np.linalg.norm(points[:, None, :] - points[seeds][None], axis=2)
+        else:
+            for k in range(pieces):
+                cost[:, k] += _smooth_field(points, wavelengths, rng)
         labels = np.argmin(cost, axis=1).astype(np.int64)
         labels = _connect_labels(labels, nbr, pieces)
         smallest = int(np.bincount(labels, minlength=pieces).min())
@@ -580,8 +587,11 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
 
 
-def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
-               seed: int = 0) -> BrokenVessel:
+FRACTURES = ("jagged", "straight")
+
+
+def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0, seed: int = 0,
+               fracture: str = "jagged") -> BrokenVessel:
     """Break a scanned surface, as :func:`make_broken_vessel` breaks a vessel (pure).
 
     A real scan (one open sheet of surface, such as a single-view range scan) is cut into
@@ -606,6 +616,9 @@ def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
         the scan's diameter (0 .. 0.05), on top of the scan's own.
     seed : int
         Seed of every random draw.
+    fracture : {"jagged", "straight"}
+        The vessels' jagged borders, or straight ones: plane sections of the surface (the
+        cells of the seeds' Voronoi diagram in space).
 
     Returns
     -------
@@ -626,6 +639,8 @@ def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
     _check(None, pieces, noise, len(obj))
     if pieces < 2:
         raise InputError(f"pieces: expected at least 2, got {pieces}")
+    if fracture not in FRACTURES:
+        raise InputError(f"fracture: expected one of {', '.join(FRACTURES)}, got {fracture!r}")
     _, comp = connected_components(_knn_graph(obj, _GRAPH_K)[0], directed=False)
     obj = obj[comp == np.argmax(np.bincount(comp))]
     _check(None, pieces, noise, len(obj))
@@ -634,11 +649,12 @@ def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
     diameter = _diameter(obj)
     area = len(obj) * h**2
     on_rim = detect_boundary(obj).mask
-    labels, _ = _fracture(obj, pieces, area, h, on_rim, rng)
+    labels, _ = _fracture(obj, pieces, area, h, on_rim, rng, straight=fracture == "straight")
     recs, out_pieces, adjacency = _moved_pieces(obj, labels, pieces, h, area, on_rim,
                                                 noise * diameter, diameter, rng)
     gt = {
-        "shape": "scan", "seed": int(seed), "noise": float(noise), "points": len(obj),
+        "shape": "scan", "fracture": fracture, "seed": int(seed), "noise": float(noise),
+        "points": len(obj),
         "diameter": float(diameter), "h": float(h), "area": float(area),
         "pieces": recs, "adjacency": adjacency,
     }
@@ -647,7 +663,8 @@ def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0,
 
 def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", pieces: int = 6,
                         noise: float = 0.0, points: int = 30000, seed: int = 0,
-                        fmt: str = "ply", scan: str | os.PathLike | None = None) -> str:
+                        fmt: str = "ply", scan: str | os.PathLike | None = None,
+                        fracture: str = "jagged") -> str:
     """Make a broken vessel and write one file per piece plus ``ground_truth.json``.
 
     Parameters
@@ -664,6 +681,8 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
         A fragment file (any format :func:`refit3d.io.read_fragment` reads) to break
         instead of a generated vessel (:func:`break_scan`); `shape` and `points` are then
         not used. The file is only read.
+    fracture : {"jagged", "straight"}
+        The borders of a broken scan (:func:`break_scan`); vessels are always jagged.
 
     Returns
     -------
@@ -694,7 +713,8 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
     if scan is not None:
         source = io.read_fragment(scan)
         try:
-            vessel = break_scan(source.points, pieces=pieces, noise=noise, seed=seed)
+            vessel = break_scan(source.points, pieces=pieces, noise=noise, seed=seed,
+                                fracture=fracture)
         except InputError as exc:
             raise InputError(f"{source.file}: {exc}") from None
         shape = f"{source.file} broken"
