@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -112,6 +114,11 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     along = join(range(n0 - 40, n0), range(outl[1][1], outl[1][1] + 40))
     assert joins.rim_seam(along, out)
     assert not joins.rim_seam(along, data)  # no rim labels (not from with_rims): never
+    # a join that the polish pulled back when slid along its seam is locked, rim or not
+    locked = dataclasses.replace(along, evidence={"slide_return": joins.MIN_SLIDE_RETURN})
+    assert not joins.rim_seam(locked, out)
+    stays = dataclasses.replace(along, evidence={"slide_return": 0.1})
+    assert joins.rim_seam(stays, out)
     # the same seam on the fracture lines of both fragments
     assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
                                    range(outl[1][1] + 5, outl[1][1] + 45)), out)
