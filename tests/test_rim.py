@@ -104,10 +104,12 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
         assert o.rim[0][:n_arc].all() and not d.smooth[0][:n_arc].all()
 
     def join(stations_a, stations_b):
+        # measured as staying where it is slid along its seam (joins.slide_locked)
         return joins.Join(a=0, b=1, curve_a=0, curve_b=0, transform=np.eye(4), score=30.0,
                           lcs_length=0, similarity=0.0, m=0, n=0, pairs=np.empty((0, 2)),
                           rms=0.0, seam_length=float(len(stations_a)), accepted=True,
-                          reason="", seam=(np.asarray(stations_a), np.asarray(stations_b)))
+                          reason="", seam=(np.asarray(stations_a), np.asarray(stations_b)),
+                          evidence={"slide_return": 0.0})
 
     n0 = outl[0][1]
     # a 40-station seam on the end of fragment 0's rim arc: along the rim

@@ -417,16 +417,40 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
 
     The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
-    counted as smooth. False without rim labels, and for a join that the polish pulled
-    back when it was slid along its seam (``evidence["slide_return"]``, see
-    ``MIN_SLIDE_RETURN``): the surfaces lock it, however smooth the seam.
+    counted as smooth. False without rim labels, and for a join that the polish pulls back
+    when it is slid along its seam (:func:`slide_locked`): its seam's ends and shape lock
+    it, however smooth the seam (the "rim" of a real scan is often just where plane cuts
+    of similar radius run).
     """
     da, db = data[j.a], data[j.b]
-    if not (da.rim and db.rim) or j.evidence.get("slide_return", 0.0) >= MIN_SLIDE_RETURN:
+    if not (da.rim and db.rim):
         return False
     frac = _smooth_fraction(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
                             db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
-    return _smooth_seam(frac, j.seam_length, 0.5 * (da.h + db.h))
+    return (_smooth_seam(frac, j.seam_length, 0.5 * (da.h + db.h))
+            and not slide_locked(j, data))
+
+
+def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
+    """Whether the polish pulls join `j` back at least ``MIN_SLIDE_RETURN`` of the way when
+    it is slid ``SLIDE_H`` spacings along its seam, either way
+    (:func:`refit3d.seam.slide_return`; ``evidence["slide_return"]`` when the candidate
+    test measured it already). `data` are the fragments `j` indexes, in the frames of
+    `j.transform`.
+    """
+    from refit3d import seam
+
+    back = j.evidence.get("slide_return")
+    if back is None:
+        da, db = data[j.a], data[j.b]
+        if len(j.seam[1]) < 3:
+            return False
+        h = 0.5 * (da.h + db.h)
+        sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
+                 seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
+        back = seam.slide_return(*sides, j.transform, db.edges[j.curve_b][j.seam[1]], h=h,
+                                 slide=SLIDE_H * h, iterations=POLISH_STEPS)
+    return back >= MIN_SLIDE_RETURN
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
