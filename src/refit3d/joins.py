@@ -216,7 +216,10 @@ MIN_SEAM_DEVIATION_H = 0.5
 #: of a join, the bar a join uncorroborated by a second seam must clear in the assembly,
 #: :data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`): a wrong fit along a smooth stretch
 #: is as locked in its own local optimum as a true one, and only strong evidence tells them
-#: apart.
+#: apart. On the 12-piece bowl and plate of seed 0 (noise 0.05 %) every candidate it was
+#: tried on stayed slid (-0.22 to 0.05 back; all wrong rim joins but two); true joins of
+#: plane cuts across the bunny range scans came back 0.58-0.94, and the generated vessels'
+#: benchmark did not change (BENCHMARKS.md, sixteenth session's design measurements).
 SLIDE_H = 5.0
 MIN_SLIDE_RETURN = 0.5
 MIN_LOCKED_SCORE = 20.0
