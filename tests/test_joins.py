@@ -235,3 +235,10 @@ def test_check_points_thin_a_dense_scan_evenly_edge_included():
     assert edge_share(idx) == pytest.approx(edge_share(full), rel=0.06)
     again, _ = joins.check_points(pts[::-1].copy(), h, 6000)  # any point order
     np.testing.assert_array_equal(np.sort(len(pts) - 1 - again), idx)
+
+
+def test_a_smooth_seam_is_tried_for_a_lock_at_the_assemblys_bar_for_a_lone_join():
+    from refit3d import pipeline
+
+    # a join too weak to stand alone in the assembly is not worth the slide test
+    assert joins.MIN_LOCKED_SCORE == pipeline.MIN_UNCORROBORATED_SCORE

@@ -259,9 +259,10 @@ def test_fit_circles_recovers_centre_axis_and_radius():
     assert radius[1] > 1e6  # a straight set: no finite circle
 
 
-def _cut_sheet(height):
+def _cut_sheet(height, motion=None):
     """A sheet ``z = height(x, y)`` on a 0.5 grid, cut along the x axis: the two sides'
-    points, analytic normals and edge rows, in one frame (the true join is the identity)."""
+    points, analytic normals and edge rows. b's side is moved by the inverse of `motion`
+    (4, 4), so that `motion` is the true join (default: the identity, one frame)."""
     g = np.arange(-15.0, 15.0 + 1e-9, 0.5)
     x, y = np.meshgrid(g, np.arange(-9.75, 10.0, 0.5))
     x, y = x.ravel(), y.ravel()
@@ -276,11 +277,15 @@ def _cut_sheet(height):
         n = np.column_stack([-zx, -zy, np.ones_like(x)])
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
+    inv = np.linalg.inv(np.eye(4) if motion is None else motion)
     sides = []
-    for mask, row in ((y > 0, 0.25), (y < 0, -0.25)):
-        edge = point(g, np.full_like(g, row))
-        sides.append(seam.seam_side(point(x[mask], y[mask]), normal(x[mask], y[mask]), edge,
-                                    h=0.5))
+    for k, (mask, row) in enumerate(((y > 0, 0.25), (y < 0, -0.25))):
+        edge, pts, nrm = point(g, np.full_like(g, row)), point(x[mask], y[mask]), \
+            normal(x[mask], y[mask])
+        if k == 1:
+            edge, pts = (q @ inv[:3, :3].T + inv[:3, 3] for q in (edge, pts))
+            nrm = nrm @ inv[:3, :3].T
+        sides.append(seam.seam_side(pts, nrm, edge, h=0.5))
     return sides
 
 
@@ -309,3 +314,12 @@ def test_slide_return_tells_a_locked_seam_from_a_sliding_one():
     # a seam that wiggles by about one spacing: slid 5 h, the polish pulls it back
     a, b = _cut_sheet(lambda x, y: 0.4 * y + np.cos(x / 2.0) * np.cos(y / 2.0))
     assert seam.slide_return(a, b, np.eye(4), b.edge, h=0.5, slide=2.5) > 0.7
+    # the same with b in a frame of its own: the slides act on b's seam where the join
+    # puts it
+    G = np.eye(4)
+    G[:3, :3] = Rotation.from_rotvec([0.4, -0.3, 0.9]).as_matrix()
+    G[:3, 3] = [7.0, -4.0, 12.0]
+    a, b = _cut_sheet(lambda x, y: 0.4 * y + np.cos(x / 2.0) * np.cos(y / 2.0), motion=G)
+    assert seam.slide_return(a, b, G, b.edge, h=0.5, slide=2.5) > 0.7
+    a, b = _cut_sheet(lambda x, y: 0.4 * y + 0.03 * y**2, motion=G)
+    assert seam.slide_return(a, b, G, b.edge, h=0.5, slide=2.5) < 0.1

@@ -420,3 +420,19 @@ def test_break_scan_straight_cuts_are_plane_sections():
     assert max(jagged) > 1.0
     with pytest.raises(InputError, match="fracture"):
         synth.break_scan(_sheet_scan(), pieces=4, fracture="shattered")
+
+
+def test_break_scan_of_a_flat_sheet_and_bad_arguments(tmp_path, capsys):
+    flat = _sheet_scan()[:3600] * [1.0, 1.0, 0.0]  # planar: no 3-D convex hull
+    assert len(synth.break_scan(flat, pieces=3).pieces) == 3
+    with pytest.raises(InputError, match="seed"):
+        synth.break_scan(flat, pieces=3, seed=-1)
+    np.save(tmp_path / "scan.npy", _sheet_scan())
+    # straight cuts need a scan; the scan may not sit in the output folder
+    assert main(["synth", str(tmp_path / "o"), "--fracture", "straight"]) == 2
+    assert "--from" in capsys.readouterr().err
+    assert main(["synth", str(tmp_path), "--from", str(tmp_path / "scan.npy")]) == 2
+    assert "output folder" in capsys.readouterr().err
+    assert main(["synth", str(tmp_path / "p"), "--from", str(tmp_path / "scan.npy"),
+                 "--pieces", "20"]) == 2
+    assert "scan.npy" in capsys.readouterr().err

@@ -439,7 +439,8 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
     it is slid ``SLIDE_H`` spacings along its seam, either way
     (:func:`refit3d.seam.slide_return`; ``evidence["slide_return"]`` when the candidate
     test measured it already). `data` are the fragments `j` indexes, in the frames of
-    `j.transform`.
+    `j.transform`. A measure taken here is recorded in ``j.evidence`` (the assembly asks
+    again on every pass, and the report shows it).
     """
     from refit3d import seam
 
@@ -453,6 +454,7 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
         back = seam.slide_return(*sides, j.transform, db.edges[j.curve_b][j.seam[1]], h=h,
                                  slide=SLIDE_H * h, iterations=POLISH_STEPS)
+        j.evidence["slide_return"] = back
     return back >= MIN_SLIDE_RETURN
 
 

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist, squareform
 
 from refit3d.errors import InputError
@@ -248,7 +248,11 @@ def sample_vessel(shape: str, points: int, *,
 def _diameter(points: np.ndarray) -> float:
     """Largest distance between two points: exact on up to 2000 convex-hull vertices, then
     refined by alternating farthest-point steps over all hull vertices."""
-    hv = points[ConvexHull(points).vertices]
+    try:
+        hull = ConvexHull(points)
+    except QhullError:  # a flat (planar) cloud: joggle it
+        hull = ConvexHull(points, qhull_options="QJ")
+    hv = points[hull.vertices]
     sub = hv[np.linspace(0, len(hv) - 1, min(len(hv), 2000)).astype(np.int64)]
     d = squareform(pdist(sub))
     i, j = np.unravel_index(int(np.argmax(d)), d.shape)
@@ -376,8 +380,9 @@ def _fracture(points: np.ndarray, pieces: int, area: float, h: float, on_rim: np
     """Labels (N,) of a jagged, connected partition into `pieces` pieces.
 
     With `straight`, the pieces are the cells of the seeds' plain Voronoi diagram in space
-    (no perturbation): every border is a plane section of the surface, as a saw cut or a
-    clean break of a brittle sheet gives.
+    (no perturbation): the borders are plane sections of the surface, as a saw cut or a
+    clean break of a brittle sheet gives (except where a cell falls apart on a folded
+    surface and its loose parts join a neighbour).
 
     Up to 4 attempts are drawn; the first whose pieces enclose nothing (no island, no
     belt round the vessel; see ``_count_holes``) and are at least ``_MIN_PIECE_FRACTION``
@@ -590,18 +595,30 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
 FRACTURES = ("jagged", "straight")
 
 
+def _check_scan_args(pieces, noise, seed, fracture) -> None:
+    """The arguments of :func:`break_scan` other than the points."""
+    if not isinstance(pieces, (int, np.integer)) or pieces < 2:
+        raise InputError(f"pieces: expected an integer of at least 2, got {pieces!r}")
+    if not isinstance(noise, (int, float, np.floating)) or not 0.0 <= noise <= 0.05:
+        raise InputError(f"noise: expected a fraction of the diameter in [0, 0.05], got {noise!r}")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    if fracture not in FRACTURES:
+        raise InputError(f"fracture: expected one of {', '.join(FRACTURES)}, got {fracture!r}")
+
+
 def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0, seed: int = 0,
                fracture: str = "jagged") -> BrokenVessel:
     """Break a scanned surface, as :func:`make_broken_vessel` breaks a vessel (pure).
 
     A real scan (one open sheet of surface, such as a single-view range scan) is cut into
-    `pieces` pieces by the vessels' fracture (jagged, connected, see the module
-    docstring), each moved by its own rigid motion, noised and shuffled; patches cut off
-    from the scan's largest part (on the graph of each point's 8 nearest neighbours) are
-    left out. The pieces carry the scan's own sampling (scan lines, holes, density
-    changes) and its own surface, which no generated vessel has. The typical piece size
-    is taken from the cloud's area estimated as ``N h^2`` (``h`` the point spacing); the
-    scan's own edge plays the rim's part, as found by
+    `pieces` connected pieces by the vessels' fracture (jagged, see the module docstring;
+    or straight, see `fracture`), each moved by its own rigid motion, noised and shuffled;
+    patches cut off from the scan's largest part (on the graph of each point's 8 nearest
+    neighbours) are left out. The pieces carry the scan's own sampling (scan lines, holes,
+    density changes) and its own surface, which no generated vessel has. The typical piece
+    size is taken from the cloud's area estimated as ``N h^2`` (``h`` the point spacing);
+    the scan's own edge plays the rim's part, as found by
     :func:`refit3d.boundary.detect_boundary` (so ``rim_indices`` are the detector's, not a
     ground truth).
 
@@ -635,15 +652,14 @@ def break_scan(points: np.ndarray, *, pieces: int = 4, noise: float = 0.0, seed:
     from refit3d._validate import as_points
     from refit3d.boundary import detect_boundary
 
+    _check_scan_args(pieces, noise, seed, fracture)
     obj = as_points(points, name="points").astype(np.float64, copy=True)
-    _check(None, pieces, noise, len(obj))
-    if pieces < 2:
-        raise InputError(f"pieces: expected at least 2, got {pieces}")
-    if fracture not in FRACTURES:
-        raise InputError(f"fracture: expected one of {', '.join(FRACTURES)}, got {fracture!r}")
-    _, comp = connected_components(_knn_graph(obj, _GRAPH_K)[0], directed=False)
-    obj = obj[comp == np.argmax(np.bincount(comp))]
-    _check(None, pieces, noise, len(obj))
+    if len(obj) >= 1000:
+        _, comp = connected_components(_knn_graph(obj, _GRAPH_K)[0], directed=False)
+        obj = obj[comp == np.argmax(np.bincount(comp))]
+    if len(obj) < max(1000, 300 * pieces):
+        raise InputError(f"the scan's largest connected part has {len(obj)} points; "
+                         f"{pieces} pieces need at least {max(1000, 300 * pieces)}")
     rng = np.random.default_rng(seed)
     h = point_spacing(obj)
     diameter = _diameter(obj)
@@ -698,9 +714,16 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
 
     if scan is None:
         _check(shape, pieces, noise, points, fmt)
+        if fracture != "jagged":
+            raise InputError("fracture: only a scan (--from) can be broken with straight cuts")
+        if not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
     else:  # the pieces are checked against the scan's points once it is read
+        _check_scan_args(pieces, noise, seed, fracture)
         _check(None, 1, noise, 1000, fmt)
     out = Path(out_dir)
+    if scan is not None and Path(scan).resolve().parent == out.resolve():
+        raise InputError(f"{scan}: the scan is in the output folder; choose another folder")
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     names = {f"piece_{k:02d}.{fmt}" for k in range(pieces)}
