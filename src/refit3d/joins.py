@@ -208,10 +208,11 @@ MAX_SMOOTH_SEAM = 0.4
 MIN_SHAPED_SEAM_H = 25.0
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
-#: A smooth seam (either test above) is ambiguous only if the surfaces beside it let it
-#: slide: slid ``SLIDE_H`` spacings along itself either way (:func:`refit3d.seam.slide_return`),
+#: A smooth seam (either test above) is ambiguous only if the join can slide along it:
+#: slid ``SLIDE_H`` spacings along itself either way (:func:`refit3d.seam.slide_return`),
 #: the polish must pull it at least ``MIN_SLIDE_RETURN`` of the way back, both times, for
-#: the join to stand.
+#: the join to stand (what pulls is mostly the seam's own departure from its circle and
+#: the outlines where they part at its ends; the surfaces beside it pull little).
 #: Only a join that scores at least ``MIN_LOCKED_SCORE`` is tried so (twice the least score
 #: of a join, the bar a join uncorroborated by a second seam must clear in the assembly,
 #: :data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`): a wrong fit along a smooth stretch
