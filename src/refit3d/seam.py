@@ -526,9 +526,11 @@ def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.nda
     departure from its circle, the contours where they part at the seam's ends, the
     surfaces beside it) changes along the slide. A vessel's rim on a surface of
     revolution, slid about the vessel's axis, still fits everywhere (the ambiguity is
-    real) and stays where it is put; a cut across a free-form surface, such as a real
-    scan cut in pieces, comes back. Each of the two slides of :func:`slide_motions`
-    is polished for `iterations` steps; the result is the smaller of the two fractions
+    real) and stays where it is put; a seam that departs from its circle by a fraction of
+    a spacing, or whose outlines part sharply at its ends, comes back. A plane section of
+    a smooth surface often does not: to the polish it is as ambiguous as a rim. Each of
+    the two slides of :func:`slide_motions` is polished for `iterations` steps; the
+    result is the smaller of the two fractions
     ``1 - d_back / d_slid`` (mean displacement of b's seam points from where `transform`
     puts them): 1 when both slides come all the way back, 0 or less when the polish leaves
     them where they were.
