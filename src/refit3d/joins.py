@@ -217,8 +217,9 @@ MIN_SEAM_DEVIATION_H = 0.5
 #: of a join, the bar a join uncorroborated by a second seam must clear in the assembly,
 #: :data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`): a wrong fit along a smooth stretch
 #: is as locked in its own local optimum as a true one, and only strong evidence tells them
-#: apart. On the 12-piece bowl and plate of seed 0 (noise 0.05 %) every candidate it was
-#: tried on stayed slid (-0.22 to 0.05 back; all wrong rim joins but two); true joins of
+#: apart. On the 12-piece bowl and plate of seed 0 (noise 0.05 %), tried without the score
+#: bar on every smooth-seam candidate (about 260, all wrong rim joins but two), every one
+#: stayed slid (-0.22 to 0.05 back); true joins of
 #: plane cuts across the bunny range scans came back 0.58-0.94, and the generated vessels'
 #: benchmark did not change (BENCHMARKS.md, sixteenth session's design measurements).
 SLIDE_H = 5.0
@@ -453,10 +454,17 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
         h = 0.5 * (da.h + db.h)
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
-        back = seam.slide_return(*sides, j.transform, db.edges[j.curve_b][j.seam[1]], h=h,
-                                 slide=SLIDE_H * h, iterations=POLISH_STEPS)
+        back = _slide_return(sides, j.transform, db.edges[j.curve_b][j.seam[1]], h)
         j.evidence["slide_return"] = back
     return back >= MIN_SLIDE_RETURN
+
+
+def _slide_return(sides: tuple, T: np.ndarray, seam_b: np.ndarray, h: float) -> float:
+    """:func:`refit3d.seam.slide_return` of a join with this module's slide and polish."""
+    from refit3d import seam
+
+    return seam.slide_return(*sides, T, seam_b, h=h, slide=SLIDE_H * h,
+                             iterations=POLISH_STEPS)
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
@@ -716,8 +724,7 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = verified_score(v, h)
     if ambiguous and score >= MIN_LOCKED_SCORE and len(seam_b) >= 3:
-        back = seam.slide_return(*sides, T, eb[seam_b], h=h, slide=SLIDE_H * h,
-                                 iterations=POLISH_STEPS)
+        back = _slide_return(sides, T, eb[seam_b], h)
         ev.update(slide_return=back)
         if back < MIN_SLIDE_RETURN:
             ambiguous += f", and slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back)"

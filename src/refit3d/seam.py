@@ -504,15 +504,16 @@ def slide_motions(seam_points: np.ndarray, slide: float) -> np.ndarray:
     """
     p = np.asarray(seam_points, dtype=np.float64)
     centre, axis, radius = (x[0] for x in fit_circles(p[None]))
+    line = None if np.isfinite(radius) else \
+        np.linalg.svd(p - p.mean(axis=0), full_matrices=False)[2][0]
     out = np.tile(np.eye(4), (2, 1, 1))
     for k, sign in enumerate((1.0, -1.0)):
-        if np.isfinite(radius):
+        if line is None:
             R = small_motion(np.concatenate([axis * (sign * slide / radius), np.zeros(3)]))[:3, :3]
             out[k, :3, :3] = R
             out[k, :3, 3] = centre - R @ centre
         else:
-            _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
-            out[k, :3, 3] = sign * slide * vt[0]
+            out[k, :3, 3] = sign * slide * line
     return out
 
 
@@ -557,14 +558,14 @@ def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.nda
     """
     T = np.asarray(transform, dtype=np.float64)
     here = seam_b @ T[:3, :3].T + T[:3, 3]
+
+    def gap(X: np.ndarray) -> float:
+        return float(np.mean(np.linalg.norm(seam_b @ X[:3, :3].T + X[:3, 3] - here, axis=1)))
+
     worst = np.inf
     for M in slide_motions(here, slide):
         slid = M @ T
         back = polish_sides(a, b, slid, h=h, iterations=iterations)
-
-        def gap(X: np.ndarray) -> float:
-            return float(np.mean(np.linalg.norm(seam_b @ X[:3, :3].T + X[:3, 3] - here, axis=1)))
-
         d0 = gap(slid)
         worst = min(worst, 1.0 - gap(back) / d0 if d0 > 0 else 1.0)
     return float(worst)

@@ -467,7 +467,7 @@ def _adjacency(labels: np.ndarray, to_label: np.ndarray, n_labels: int, h: float
 
 
 def _check(shape, pieces, noise, points, fmt=None) -> None:
-    if shape is not None and shape not in SHAPES:
+    if shape not in SHAPES:
         raise InputError(f"shape: unknown shape {shape!r} (expected one of {', '.join(SHAPES)})")
     if not isinstance(points, (int, np.integer)) or points < 1000:
         raise InputError(f"points: expected an integer >= 1000, got {points!r}")
@@ -475,9 +475,23 @@ def _check(shape, pieces, noise, points, fmt=None) -> None:
         raise InputError(
             f"pieces: expected an integer from 1 to {points // 300} (points / 300), got {pieces!r}"
         )
-    if not np.isfinite(noise) or not 0.0 <= noise <= 0.05:
+    _check_noise(noise)
+    if fmt is not None:
+        _check_fmt(fmt)
+
+
+def _check_noise(noise) -> None:
+    if not isinstance(noise, (int, float, np.integer, np.floating)) or not 0.0 <= noise <= 0.05:
         raise InputError(f"noise: expected a fraction of the diameter in [0, 0.05], got {noise!r}")
-    if fmt is not None and fmt not in ("ply", "npy", "xyz"):
+
+
+def _check_seed(seed) -> None:
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+
+
+def _check_fmt(fmt) -> None:
+    if fmt not in ("ply", "npy", "xyz"):
         raise InputError(f"fmt: unknown format {fmt!r} (expected ply, npy or xyz)")
 
 
@@ -599,10 +613,8 @@ def _check_scan_args(pieces, noise, seed, fracture) -> None:
     """The arguments of :func:`break_scan` other than the points."""
     if not isinstance(pieces, (int, np.integer)) or pieces < 2:
         raise InputError(f"pieces: expected an integer of at least 2, got {pieces!r}")
-    if not isinstance(noise, (int, float, np.floating)) or not 0.0 <= noise <= 0.05:
-        raise InputError(f"noise: expected a fraction of the diameter in [0, 0.05], got {noise!r}")
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    _check_noise(noise)
+    _check_seed(seed)
     if fracture not in FRACTURES:
         raise InputError(f"fracture: expected one of {', '.join(FRACTURES)}, got {fracture!r}")
 
@@ -714,13 +726,12 @@ def write_broken_vessel(out_dir: str | os.PathLike, *, shape: str = "bowl", piec
 
     if scan is None:
         _check(shape, pieces, noise, points, fmt)
+        _check_seed(seed)
         if fracture != "jagged":
             raise InputError("fracture: only a scan (--from) can be broken with straight cuts")
-        if not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
     else:  # the pieces are checked against the scan's points once it is read
         _check_scan_args(pieces, noise, seed, fracture)
-        _check(None, 1, noise, 1000, fmt)
+        _check_fmt(fmt)
     out = Path(out_dir)
     if scan is not None and Path(scan).resolve().parent == out.resolve():
         raise InputError(f"{scan}: the scan is in the output folder; choose another folder")
