@@ -1019,6 +1019,26 @@ def _component_anchors(members: list[int], links: list) -> set[int]:
 MIN_CONTACT_H = 10
 
 
+def edge_contact(edges_i: Sequence[np.ndarray], edges_k: Sequence[np.ndarray],
+                 tol: float) -> tuple[int, int, int] | None:
+    """The curve pair of two placed fragments whose edges run together longest.
+
+    `edges_i`, `edges_k` are the two fragments' edge stations per curve, ``(M, 3)`` each,
+    in one frame. Returns ``(stations of i within tol of k's, curve of i, curve of k)``, or
+    None when no pair has ``MIN_CONTACT_H`` such stations.
+    """
+    from scipy.spatial import cKDTree
+
+    best = None
+    for ck, ek in enumerate(edges_k):
+        tree = cKDTree(ek)
+        for ci, ei in enumerate(edges_i):
+            n = int(np.isfinite(tree.query(ei, distance_upper_bound=tol)[0]).sum())
+            if n >= MIN_CONTACT_H and (best is None or n > best[0]):
+                best = (n, ci, ck)
+    return best
+
+
 def contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData]) -> list:
     """Edge contacts ``(i, k, curve_i, curve_k)`` between fragments of one component.
 
@@ -1027,7 +1047,6 @@ def contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData])
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
 
     n = len(poses)
     linked = {(min(j.a, j.b), max(j.a, j.b)) for j in used}
@@ -1042,14 +1061,8 @@ def contacts(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData])
         for k in members[x + 1:]:
             if comp[i] != comp[k] or (i, k) in linked:
                 continue
-            tol = SEAM_TOL_H * 0.5 * (data[i].h + data[k].h)
-            best = None
-            for ck, ek in enumerate(placed_edges[k]):
-                tree = cKDTree(ek)
-                for ci, ei in enumerate(placed_edges[i]):
-                    n = int(np.isfinite(tree.query(ei, distance_upper_bound=tol)[0]).sum())
-                    if n >= MIN_CONTACT_H and (best is None or n > best[0]):
-                        best = (n, ci, ck)
+            best = edge_contact(placed_edges[i], placed_edges[k],
+                                SEAM_TOL_H * 0.5 * (data[i].h + data[k].h))
             if best is not None:
                 out.append((i, k, best[1], best[2]))
     return out

@@ -1,0 +1,299 @@
+"""Placing a left-out fragment against an assembled component's free outline (paper 2.2).
+
+A fragment whose seams with its neighbours are each short (a small piece, or one whose
+outline meets several neighbours between triple junctions) finds none of them among its
+pairwise candidates: each seam alone is outscored by chance alignments of longer stretches,
+above all rim on rim, and the frames its few stations propose are tilted by the contour
+turning at the junctions. Once its neighbours are assembled, the hole they leave is one
+outline, and the fragment's outline runs along all of it. The component's *free outline*
+(the edge stations of its fragments that no other fragment's edge covers) is then matched
+as the edge of one virtual fragment: frame proposals (:func:`refit3d.seam.frame_motions`)
+from every shaped (not smooth) station pair, ranked by how much of the fragment's shaped
+outline lies along the free outline; the best distinct ones polished against the
+component's surfaces (:func:`refit3d.seam.polish_sides`) and verified against the union of
+its fragments (:func:`refit3d.align.verify_join`: one seam, no overlap with any of them,
+jigsaw fill, continuity). A placement stands only when it scores as much as a join that
+needs no corroboration and no distinct placement nearly as good remains.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from refit3d.align import Verification
+
+__all__ = ["Outline", "Placement", "free_outline", "outline_support", "place", "place_left_out",
+           "stands"]
+
+PROPOSAL_STEP_OUTLINE = 3
+PROPOSAL_STEP_FRAGMENT = 2
+PLACEMENTS_VERIFIED = 10
+MIN_PLACE_SCORE = 20.0
+PLACE_AMBIGUITY = 0.9
+
+
+@dataclass(frozen=True, eq=False)
+class Outline:
+    """A component's free outline, in the component's frame.
+
+    Attributes
+    ----------
+    stations : ndarray of shape (M, 3)
+        Edge stations of the members that lie farther than the seam tolerance from every
+        other member's edge stations.
+    frames : ndarray of shape (M, 3, 3)
+        Their Darboux frames (rows t, w, n; :func:`refit3d.seam.station_frames`), rotated.
+    shaped : ndarray of shape (M,), bool
+        Not on a smooth circular stretch (:func:`refit3d.seam.smooth_stations`).
+    owner : ndarray of shape (M,), int64
+        The member each station belongs to.
+    points, normals : ndarray of shape (N, 3)
+        The members' check points and unit normals (:class:`refit3d.joins.MatchData`).
+    check_scale : float
+        The largest of the members' ``check_scale``.
+    """
+
+    stations: np.ndarray
+    frames: np.ndarray
+    shaped: np.ndarray
+    owner: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    check_scale: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class Placement:
+    """The best placement of a fragment against an outline.
+
+    Attributes
+    ----------
+    transform : ndarray of shape (4, 4)
+        Maps the fragment's coordinates into the component's frame.
+    score : float
+        :func:`refit3d.joins.verified_score` of its verification.
+    verification : Verification
+        Of the fragment against the union of the members (:func:`refit3d.align.verify_join`).
+    runner_up : float
+        Score of the best verified placement distinct from it (0 when none).
+    """
+
+    transform: np.ndarray
+    score: float
+    verification: Verification
+    runner_up: float
+
+
+def _moved(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
+                 tol: float) -> Outline:
+    """The free outline of the component `members` placed by `poses` ``(F, 4, 4)``.
+
+    `data` are the fragments' :class:`refit3d.joins.MatchData`; a station is covered when
+    another member's edge station lies within `tol` (coordinate units, the seam tolerance).
+    """
+    st, fr, sm, own, pts, nrm = [], [], [], [], [], []
+    for i in members:
+        R = poses[i][:3, :3]
+        for e, f, s in zip(data[i].edges, data[i].frames, data[i].smooth, strict=True):
+            st.append(_moved(poses[i], e))
+            fr.append(f @ R.T)
+            sm.append(np.asarray(s, dtype=bool))
+            own.append(np.full(len(e), i, dtype=np.int64))
+        pts.append(_moved(poses[i], data[i].points))
+        nrm.append(data[i].normals @ R.T)
+    stations, owner = np.vstack(st), np.concatenate(own)
+    free = np.ones(len(stations), dtype=bool)
+    for i in members:
+        mine = owner == i
+        if mine.all():
+            continue
+        d, _ = cKDTree(stations[mine]).query(stations[~mine], distance_upper_bound=tol)
+        free[np.flatnonzero(~mine)[np.isfinite(d)]] = False
+    return Outline(stations=stations[free], frames=np.concatenate(fr)[free],
+                   shaped=~np.concatenate(sm)[free], owner=owner[free],
+                   points=np.vstack(pts), normals=np.vstack(nrm),
+                   check_scale=max(float(data[i].check_scale) for i in members))
+
+
+def outline_support(motions: np.ndarray, stations: np.ndarray, tree: cKDTree,
+                    h: float) -> np.ndarray:
+    """``sum exp(-(d_k / h)^2)`` over `stations` ``(M, 3)`` of the fragment moved by each of
+    `motions` ``(K, 4, 4)``, ``d_k`` the distance to the outline `tree` (cut at 3 h): how
+    much of the fragment's outline runs along the component's, ``(K,)``."""
+    moved = np.einsum("kij,mj->kmi", motions[:, :3, :3], stations) + motions[:, None, :3, 3]
+    d, _ = tree.query(moved.reshape(-1, 3), distance_upper_bound=3.0 * h)
+    w = np.exp(-(np.where(np.isfinite(d), d, np.inf) / h) ** 2)
+    return w.reshape(len(motions), -1).sum(axis=1)
+
+
+def _distinct(motions: np.ndarray, order: np.ndarray, stations: np.ndarray, sep: float,
+              top: int) -> list[int]:
+    """The first `top` of `order` whose moved `stations` differ by more than `sep` (mean
+    displacement) from every one taken before."""
+    taken: list[int] = []
+    kept: list[np.ndarray] = []
+    for k in order:
+        p = _moved(motions[k], stations)
+        if all(np.mean(np.linalg.norm(p - q, axis=1)) > sep for q in kept):
+            taken.append(int(k))
+            kept.append(p)
+            if len(taken) == top:
+                break
+    return taken
+
+
+def place(outline: Outline, db, *, h: float, separation: float) -> Placement | None:
+    """The best verified placement of fragment `db` (:class:`refit3d.joins.MatchData`, in
+    its own frame) against `outline`, or None when none is verified.
+
+    Proposals: every ``PROPOSAL_STEP_OUTLINE``-th shaped free station against every
+    ``PROPOSAL_STEP_FRAGMENT``-th shaped station of the fragment (two motions each,
+    :func:`refit3d.seam.frame_motions`), ranked by :func:`outline_support` of the
+    fragment's shaped stations along the outline's shaped stations (smooth stretches, the
+    rim above all, fit any other smooth stretch and do not count); the
+    ``PLACEMENTS_VERIFIED`` best that differ by more than `separation` (coordinate units,
+    mean displacement of the fragment's edge stations) are polished
+    (:func:`refit3d.seam.polish_sides`, the whole outline against all the fragment's
+    edges) and verified (:func:`refit3d.align.verify_join` with
+    :data:`refit3d.joins.VERIFY_THRESHOLDS`). `h` is the spacing, coordinate units.
+    """
+    from refit3d import joins, seam
+
+    if not outline.shaped.any() or len(outline.stations) < 3:
+        return None
+    eb = np.vstack(db.edges)
+    fb = np.concatenate(db.frames)
+    shaped_b = ~np.concatenate([np.asarray(s, dtype=bool) for s in db.smooth])
+    ia = np.flatnonzero(outline.shaped)[::PROPOSAL_STEP_OUTLINE]
+    jb = np.flatnonzero(shaped_b)[::PROPOSAL_STEP_FRAGMENT]
+    if not len(ia) or not len(jb):
+        return None
+    pairs = np.stack(np.meshgrid(ia, jb, indexing="ij"), axis=-1).reshape(-1, 2)
+    motions = seam.frame_motions(outline.frames, outline.stations, fb, eb, pairs)
+    support = outline_support(motions, eb[shaped_b], cKDTree(outline.stations[outline.shaped]),
+                              h)
+    order = np.lexsort((np.arange(len(motions)), -support))
+    top = _distinct(motions, order, eb, separation, PLACEMENTS_VERIFIED)
+    side_a = seam.seam_side(outline.points, outline.normals, outline.stations, h=h)
+    side_b = seam.seam_side(db.points, db.normals, eb, h=h)
+    trees = (cKDTree(outline.points), cKDTree(db.points))
+    shaped_tree = cKDTree(eb[shaped_b])
+    step = float(np.median(np.linalg.norm(np.diff(outline.stations, axis=0), axis=1)))
+    found = []
+    for k in top:
+        T = seam.polish_sides(side_a, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
+        v = _verify(outline, db, eb, T, h, trees)
+        if v.accepted and _shaped_seam(outline, shaped_tree, T, h) * min(step, h) >= \
+                joins.MIN_SHAPED_SEAM_H * h:
+            found.append((joins.verified_score(v, h), T, v))
+    if not found:
+        return None
+    found.sort(key=lambda f: -f[0])
+    best = found[0]
+    p = _moved(best[1], eb)
+    rivals = [s for s, T, _ in found[1:]
+              if np.mean(np.linalg.norm(_moved(T, eb) - p, axis=1)) > separation]
+    return Placement(transform=best[1], score=float(best[0]), verification=best[2],
+                     runner_up=float(max(rivals, default=0.0)))
+
+
+def _shaped_seam(outline: Outline, shaped_b: cKDTree, T: np.ndarray, h: float) -> int:
+    """How many shaped outline stations the fragment's shaped stations, moved by `T`,
+    pass within the seam tolerance of."""
+    from refit3d import joins
+
+    inv = np.linalg.inv(T)
+    d, _ = shaped_b.query(_moved(inv, outline.stations[outline.shaped]),
+                          distance_upper_bound=joins.SEAM_TOL_H * h)
+    return int(np.isfinite(d).sum())
+
+
+def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
+            trees: tuple) -> Verification:
+    from refit3d import align, joins
+
+    return align.verify_join(outline.points, outline.normals, outline.stations, db.points,
+                             db.normals, eb, T, h=h, thresholds=joins.VERIFY_THRESHOLDS,
+                             trees=trees, fill_scale=max(outline.check_scale, db.check_scale))
+
+
+def stands(p: Placement | None) -> bool:
+    """Whether a placement is strong and unambiguous enough to place the fragment: a score
+    of at least ``MIN_PLACE_SCORE`` (as much as a pairwise join that needs no
+    corroboration) and no distinct verified placement scoring ``PLACE_AMBIGUITY`` of it."""
+    return p is not None and p.score >= MIN_PLACE_SCORE and \
+        p.runner_up < PLACE_AMBIGUITY * p.score
+
+
+def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
+                   data: Sequence, keys: Sequence, *, h: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, Placement]]]:
+    """Place the fragments an assembly left out against its components, one at a time.
+
+    Every fragment alone in its component (``placed`` False) is placed (:func:`place`)
+    against every component of at least two fragments; the placement that stands
+    (:func:`stands`) with the highest score is taken (ties: lower component label, then
+    the fragment with the larger content key), that component's outline grows by it, and
+    the search repeats until no placement stands.
+
+    Parameters
+    ----------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> component frame (:class:`refit3d.assemble.Assembly`).
+    placed : ndarray of shape (F,), bool
+    component : ndarray of shape (F,), int64
+    data : sequence of MatchData
+        Per fragment, in the frame `poses` start from (:func:`refit3d.joins.match_data`).
+    keys : sequence
+        Per fragment, its content key (:func:`refit3d.joins.content_key`): breaks ties.
+    h : float
+        Typical point spacing, coordinate units.
+
+    Returns
+    -------
+    poses, placed, component
+        Updated copies; components numbered 0, 1, ... by their lowest fragment index.
+    placements : list of (int, Placement)
+        The fragments placed, in order, with their placements.
+    """
+    from refit3d import joins
+
+    poses = np.array(poses, dtype=np.float64, copy=True)
+    placed = np.array(placed, dtype=bool, copy=True)
+    component = np.array(component, dtype=np.int64, copy=True)
+    tol, sep = joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
+    cache: dict[tuple[int, int], Placement | None] = {}
+    done: list[tuple[int, Placement]] = []
+    while True:
+        labels = [int(c) for c in np.unique(component[placed])
+                  if np.sum(placed & (component == c)) >= 2]
+        left = sorted(np.flatnonzero(~placed).tolist(), key=lambda i: keys[i], reverse=True)
+        best = None
+        for c in labels:
+            members = np.flatnonzero(placed & (component == c)).tolist()
+            outline = None
+            for b in left:
+                if (c, b) not in cache:
+                    if outline is None:
+                        outline = free_outline(poses, members, data, tol=tol)
+                    cache[(c, b)] = place(outline, data[b], h=h, separation=sep)
+                p = cache[(c, b)]
+                if stands(p) and (best is None or p.score > best[2].score):
+                    best = (c, b, p)
+        if best is None:
+            # components numbered 0, 1, ... by their lowest fragment index again
+            first = {int(c): i for i, c in reversed(list(enumerate(component)))}
+            label = {c: k for k, c in enumerate(sorted(first, key=first.__getitem__))}
+            return poses, placed, np.array([label[int(c)] for c in component]), done
+        c, b, p = best
+        poses[b], placed[b], component[b] = p.transform, True, c
+        done.append((b, p))
+        cache = {k: v for k, v in cache.items() if k[0] != c and k[1] != b}
