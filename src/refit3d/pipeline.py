@@ -952,32 +952,31 @@ def _identity(j: Join) -> tuple:
     return (j.a, j.b, j.curve_a, j.curve_b, np.asarray(j.transform).tobytes())
 
 
-def _placement_joins(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
-                     assembled: np.ndarray, found: list, data: list, scale: np.ndarray,
+def _placement_joins(poses: np.ndarray, found: list, data: list, scale: np.ndarray,
                      h: float) -> list[Join]:
-    """One join per fragment placed against a component's outline
-    (:func:`refit3d.place.place_left_out`), in the order placed: with the fragment of the
-    component placed before it whose edge runs longest along its own
-    (:func:`refit3d.joins.edge_contact`), the paper's L and xi along that seam, and the
-    placement's verification against the whole component as its evidence."""
+    """One join per placement of :func:`refit3d.place.place_left_out`, in order: between
+    the moved fragment and the fragment it was placed against whose edges run together
+    longest (:func:`refit3d.joins.edge_contact`), with the paper's L and xi along that
+    seam, and the placement's verification against the whole component as its evidence."""
     from refit3d import match
     from refit3d.joins import SEAM_TOL_H, _seam_lcs, edge_contact
 
-    before = np.array(assembled, dtype=bool, copy=True)
     tol = SEAM_TOL_H * h
     out = []
-    for b, p in found:
-        edges_b = [e @ poses[b][:3, :3].T + poses[b][:3, 3] for e in data[b].edges]
+
+    def placed_edges(i: int) -> list[np.ndarray]:
+        return [e @ poses[i][:3, :3].T + poses[i][:3, 3] for e in data[i].edges]
+
+    for moved, target, p in found:
         best = None
-        for k in np.flatnonzero(before & placed & (component == component[b])):
-            edges_k = [e @ poses[k][:3, :3].T + poses[k][:3, 3] for e in data[k].edges]
-            c = edge_contact(edges_k, edges_b, tol)
-            if c is not None and (best is None or c[0] > best[0][0]):
-                best = (c, int(k))
-        before[b] = True
+        for b in moved:
+            for k in target:
+                c = edge_contact(placed_edges(k), placed_edges(b), tol)
+                if c is not None and (best is None or c[0] > best[0][0]):
+                    best = (c, int(k), int(b))
         if best is None:
             continue
-        (_, ck, cb), k = best
+        (_, ck, cb), k, b = best
         T = np.linalg.inv(poses[k]) @ poses[b]
         ca, cc = data[k].curves[ck], data[b].curves[cb]
         fa = match.feature_string(ca.kappa, ca.tau, scale)
@@ -985,15 +984,15 @@ def _placement_joins(poses: np.ndarray, placed: np.ndarray, component: np.ndarra
         pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cc, data[k].edges[ck],
                                                        data[b].edges[cb], fa, fb, T, tol)
         v = p.verification
-        ev = dict(v.evidence, runner_up_score=p.runner_up,
-                  component_fragments=int(np.sum(before & (component == component[b]))) - 1)
+        ev = dict(v.evidence, runner_up_score=p.runner_up, component_fragments=len(target),
+                  fragments_moved=len(moved))
         out.append(Join(a=k, b=b, curve_a=ck, curve_b=cb, transform=T, score=p.score,
                         lcs_length=int(L), similarity=float(xi), m=int(m), n=int(n),
                         pairs=pairs, rms=float(v.rms), seam_length=float(v.seam_length),
                         accepted=True, check="placed",
-                        reason=(f"placed against the free outline of {ev['component_fragments']}"
-                                f" assembled fragments: score {p.score:.1f}, best other "
-                                f"placement {p.runner_up:.1f}; its seam runs "
+                        reason=(f"{len(moved)} fragment(s) placed against the free outline "
+                                f"of {len(target)} assembled ones: score {p.score:.1f}, "
+                                f"best other placement {p.runner_up:.1f}; its seam runs "
                                 f"{v.seam_length / h:.0f}h along the outline"),
                         evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64))))
     return out
@@ -1065,8 +1064,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
     poses, placed, component, found = place_left_out(poses, asm.placed, asm.component, data,
                                                      keys, h=h)
-    joins = joins + _placement_joins(poses, placed, component, asm.placed, found, data,
-                                     scale, h)
+    joins = joins + _placement_joins(poses, found, data, scale, h)
     poses, joins, rejected, feats = _in_scan_frames(poses, placed, component, joins,
                                                     rejected, list(feats), centres, keys)
     t = lap("assemble", t)

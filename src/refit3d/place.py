@@ -49,6 +49,8 @@ class Outline:
         Their Darboux frames (rows t, w, n; :func:`refit3d.seam.station_frames`), rotated.
     shaped : ndarray of shape (M,), bool
         Not on a smooth circular stretch (:func:`refit3d.seam.smooth_stations`).
+    off_rim : ndarray of shape (M,), bool
+        Not on the vessel's rim (:func:`refit3d.joins.with_rims`).
     owner : ndarray of shape (M,), int64
         The member each station belongs to.
     points, normals : ndarray of shape (N, 3)
@@ -60,6 +62,7 @@ class Outline:
     stations: np.ndarray
     frames: np.ndarray
     shaped: np.ndarray
+    off_rim: np.ndarray
     owner: np.ndarray
     points: np.ndarray
     normals: np.ndarray
@@ -92,6 +95,14 @@ def _moved(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
+def _on_rim(d) -> list[np.ndarray]:
+    """Per curve of `d` (:class:`refit3d.joins.MatchData`), its stations on the vessel's
+    rim (:func:`refit3d.joins.with_rims`; none when unknown), ``(M,)`` bool."""
+    if not d.rim:
+        return [np.zeros(len(s), dtype=bool) for s in d.smooth]
+    return [np.asarray(r, dtype=bool) for r in d.rim]
+
+
 def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
                  tol: float) -> Outline:
     """The free outline of the component `members` placed by `poses` ``(F, 4, 4)``.
@@ -99,13 +110,15 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
     `data` are the fragments' :class:`refit3d.joins.MatchData`; a station is covered when
     another member's edge station lies within `tol` (coordinate units, the seam tolerance).
     """
-    st, fr, sm, own, pts, nrm = [], [], [], [], [], []
+    st, fr, sm, rim, own, pts, nrm = [], [], [], [], [], [], []
     for i in members:
         R = poses[i][:3, :3]
-        for e, f, s in zip(data[i].edges, data[i].frames, data[i].smooth, strict=True):
+        for e, f, s, r in zip(data[i].edges, data[i].frames, data[i].smooth, _on_rim(data[i]),
+                              strict=True):
             st.append(_moved(poses[i], e))
             fr.append(f @ R.T)
             sm.append(np.asarray(s, dtype=bool))
+            rim.append(r)
             own.append(np.full(len(e), i, dtype=np.int64))
         pts.append(_moved(poses[i], data[i].points))
         nrm.append(data[i].normals @ R.T)
@@ -118,7 +131,8 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
         d, _ = cKDTree(stations[mine]).query(stations[~mine], distance_upper_bound=tol)
         free[np.flatnonzero(~mine)[np.isfinite(d)]] = False
     return Outline(stations=stations[free], frames=np.concatenate(fr)[free],
-                   shaped=~np.concatenate(sm)[free], owner=owner[free],
+                   shaped=~np.concatenate(sm)[free], off_rim=~np.concatenate(rim)[free],
+                   owner=owner[free],
                    points=np.vstack(pts), normals=np.vstack(nrm),
                    check_scale=max(float(data[i].check_scale) for i in members))
 
@@ -172,6 +186,7 @@ def place(outline: Outline, db, *, h: float, separation: float) -> Placement | N
     eb = np.vstack(db.edges)
     fb = np.concatenate(db.frames)
     shaped_b = ~np.concatenate([np.asarray(s, dtype=bool) for s in db.smooth])
+    locking_b = shaped_b & ~np.concatenate(_on_rim(db))
     ia = np.flatnonzero(outline.shaped)[::PROPOSAL_STEP_OUTLINE]
     jb = np.flatnonzero(shaped_b)[::PROPOSAL_STEP_FRAGMENT]
     if not len(ia) or not len(jb):
@@ -185,14 +200,14 @@ def place(outline: Outline, db, *, h: float, separation: float) -> Placement | N
     side_a = seam.seam_side(outline.points, outline.normals, outline.stations, h=h)
     side_b = seam.seam_side(db.points, db.normals, eb, h=h)
     trees = (cKDTree(outline.points), cKDTree(db.points))
-    shaped_tree = cKDTree(eb[shaped_b])
+    locking = cKDTree(eb[locking_b]) if locking_b.any() else None
     step = float(np.median(np.linalg.norm(np.diff(outline.stations, axis=0), axis=1)))
     found = []
     for k in top:
         T = seam.polish_sides(side_a, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
         v = _verify(outline, db, eb, T, h, trees)
-        if v.accepted and _shaped_seam(outline, shaped_tree, T, h) * min(step, h) >= \
-                joins.MIN_SHAPED_SEAM_H * h:
+        if v.accepted and locking is not None and \
+                _shaped_seam(outline, locking, T, h) * min(step, h) >= joins.MIN_SHAPED_SEAM_H * h:
             found.append((joins.verified_score(v, h), T, v))
     if not found:
         return None
@@ -205,13 +220,14 @@ def place(outline: Outline, db, *, h: float, separation: float) -> Placement | N
                      runner_up=float(max(rivals, default=0.0)))
 
 
-def _shaped_seam(outline: Outline, shaped_b: cKDTree, T: np.ndarray, h: float) -> int:
-    """How many shaped outline stations the fragment's shaped stations, moved by `T`,
-    pass within the seam tolerance of."""
+def _shaped_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float) -> int:
+    """How many of the outline's shaped stations off the rim the fragment's (`locking_b`,
+    a tree on them), moved by `T`, pass within the seam tolerance of: the part of the seam
+    that cannot slide along itself."""
     from refit3d import joins
 
     inv = np.linalg.inv(T)
-    d, _ = shaped_b.query(_moved(inv, outline.stations[outline.shaped]),
+    d, _ = locking_b.query(_moved(inv, outline.stations[outline.shaped & outline.off_rim]),
                           distance_upper_bound=joins.SEAM_TOL_H * h)
     return int(np.isfinite(d).sum())
 
@@ -233,16 +249,40 @@ def stands(p: Placement | None) -> bool:
         p.runner_up < PLACE_AMBIGUITY * p.score
 
 
+@dataclass(frozen=True, eq=False)
+class _Group:
+    """An assembled component seen as one fragment to place: its free outline as a single
+    curve, in its own frame (the fields of :class:`refit3d.joins.MatchData` that
+    :func:`place` reads)."""
+
+    edges: list
+    frames: list
+    smooth: list
+    rim: list
+    points: np.ndarray
+    normals: np.ndarray
+    check_scale: float
+
+
+def _group(outline: Outline) -> _Group:
+    return _Group(edges=[outline.stations], frames=[outline.frames], smooth=[~outline.shaped],
+                  rim=[~outline.off_rim], points=outline.points,
+                  normals=outline.normals, check_scale=outline.check_scale)
+
+
 def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
                    data: Sequence, keys: Sequence, *, h: float
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, Placement]]]:
-    """Place the fragments an assembly left out against its components, one at a time.
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                              list[tuple[list[int], list[int], Placement]]]:
+    """Place what an assembly left apart against its components, one placement at a time.
 
-    Every fragment alone in its component (``placed`` False) is placed (:func:`place`)
-    against every component of at least two fragments; the placement that stands
-    (:func:`stands`) with the highest score is taken (ties: lower component label, then
-    the fragment with the larger content key), that component's outline grows by it, and
-    the search repeats until no placement stands.
+    Every component (a fragment left out is one of its own) is placed (:func:`place`)
+    against every larger component of at least two fragments (of equal size: against the
+    one with the larger content key of its largest fragment), a component of several
+    fragments as one fragment whose outline is its free outline. The placement that
+    stands (:func:`stands`) with the highest score is taken (ties: the order of the
+    components by content key), the two components become one, and the search repeats
+    until no placement stands.
 
     Parameters
     ----------
@@ -253,7 +293,8 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
     data : sequence of MatchData
         Per fragment, in the frame `poses` start from (:func:`refit3d.joins.match_data`).
     keys : sequence
-        Per fragment, its content key (:func:`refit3d.joins.content_key`): breaks ties.
+        Per fragment, its content key (:func:`refit3d.joins.content_key`): orders and
+        breaks ties.
     h : float
         Typical point spacing, coordinate units.
 
@@ -261,39 +302,50 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
     -------
     poses, placed, component
         Updated copies; components numbered 0, 1, ... by their lowest fragment index.
-    placements : list of (int, Placement)
-        The fragments placed, in order, with their placements.
+    placements : list of (list of int, list of int, Placement)
+        Per placement taken, in order: the fragments it moved, those of the component
+        they were placed against, and the placement (its transform maps the moved
+        component's frame into the other's).
     """
     from refit3d import joins
 
     poses = np.array(poses, dtype=np.float64, copy=True)
     placed = np.array(placed, dtype=bool, copy=True)
     component = np.array(component, dtype=np.int64, copy=True)
+    component[~placed] = component.max(initial=-1) + 1 + np.arange(int((~placed).sum()))
     tol, sep = joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
-    cache: dict[tuple[int, int], Placement | None] = {}
-    done: list[tuple[int, Placement]] = []
+    cache: dict[tuple, Placement | None] = {}
+    outlines: dict[tuple, Outline] = {}
+    done: list[tuple[list[int], list[int], Placement]] = []
+
+    def outline_of(members: tuple) -> Outline:
+        if members not in outlines:
+            outlines[members] = free_outline(poses, members, data, tol=tol)
+        return outlines[members]
+
     while True:
-        labels = [int(c) for c in np.unique(component[placed])
-                  if np.sum(placed & (component == c)) >= 2]
-        left = sorted(np.flatnonzero(~placed).tolist(), key=lambda i: keys[i], reverse=True)
+        groups = [tuple(np.flatnonzero(component == c).tolist()) for c in np.unique(component)]
+        rank = {g: (len(g), max(keys[i] for i in g)) for g in groups}
+        groups.sort(key=rank.__getitem__, reverse=True)
         best = None
-        for c in labels:
-            members = np.flatnonzero(placed & (component == c)).tolist()
-            outline = None
-            for b in left:
-                if (c, b) not in cache:
-                    if outline is None:
-                        outline = free_outline(poses, members, data, tol=tol)
-                    cache[(c, b)] = place(outline, data[b], h=h, separation=sep)
-                p = cache[(c, b)]
+        for x, target in enumerate(groups):
+            if len(target) < 2:
+                break
+            for mover in groups[x + 1:]:
+                if (target, mover) not in cache:
+                    db = data[mover[0]] if len(mover) == 1 else _group(outline_of(mover))
+                    cache[(target, mover)] = place(outline_of(target), db, h=h, separation=sep)
+                p = cache[(target, mover)]
                 if stands(p) and (best is None or p.score > best[2].score):
-                    best = (c, b, p)
+                    best = (target, mover, p)
         if best is None:
             # components numbered 0, 1, ... by their lowest fragment index again
             first = {int(c): i for i, c in reversed(list(enumerate(component)))}
             label = {c: k for k, c in enumerate(sorted(first, key=first.__getitem__))}
             return poses, placed, np.array([label[int(c)] for c in component]), done
-        c, b, p = best
-        poses[b], placed[b], component[b] = p.transform, True, c
-        done.append((b, p))
-        cache = {k: v for k, v in cache.items() if k[0] != c and k[1] != b}
+        target, mover, p = best
+        for i in mover:
+            poses[i] = p.transform if len(mover) == 1 else p.transform @ poses[i]
+            component[i] = component[target[0]]
+            placed[i] = True
+        done.append((list(mover), list(target), p))
