@@ -93,8 +93,10 @@ class Join:
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
         because a second seam corroborates it), ``"uncorroborated"``, ``"refuted"`` (it
         contradicts a first assembly of the candidates: it would move a fragment that
-        assembly placed, or lay one it left out over a placed one) and ``"unused"``; ``"rejected"``
-        for a rejected join built without a code.
+        assembly placed, or lay one it left out over a placed one), ``"unused"`` and
+        ``"placed"`` (a fragment, or a component, that the assembly left apart, placed
+        against a component's free outline: :func:`refit3d.place.place_left_out`);
+        ``"rejected"`` for a rejected join built without a code.
     """
 
     a: int

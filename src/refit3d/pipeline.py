@@ -35,6 +35,7 @@ from refit3d.joins import (
 )
 from refit3d.joins import parameters as join_parameters
 from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
+from refit3d.place import parameters as place_parameters
 from refit3d.place import place_left_out
 from refit3d.progress import progress
 
@@ -1078,7 +1079,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
              min_second_seam_score=MIN_SECOND_SEAM_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
-             **join_parameters())
+             **join_parameters(), **place_parameters())
     return Reassembly(names=names, files=[f.file for f in frags], poses=poses,
                       placed=placed, component=component, joins=joins,
                       rejected=rejected, features=list(feats), params=p, timings=timings,

@@ -26,13 +26,19 @@ from scipy.spatial import cKDTree
 
 from refit3d.align import Verification
 
-__all__ = ["Outline", "Placement", "free_outline", "outline_support", "place", "place_left_out",
-           "stands"]
+__all__ = ["Outline", "Placement", "free_outline", "outline_support", "parameters", "place",
+           "place_left_out", "stands"]
 
+#: Proposals from every 3rd shaped station of the outline against every 2nd of the fragment
+#: (stations are about h apart; the pairwise matching takes the same steps).
 PROPOSAL_STEP_OUTLINE = 3
 PROPOSAL_STEP_FRAGMENT = 2
+#: Distinct proposals polished and verified per fragment and component.
 PLACEMENTS_VERIFIED = 10
+#: A placement stands at this score: as much as a pairwise join that needs no
+#: corroboration (:data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`).
 MIN_PLACE_SCORE = 20.0
+#: ... and when no distinct verified placement scores this fraction of it.
 PLACE_AMBIGUITY = 0.9
 
 
@@ -89,6 +95,13 @@ class Placement:
     score: float
     verification: Verification
     runner_up: float
+
+
+def parameters() -> dict:
+    """The constants of placement, for the report's parameters."""
+    return {"place_min_score": MIN_PLACE_SCORE, "place_ambiguity": PLACE_AMBIGUITY,
+            "place_verified": PLACEMENTS_VERIFIED,
+            "place_proposal_steps": [PROPOSAL_STEP_OUTLINE, PROPOSAL_STEP_FRAGMENT]}
 
 
 def _moved(T: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -1,0 +1,159 @@
+"""Placing left-out fragments against an assembled component's free outline (refit3d.place)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from refit3d import joins, pipeline, place, synth
+from refit3d.io import Fragment
+
+
+def _square_outline(x0: float, size: float = 20.0, step: float = 0.5) -> np.ndarray:
+    """The outline of the square [x0, x0 + size] x [0, size] in z = 0, stations `step` apart
+    (counter-clockwise from its lower left corner)."""
+    s = np.arange(0.0, size, step)
+    sides = [np.column_stack([x0 + s, 0 * s]), np.column_stack([x0 + size + 0 * s, s]),
+             np.column_stack([x0 + size - s, size + 0 * s]),
+             np.column_stack([x0 + 0 * s, size - s])]
+    xy = np.vstack(sides)
+    return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def _flat(stations: np.ndarray, smooth: np.ndarray) -> SimpleNamespace:
+    """What free_outline reads of a fragment (refit3d.joins.MatchData's fields)."""
+    g = np.arange(0.25, 20.0, 0.5)
+    x, y = np.meshgrid(g, g)
+    x0 = stations[:, 0].min()
+    pts = np.column_stack([x.ravel() + x0, y.ravel(), np.zeros(x.size)])
+    frames = np.tile(np.eye(3), (len(stations), 1, 1))
+    return SimpleNamespace(edges=[stations], frames=[frames], smooth=[smooth], rim=[],
+                           points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
+                           check_scale=1.0)
+
+
+def test_free_outline_drops_the_stations_another_member_covers():
+    left, right = _square_outline(0.0), _square_outline(20.0)
+    smooth = np.zeros(len(left), dtype=bool)
+    smooth[:10] = True  # the first 10 stations of each bottom side
+    data = [_flat(left, smooth), _flat(right, smooth)]
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    out = place.free_outline(poses, [0, 1], data, tol=0.75)
+    # the shared side x = 20 (both squares' stations on it, and within 0.75 of it) is covered
+    assert np.all(np.abs(out.stations[:, 0] - 20.0) > 0.75 - 1e-9)
+    kept = np.vstack([left, right])
+    covered = np.abs(kept[:, 0] - 20.0) <= 0.75
+    assert len(out.stations) == int((~covered).sum())
+    assert set(out.owner.tolist()) == {0, 1}
+    # smooth flags follow their stations; the rim is unknown, so no station is on it
+    assert int((~out.shaped).sum()) == int(np.r_[smooth, smooth][~covered].sum()) == 18
+    assert out.off_rim.all()
+    assert len(out.points) == len(data[0].points) + len(data[1].points)
+    # a member moved elsewhere covers nothing
+    poses[1, :3, 3] = [100.0, 0.0, 0.0]
+    assert len(place.free_outline(poses, [0, 1], data, tol=0.75).stations) == 2 * len(left)
+
+
+def test_outline_support_counts_the_stations_along_the_outline():
+    from scipy.spatial import cKDTree
+
+    outline = _square_outline(0.0)
+    tree = cKDTree(outline)
+    shift = np.eye(4)
+    shift[:3, 3] = [0.0, 0.0, 50.0]
+    sup = place.outline_support(np.stack([np.eye(4), shift]), outline[:40], tree, h=0.5)
+    np.testing.assert_allclose(sup, [40.0, 0.0], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def jar():
+    """A jar in 8 pieces, prepared for matching as the pipeline does, with true poses."""
+    v = synth.make_broken_vessel(shape="jar", pieces=8, noise=0.0005, points=20000, seed=0)
+    params = pipeline.Params(jobs=1)
+    frags, centres = zip(*[pipeline.centred(pipeline.surface_fragment(
+        Fragment(n, f"{n}.ply", p))[0]) for n, p in v.pieces], strict=True)
+    feats = [pipeline.fragment_features(f, params) for f in frags]
+    data = joins.with_rims([joins.match_data(f, ft) for f, ft in zip(frags, feats, strict=True)])
+    gt = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    shift = [np.eye(4) for _ in centres]
+    for s, c in zip(shift, centres, strict=True):
+        s[:3, 3] = c
+    poses = np.stack([gt[f.name] @ s for f, s in zip(frags, shift, strict=True)])
+    degree = np.zeros(len(frags), dtype=int)
+    for i, j, _ in v.ground_truth["adjacency"]:
+        degree[[i, j]] += 1
+    h = float(np.median([f.h for f in feats]))
+    keys = [joins.content_key(f.points) for f in frags]
+    return SimpleNamespace(v=v, data=data, poses=poses, h=h, keys=keys,
+                           b=int(np.argmax(degree)), D=v.ground_truth["diameter"])
+
+
+def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
+    n = len(jar.data)
+    placed = np.ones(n, dtype=bool)
+    placed[jar.b] = False
+    start = jar.poses.copy()
+    start[jar.b] = np.eye(4)
+    component = np.where(placed, 0, 1)
+    poses, now, comp, found = place.place_left_out(start, placed, component, jar.data,
+                                                   jar.keys, h=jar.h)
+    assert now.all() and len(set(comp.tolist())) == 1
+    assert [m for m, _, _ in found] == [[jar.b]]
+    moved, target, p = found[0]
+    assert sorted(target) == [i for i in range(n) if i != jar.b]
+    assert place.stands(p) and p.score >= place.MIN_PLACE_SCORE
+    pts = jar.data[jar.b].points
+    err = np.linalg.norm(pts @ (poses[jar.b] - jar.poses[jar.b])[:3, :3].T
+                         + (poses[jar.b] - jar.poses[jar.b])[:3, 3], axis=1)
+    assert np.sqrt(np.mean(err**2)) < 0.01 * jar.D
+    # the inputs are not modified, and the others do not move
+    assert not placed[jar.b]
+    np.testing.assert_array_equal(poses[placed], jar.poses[placed])
+
+
+def test_a_fragment_of_another_vessel_finds_no_place(jar):
+    plate = synth.make_broken_vessel(shape="plate", pieces=3, noise=0.0005, points=10000,
+                                     seed=2)
+    params = pipeline.Params(jobs=1)
+    f, _ = pipeline.centred(pipeline.surface_fragment(
+        Fragment("stray", "stray.ply", plate.pieces[0][1]))[0])
+    stray = joins.with_rims(list(jar.data) + [joins.match_data(
+        f, pipeline.fragment_features(f, params))])
+    n = len(stray)
+    placed = np.r_[np.ones(n - 1, dtype=bool), False]
+    start = np.concatenate([jar.poses, np.eye(4)[None]])
+    poses, now, comp, found = place.place_left_out(
+        start, placed, np.where(placed, 0, 1), stray, jar.keys + [joins.content_key(f.points)],
+        h=jar.h)
+    assert not now[-1] and found == []
+    np.testing.assert_array_equal(poses, start)
+    assert comp.tolist() == [0] * (n - 1) + [1]
+
+
+def test_two_components_are_placed_as_one_against_the_other(jar):
+    from _helpers import rigid
+
+    n = len(jar.data)
+    # the vessel cut in two components by height: the upper pieces moved away as one
+    z = np.array([(d.points @ p[:3, :3].T + p[:3, 3])[:, 2].mean()
+                  for d, p in zip(jar.data, jar.poses, strict=True)])
+    upper = z > np.median(z)
+    move = rigid(5, scale=100.0)
+    start = jar.poses.copy()
+    start[upper] = move @ start[upper]
+    component = upper.astype(np.int64)
+    poses, now, comp, found = place.place_left_out(start, np.ones(n, dtype=bool), component,
+                                                   jar.data, jar.keys, h=jar.h)
+    assert len(found) == 1 and len(set(comp.tolist())) == 1
+    moved, target, _ = found[0]
+    assert sorted(moved + target) == list(range(n))
+    # one rigid motion takes the whole result onto the truth
+    ref = target[0]
+    for i in range(n):
+        rel = np.linalg.inv(poses[ref]) @ poses[i]
+        true = np.linalg.inv(jar.poses[ref]) @ jar.poses[i]
+        pts = jar.data[i].points
+        err = np.linalg.norm(pts @ (rel - true)[:3, :3].T + (rel - true)[:3, 3], axis=1)
+        assert np.sqrt(np.mean(err**2)) < 0.01 * jar.D
