@@ -111,6 +111,14 @@ def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
     # the inputs are not modified, and the others do not move
     assert not placed[jar.b]
     np.testing.assert_array_equal(poses[placed], jar.poses[placed])
+    # the report's join: with a true neighbour, at the placed relative pose
+    (j,) = pipeline._placement_joins(poses, found, jar.data, joins.feature_scale(jar.data),
+                                     jar.h)
+    neighbours = {i if k == jar.b else k for i, k, _ in jar.v.ground_truth["adjacency"]
+                  if jar.b in (i, k)}
+    assert j.b == jar.b and j.a in neighbours and j.accepted and j.check == "placed"
+    np.testing.assert_allclose(j.transform, np.linalg.inv(poses[j.a]) @ poses[jar.b])
+    assert j.score == p.score and j.seam_length > 0 and len(j.seam[0]) > 0
 
 
 def test_a_fragment_of_another_vessel_finds_no_place(jar):
