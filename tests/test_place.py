@@ -112,8 +112,8 @@ def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
     assert not placed[jar.b]
     np.testing.assert_array_equal(poses[placed], jar.poses[placed])
     # the report's join: with a true neighbour, at the placed relative pose
-    (j,) = pipeline._placement_joins(poses, found, jar.data, joins.feature_scale(jar.data),
-                                     jar.h)
+    (j,) = pipeline._placement_joins(poses, found, jar.data, jar.keys,
+                                     joins.feature_scale(jar.data), jar.h)
     neighbours = {i if k == jar.b else k for i, k, _ in jar.v.ground_truth["adjacency"]
                   if jar.b in (i, k)}
     assert j.b == jar.b and j.a in neighbours and j.accepted and j.check == "placed"
@@ -165,3 +165,19 @@ def test_two_components_are_placed_as_one_against_the_other(jar):
         pts = jar.data[i].points
         err = np.linalg.norm(pts @ (rel - true)[:3, :3].T + (rel - true)[:3, 3], axis=1)
         assert np.sqrt(np.mean(err**2)) < 0.01 * jar.D
+
+
+def test_placement_does_not_depend_on_the_order_of_the_fragments(jar):
+    n = len(jar.data)
+    placed = np.ones(n, dtype=bool)
+    placed[jar.b] = False
+    start = jar.poses.copy()
+    start[jar.b] = np.eye(4)
+    poses, *_ = place.place_left_out(start, placed, placed.astype(np.int64) ^ 1, jar.data,
+                                     jar.keys, h=jar.h)
+    perm = np.random.default_rng(3).permutation(n)
+    shuffled, *_ = place.place_left_out(start[perm], placed[perm],
+                                        (placed[perm]).astype(np.int64) ^ 1,
+                                        [jar.data[i] for i in perm],
+                                        [jar.keys[i] for i in perm], h=jar.h)
+    np.testing.assert_allclose(shuffled[np.argsort(perm)], poses, atol=1e-9)

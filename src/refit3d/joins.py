@@ -1022,12 +1022,23 @@ MIN_CONTACT_H = 10
 
 
 def edge_contact(edges_i: Sequence[np.ndarray], edges_k: Sequence[np.ndarray],
-                 tol: float) -> tuple[int, int, int] | None:
+                 tol: float, min_stations: int = MIN_CONTACT_H) -> tuple[int, int, int] | None:
     """The curve pair of two placed fragments whose edges run together longest.
 
-    `edges_i`, `edges_k` are the two fragments' edge stations per curve, ``(M, 3)`` each,
-    in one frame. Returns ``(stations of i within tol of k's, curve of i, curve of k)``, or
-    None when no pair has ``MIN_CONTACT_H`` such stations.
+    Parameters
+    ----------
+    edges_i, edges_k : sequence of ndarray of shape (M, 3)
+        The two fragments' edge stations per curve, in one frame.
+    tol : float
+        A station of i is in contact when one of k's lies within `tol` (coordinate units).
+    min_stations : int
+        Fewest stations in contact that count.
+
+    Returns
+    -------
+    (int, int, int) or None
+        ``(stations of i in contact, curve of i, curve of k)`` of the pair with the most
+        (ties: the first curve of k, then of i); None when no pair has `min_stations`.
     """
     from scipy.spatial import cKDTree
 
@@ -1036,7 +1047,7 @@ def edge_contact(edges_i: Sequence[np.ndarray], edges_k: Sequence[np.ndarray],
         tree = cKDTree(ek)
         for ci, ei in enumerate(edges_i):
             n = int(np.isfinite(tree.query(ei, distance_upper_bound=tol)[0]).sum())
-            if n >= MIN_CONTACT_H and (best is None or n > best[0]):
+            if n >= min_stations and (best is None or n > best[0]):
                 best = (n, ci, ck)
     return best
 

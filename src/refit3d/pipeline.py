@@ -953,31 +953,36 @@ def _identity(j: Join) -> tuple:
     return (j.a, j.b, j.curve_a, j.curve_b, np.asarray(j.transform).tobytes())
 
 
-def _placement_joins(poses: np.ndarray, found: list, data: list, scale: np.ndarray,
-                     h: float) -> list[Join]:
-    """One join per placement of :func:`refit3d.place.place_left_out`, in order: between
-    the moved fragment and the fragment it was placed against whose edges run together
-    longest (:func:`refit3d.joins.edge_contact`), with the paper's L and xi along that
-    seam, and the placement's verification against the whole component as its evidence."""
+def _placement_joins(poses: np.ndarray, found: list, data: list, keys: list,
+                     scale: np.ndarray, h: float) -> list[Join]:
+    """One join per placement of :func:`refit3d.place.place_left_out`, in order.
+
+    The join links the moved fragment and the fragment it was placed against whose edges
+    run together longest (:func:`refit3d.joins.edge_contact`; ties by content key), at
+    their placed relative pose. Its ``seam``, ``pairs`` and the paper's L and xi are those
+    along that pair's contact; its ``score``, ``rms``, ``seam_length`` and evidence are
+    those of the placement, verified against the whole component (its seam may run along
+    several fragments). `keys` are the content keys, `scale` the feature scale
+    (:func:`refit3d.joins.feature_scale`), `h` the spacing.
+    """
     from refit3d import match
     from refit3d.joins import SEAM_TOL_H, _seam_lcs, edge_contact
 
     tol = SEAM_TOL_H * h
+    placed = {i: [e @ poses[i][:3, :3].T + poses[i][:3, 3] for e in data[i].edges]
+              for i in range(len(poses))}
     out = []
-
-    def placed_edges(i: int) -> list[np.ndarray]:
-        return [e @ poses[i][:3, :3].T + poses[i][:3, 3] for e in data[i].edges]
-
     for moved, target, p in found:
         best = None
         for b in moved:
             for k in target:
-                c = edge_contact(placed_edges(k), placed_edges(b), tol)
-                if c is not None and (best is None or c[0] > best[0][0]):
-                    best = (c, int(k), int(b))
-        if best is None:
+                c = edge_contact(placed[k], placed[b], tol, min_stations=1)
+                if c is not None and (best is None
+                                      or (c[0], keys[k], keys[b]) > (best[0][0], *best[3])):
+                    best = (c, int(k), int(b), (keys[k], keys[b]))
+        if best is None:  # cannot happen: a placement's seam runs along the outline
             continue
-        (_, ck, cb), k, b = best
+        (_, ck, cb), k, b, _ = best
         T = np.linalg.inv(poses[k]) @ poses[b]
         ca, cc = data[k].curves[ck], data[b].curves[cb]
         fa = match.feature_string(ca.kappa, ca.tau, scale)
@@ -1066,7 +1071,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
     poses, placed, component, found = place_left_out(poses, asm.placed, asm.component, data,
                                                      keys, h=h)
-    joins = joins + _placement_joins(poses, found, data, scale, h)
+    joins = joins + _placement_joins(poses, found, data, keys, scale, h)
     poses, joins, rejected, feats = _in_scan_frames(poses, placed, component, joins,
                                                     rejected, list(feats), centres, keys)
     t = lap("assemble", t)

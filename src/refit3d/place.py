@@ -26,8 +26,8 @@ from scipy.spatial import cKDTree
 
 from refit3d.align import Verification
 
-__all__ = ["Outline", "Placement", "free_outline", "outline_support", "parameters", "place",
-           "place_left_out", "stands"]
+__all__ = ["Outline", "Placement", "Target", "free_outline", "outline_support", "parameters",
+           "place", "place_left_out", "stands", "target"]
 
 #: Proposals from every 3rd shaped station of the outline against every 2nd of the fragment
 #: (stations are about h apart; the pairwise matching takes the same steps).
@@ -40,6 +40,8 @@ PLACEMENTS_VERIFIED = 10
 MIN_PLACE_SCORE = 20.0
 #: ... and when no distinct verified placement scores this fraction of it.
 PLACE_AMBIGUITY = 0.9
+#: Moved stations per kd-tree query of :func:`outline_support` (bounds its memory).
+SUPPORT_CHUNK = 200_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +65,9 @@ class Outline:
         The members' check points and unit normals (:class:`refit3d.joins.MatchData`).
     check_scale : float
         The largest of the members' ``check_scale``.
+    step : float
+        Median distance between consecutive edge stations of the members' curves,
+        coordinate units.
     """
 
     stations: np.ndarray
@@ -73,6 +78,18 @@ class Outline:
     points: np.ndarray
     normals: np.ndarray
     check_scale: float = 1.0
+    step: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """An outline prepared for placing fragments against it (:func:`target`): its seam
+    side (:func:`refit3d.seam.seam_side`) and kd-trees, built once for every fragment."""
+
+    outline: Outline
+    side: object
+    tree: cKDTree
+    shaped_tree: cKDTree | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +105,8 @@ class Placement:
     verification : Verification
         Of the fragment against the union of the members (:func:`refit3d.align.verify_join`).
     runner_up : float
-        Score of the best verified placement distinct from it (0 when none).
+        Score of the best placement distinct from it that also counts (verified, with a
+        seam that cannot slide: :func:`place`); 0 when none.
     """
 
     transform: np.ndarray
@@ -98,7 +116,7 @@ class Placement:
 
 
 def parameters() -> dict:
-    """The constants of placement, for the report's parameters."""
+    """The constants of placement, ``{name: value}``, for the report's parameters."""
     return {"place_min_score": MIN_PLACE_SCORE, "place_ambiguity": PLACE_AMBIGUITY,
             "place_verified": PLACEMENTS_VERIFIED,
             "place_proposal_steps": [PROPOSAL_STEP_OUTLINE, PROPOSAL_STEP_FRAGMENT]}
@@ -118,10 +136,26 @@ def _on_rim(d) -> list[np.ndarray]:
 
 def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
                  tol: float) -> Outline:
-    """The free outline of the component `members` placed by `poses` ``(F, 4, 4)``.
+    """The free outline of a component: its members' edge stations that no other member's
+    edge covers.
 
-    `data` are the fragments' :class:`refit3d.joins.MatchData`; a station is covered when
-    another member's edge station lies within `tol` (coordinate units, the seam tolerance).
+    Parameters
+    ----------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> component frame.
+    members : sequence of int
+        The component's fragments; their stations are stacked in this order (callers pass
+        them in content-key order, so that the outline does not depend on file order).
+    data : sequence of MatchData
+        Per fragment (:func:`refit3d.joins.match_data`, :func:`refit3d.joins.with_rims`).
+    tol : float
+        A station is covered when another member's edge station lies within `tol`
+        (coordinate units; the seam tolerance).
+
+    Returns
+    -------
+    Outline
+        In the component's frame.
     """
     st, fr, sm, rim, own, pts, nrm = [], [], [], [], [], [], []
     for i in members:
@@ -136,6 +170,8 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
         pts.append(_moved(poses[i], data[i].points))
         nrm.append(data[i].normals @ R.T)
     stations, owner = np.vstack(st), np.concatenate(own)
+    steps = np.concatenate([np.linalg.norm(np.diff(e, axis=0), axis=1)
+                            for i in members for e in data[i].edges])
     free = np.ones(len(stations), dtype=bool)
     for i in members:
         mine = owner == i
@@ -147,18 +183,40 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
                    shaped=~np.concatenate(sm)[free], off_rim=~np.concatenate(rim)[free],
                    owner=owner[free],
                    points=np.vstack(pts), normals=np.vstack(nrm),
-                   check_scale=max(float(data[i].check_scale) for i in members))
+                   check_scale=max(float(data[i].check_scale) for i in members),
+                   step=float(np.median(steps)) if len(steps) else 1.0)
 
 
 def outline_support(motions: np.ndarray, stations: np.ndarray, tree: cKDTree,
                     h: float) -> np.ndarray:
-    """``sum exp(-(d_k / h)^2)`` over `stations` ``(M, 3)`` of the fragment moved by each of
-    `motions` ``(K, 4, 4)``, ``d_k`` the distance to the outline `tree` (cut at 3 h): how
-    much of the fragment's outline runs along the component's, ``(K,)``."""
-    moved = np.einsum("kij,mj->kmi", motions[:, :3, :3], stations) + motions[:, None, :3, 3]
-    d, _ = tree.query(moved.reshape(-1, 3), distance_upper_bound=3.0 * h)
-    w = np.exp(-(np.where(np.isfinite(d), d, np.inf) / h) ** 2)
-    return w.reshape(len(motions), -1).sum(axis=1)
+    """How much of a fragment's outline runs along a component's under each motion.
+
+    Parameters
+    ----------
+    motions : ndarray of shape (K, 4, 4)
+        Fragment -> component frame.
+    stations : ndarray of shape (M, 3)
+        The fragment's stations that count, in its own frame.
+    tree : cKDTree
+        On the outline stations that count, in the component's frame.
+    h : float
+        Point spacing, coordinate units: the kernel's width.
+
+    Returns
+    -------
+    ndarray of shape (K,)
+        ``sum_k exp(-(d_k / h)^2)``, ``d_k`` the distance of moved station ``k`` to the
+        outline (cut at 3 h). Computed ``SUPPORT_CHUNK`` points at a time.
+    """
+    out = np.zeros(len(motions))
+    step = max(1, SUPPORT_CHUNK // max(1, len(stations)))
+    for lo in range(0, len(motions), step):
+        m = motions[lo:lo + step]
+        moved = np.einsum("kij,mj->kmi", m[:, :3, :3], stations) + m[:, None, :3, 3]
+        d, _ = tree.query(moved.reshape(-1, 3), distance_upper_bound=3.0 * h)
+        w = np.exp(-(np.where(np.isfinite(d), d, np.inf) / h) ** 2)
+        out[lo:lo + step] = w.reshape(len(m), -1).sum(axis=1)
+    return out
 
 
 def _distinct(motions: np.ndarray, order: np.ndarray, stations: np.ndarray, sep: float,
@@ -177,24 +235,56 @@ def _distinct(motions: np.ndarray, order: np.ndarray, stations: np.ndarray, sep:
     return taken
 
 
-def place(outline: Outline, db, *, h: float, separation: float) -> Placement | None:
-    """The best verified placement of fragment `db` (:class:`refit3d.joins.MatchData`, in
-    its own frame) against `outline`, or None when none is verified.
+def target(outline: Outline, *, h: float) -> Target:
+    """`outline` prepared for :func:`place` (its seam side and trees); `h` is the spacing,
+    coordinate units."""
+    from refit3d import seam
+
+    shaped = outline.stations[outline.shaped]
+    return Target(outline=outline,
+                  side=seam.seam_side(outline.points, outline.normals, outline.stations, h=h),
+                  tree=cKDTree(outline.points),
+                  shaped_tree=cKDTree(shaped) if len(shaped) else None)
+
+
+def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
+    """The best verified placement of a fragment against a component's free outline.
 
     Proposals: every ``PROPOSAL_STEP_OUTLINE``-th shaped free station against every
     ``PROPOSAL_STEP_FRAGMENT``-th shaped station of the fragment (two motions each,
     :func:`refit3d.seam.frame_motions`), ranked by :func:`outline_support` of the
     fragment's shaped stations along the outline's shaped stations (smooth stretches, the
-    rim above all, fit any other smooth stretch and do not count); the
-    ``PLACEMENTS_VERIFIED`` best that differ by more than `separation` (coordinate units,
-    mean displacement of the fragment's edge stations) are polished
+    rim above all, fit any other smooth stretch and do not count). The
+    ``PLACEMENTS_VERIFIED`` best that differ by more than `separation` are polished
     (:func:`refit3d.seam.polish_sides`, the whole outline against all the fragment's
     edges) and verified (:func:`refit3d.align.verify_join` with
-    :data:`refit3d.joins.VERIFY_THRESHOLDS`). `h` is the spacing, coordinate units.
+    :data:`refit3d.joins.VERIFY_THRESHOLDS`); a verified one counts only if at least
+    ``MIN_SHAPED_SEAM_H`` spacings of its seam lie off smooth stretches and off the rim on
+    both sides (:func:`_locking_seam`: a seam that cannot slide along itself).
+
+    Parameters
+    ----------
+    tgt : Target
+        The component's outline (:func:`target`).
+    db : MatchData or _Group
+        The fragment (:class:`refit3d.joins.MatchData`), or a component seen as one
+        (its free outline as a single curve), in its own frame.
+    h : float
+        Point spacing, coordinate units.
+    separation : float
+        Two placements are the same when they move the fragment's edge stations by less
+        than this on average (coordinate units).
+
+    Returns
+    -------
+    Placement or None
+        The best that counts, with the best distinct one that also counts as runner-up;
+        None when none counts.
     """
     from refit3d import joins, seam
 
-    if not outline.shaped.any() or len(outline.stations) < 3:
+    outline = tgt.outline
+    if tgt.shaped_tree is None or len(outline.stations) < 3:
         return None
     eb = np.vstack(db.edges)
     fb = np.concatenate(db.frames)
@@ -202,25 +292,22 @@ def place(outline: Outline, db, *, h: float, separation: float) -> Placement | N
     locking_b = shaped_b & ~np.concatenate(_on_rim(db))
     ia = np.flatnonzero(outline.shaped)[::PROPOSAL_STEP_OUTLINE]
     jb = np.flatnonzero(shaped_b)[::PROPOSAL_STEP_FRAGMENT]
-    if not len(ia) or not len(jb):
+    if not len(ia) or not len(jb) or not locking_b.any():
         return None
     pairs = np.stack(np.meshgrid(ia, jb, indexing="ij"), axis=-1).reshape(-1, 2)
     motions = seam.frame_motions(outline.frames, outline.stations, fb, eb, pairs)
-    support = outline_support(motions, eb[shaped_b], cKDTree(outline.stations[outline.shaped]),
-                              h)
+    support = outline_support(motions, eb[shaped_b], tgt.shaped_tree, h)
     order = np.lexsort((np.arange(len(motions)), -support))
     top = _distinct(motions, order, eb, separation, PLACEMENTS_VERIFIED)
-    side_a = seam.seam_side(outline.points, outline.normals, outline.stations, h=h)
     side_b = seam.seam_side(db.points, db.normals, eb, h=h)
-    trees = (cKDTree(outline.points), cKDTree(db.points))
-    locking = cKDTree(eb[locking_b]) if locking_b.any() else None
-    step = float(np.median(np.linalg.norm(np.diff(outline.stations, axis=0), axis=1)))
+    trees = (tgt.tree, cKDTree(db.points))
+    locking = cKDTree(eb[locking_b])
+    need = joins.MIN_SHAPED_SEAM_H * h / min(outline.step, h)
     found = []
     for k in top:
-        T = seam.polish_sides(side_a, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
+        T = seam.polish_sides(tgt.side, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
         v = _verify(outline, db, eb, T, h, trees)
-        if v.accepted and locking is not None and \
-                _shaped_seam(outline, locking, T, h) * min(step, h) >= joins.MIN_SHAPED_SEAM_H * h:
+        if v.accepted and _locking_seam(outline, locking, T, h) >= need:
             found.append((joins.verified_score(v, h), T, v))
     if not found:
         return None
@@ -233,7 +320,7 @@ def place(outline: Outline, db, *, h: float, separation: float) -> Placement | N
                      runner_up=float(max(rivals, default=0.0)))
 
 
-def _shaped_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float) -> int:
+def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float) -> int:
     """How many of the outline's shaped stations off the rim the fragment's (`locking_b`,
     a tree on them), moved by `T`, pass within the seam tolerance of: the part of the seam
     that cannot slide along itself."""
@@ -255,9 +342,10 @@ def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
 
 
 def stands(p: Placement | None) -> bool:
-    """Whether a placement is strong and unambiguous enough to place the fragment: a score
-    of at least ``MIN_PLACE_SCORE`` (as much as a pairwise join that needs no
-    corroboration) and no distinct verified placement scoring ``PLACE_AMBIGUITY`` of it."""
+    """Whether placement `p` (:func:`place`) is strong and unambiguous enough to place the
+    fragment: a score of at least ``MIN_PLACE_SCORE`` (as much as a pairwise join that
+    needs no corroboration), and its runner-up under ``PLACE_AMBIGUITY`` of it. False for
+    None."""
     return p is not None and p.score >= MIN_PLACE_SCORE and \
         p.runner_up < PLACE_AMBIGUITY * p.score
 
@@ -329,6 +417,7 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
     tol, sep = joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
     cache: dict[tuple, Placement | None] = {}
     outlines: dict[tuple, Outline] = {}
+    targets: dict[tuple, Target] = {}
     done: list[tuple[list[int], list[int], Placement]] = []
 
     def outline_of(members: tuple) -> Outline:
@@ -336,29 +425,37 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
             outlines[members] = free_outline(poses, members, data, tol=tol)
         return outlines[members]
 
+    def target_of(members: tuple) -> Target:
+        if members not in targets:
+            targets[members] = target(outline_of(members), h=h)
+        return targets[members]
+
     while True:
-        groups = [tuple(np.flatnonzero(component == c).tolist()) for c in np.unique(component)]
+        # each component's fragments in content-key order, largest first
+        groups = [tuple(sorted(np.flatnonzero(component == c).tolist(), key=keys.__getitem__,
+                               reverse=True)) for c in np.unique(component)]
         rank = {g: (len(g), max(keys[i] for i in g)) for g in groups}
         groups.sort(key=rank.__getitem__, reverse=True)
         best = None
-        for x, target in enumerate(groups):
-            if len(target) < 2:
+        for x, dest in enumerate(groups):
+            if len(dest) < 2:
                 break
             for mover in groups[x + 1:]:
-                if (target, mover) not in cache:
+                if (dest, mover) not in cache:
                     db = data[mover[0]] if len(mover) == 1 else _group(outline_of(mover))
-                    cache[(target, mover)] = place(outline_of(target), db, h=h, separation=sep)
-                p = cache[(target, mover)]
+                    cache[(dest, mover)] = place(target_of(dest), db, h=h, separation=sep)
+                p = cache[(dest, mover)]
                 if stands(p) and (best is None or p.score > best[2].score):
-                    best = (target, mover, p)
+                    best = (dest, mover, p)
         if best is None:
             # components numbered 0, 1, ... by their lowest fragment index again
             first = {int(c): i for i, c in reversed(list(enumerate(component)))}
             label = {c: k for k, c in enumerate(sorted(first, key=first.__getitem__))}
             return poses, placed, np.array([label[int(c)] for c in component]), done
-        target, mover, p = best
+        dest, mover, p = best
         for i in mover:
+            # a fragment left out has the identity pose: the transform maps its own frame
             poses[i] = p.transform if len(mover) == 1 else p.transform @ poses[i]
-            component[i] = component[target[0]]
+            component[i] = component[dest[0]]
             placed[i] = True
-        done.append((list(mover), list(target), p))
+        done.append((list(mover), list(dest), p))
