@@ -999,7 +999,7 @@ def _placement_joins(poses: np.ndarray, found: list, data: list, keys: list,
                         reason=(f"{len(moved)} fragment(s) placed against the free outline "
                                 f"of {len(target)} assembled ones: score {p.score:.1f}, "
                                 + (f"best other placement {p.runner_up:.1f}" if p.runner_up
-                                   else "no other placement verified")
+                                   else "no rival placement")
                                 + f"; its seam runs {v.seam_length / h:.0f}h along the outline"),
                         evidence=ev, seam=(seam_a.astype(np.int64), seam_b.astype(np.int64))))
     return out
