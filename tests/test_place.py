@@ -90,12 +90,19 @@ def jar():
                            b=int(np.argmax(degree)), D=v.ground_truth["diameter"])
 
 
-def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
-    n = len(jar.data)
-    placed = np.ones(n, dtype=bool)
+def _left_out(jar) -> tuple[np.ndarray, np.ndarray]:
+    """The jar assembled at its true poses but for piece `jar.b`, left out (identity pose):
+    ``(placed (F,) bool, poses (F, 4, 4))``."""
+    placed = np.ones(len(jar.data), dtype=bool)
     placed[jar.b] = False
     start = jar.poses.copy()
     start[jar.b] = np.eye(4)
+    return placed, start
+
+
+def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
+    n = len(jar.data)
+    placed, start = _left_out(jar)
     component = np.where(placed, 0, 1)
     poses, now, comp, found = place.place_left_out(start, placed, component, jar.data,
                                                    jar.keys, h=jar.h)
@@ -169,10 +176,7 @@ def test_two_components_are_placed_as_one_against_the_other(jar):
 
 def test_placement_does_not_depend_on_the_order_of_the_fragments(jar):
     n = len(jar.data)
-    placed = np.ones(n, dtype=bool)
-    placed[jar.b] = False
-    start = jar.poses.copy()
-    start[jar.b] = np.eye(4)
+    placed, start = _left_out(jar)
     poses, *_ = place.place_left_out(start, placed, placed.astype(np.int64) ^ 1, jar.data,
                                      jar.keys, h=jar.h)
     perm = np.random.default_rng(3).permutation(n)

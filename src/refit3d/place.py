@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from refit3d.align import Verification
+from refit3d.align import Verification, apply_transform
 
 __all__ = ["Outline", "Placement", "Target", "free_outline", "outline_support", "parameters",
            "place", "place_left_out", "stands", "target"]
@@ -122,10 +122,6 @@ def parameters() -> dict:
             "place_proposal_steps": [PROPOSAL_STEP_OUTLINE, PROPOSAL_STEP_FRAGMENT]}
 
 
-def _moved(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return p @ T[:3, :3].T + T[:3, 3]
-
-
 def _on_rim(d) -> list[np.ndarray]:
     """Per curve of `d` (:class:`refit3d.joins.MatchData`), its stations on the vessel's
     rim (:func:`refit3d.joins.with_rims`; none when unknown), ``(M,)`` bool."""
@@ -162,12 +158,12 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
         R = poses[i][:3, :3]
         for e, f, s, r in zip(data[i].edges, data[i].frames, data[i].smooth, _on_rim(data[i]),
                               strict=True):
-            st.append(_moved(poses[i], e))
+            st.append(apply_transform(poses[i], e))
             fr.append(f @ R.T)
             sm.append(np.asarray(s, dtype=bool))
             rim.append(r)
             own.append(np.full(len(e), i, dtype=np.int64))
-        pts.append(_moved(poses[i], data[i].points))
+        pts.append(apply_transform(poses[i], data[i].points))
         nrm.append(data[i].normals @ R.T)
     stations, owner = np.vstack(st), np.concatenate(own)
     steps = np.concatenate([np.linalg.norm(np.diff(e, axis=0), axis=1)
@@ -217,22 +213,6 @@ def outline_support(motions: np.ndarray, stations: np.ndarray, tree: cKDTree,
         w = np.exp(-(np.where(np.isfinite(d), d, np.inf) / h) ** 2)
         out[lo:lo + step] = w.reshape(len(m), -1).sum(axis=1)
     return out
-
-
-def _distinct(motions: np.ndarray, order: np.ndarray, stations: np.ndarray, sep: float,
-              top: int) -> list[int]:
-    """The first `top` of `order` whose moved `stations` differ by more than `sep` (mean
-    displacement) from every one taken before."""
-    taken: list[int] = []
-    kept: list[np.ndarray] = []
-    for k in order:
-        p = _moved(motions[k], stations)
-        if all(np.mean(np.linalg.norm(p - q, axis=1)) > sep for q in kept):
-            taken.append(int(k))
-            kept.append(p)
-            if len(taken) == top:
-                break
-    return taken
 
 
 def target(outline: Outline, *, h: float) -> Target:
@@ -298,7 +278,8 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
     motions = seam.frame_motions(outline.frames, outline.stations, fb, eb, pairs)
     support = outline_support(motions, eb[shaped_b], tgt.shaped_tree, h)
     order = np.lexsort((np.arange(len(motions)), -support))
-    top = _distinct(motions, order, eb, separation, PLACEMENTS_VERIFIED)
+    top = seam.distinct_motions(motions, order, eb, min_separation=separation,
+                                top=PLACEMENTS_VERIFIED)
     side_b = seam.seam_side(db.points, db.normals, eb, h=h)
     trees = (tgt.tree, cKDTree(db.points))
     locking = cKDTree(eb[locking_b])
@@ -313,9 +294,9 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
         return None
     found.sort(key=lambda f: -f[0])
     best = found[0]
-    p = _moved(best[1], eb)
+    p = apply_transform(best[1], eb)
     rivals = [s for s, T, _ in found[1:]
-              if np.mean(np.linalg.norm(_moved(T, eb) - p, axis=1)) > separation]
+              if np.mean(np.linalg.norm(apply_transform(T, eb) - p, axis=1)) > separation]
     return Placement(transform=best[1], score=float(best[0]), verification=best[2],
                      runner_up=float(max(rivals, default=0.0)))
 
@@ -327,7 +308,7 @@ def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float)
     from refit3d import joins
 
     inv = np.linalg.inv(T)
-    d, _ = locking_b.query(_moved(inv, outline.stations[outline.shaped & outline.off_rim]),
+    d, _ = locking_b.query(apply_transform(inv, outline.stations[outline.shaped & outline.off_rim]),
                           distance_upper_bound=joins.SEAM_TOL_H * h)
     return int(np.isfinite(d).sum())
 

@@ -232,11 +232,36 @@ def rank_motions(
         support[s:s + batch] = np.exp(-(d.reshape(len(T), -1) / scale) ** 2).sum(axis=1)
     order = np.lexsort((np.arange(K), -support))
     order = order[support[order] > 0]
-    # Greedy: a motion is kept unless it lies within min_separation of one kept before it.
-    # Each kept motion strikes out its near duplicates among a chunk at once.
+    keep_arr = distinct_motions(motions, order, stations_b[:: max(1, mb // 100)],
+                                min_separation=min_separation, top=top)
+    return keep_arr, support[keep_arr]
+
+
+def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, *,
+                     min_separation: float, top: int) -> np.ndarray:
+    """The first `top` motions of `order` that are not near duplicates of one taken before.
+
+    Greedy: a motion is kept unless it moves the `probe` points ``(P, 3)`` within
+    `min_separation` (mean displacement, coordinate units) of where a motion kept before it
+    moves them. Each kept motion strikes out its near duplicates among a chunk at once.
+
+    Parameters
+    ----------
+    motions : ndarray of shape (K, 4, 4)
+    order : ndarray of shape (<= K,), int
+        Indices into `motions`, best first.
+    probe : ndarray of shape (P, 3)
+        Points of the moving fragment, in its own frame.
+    min_separation : float
+    top : int
+
+    Returns
+    -------
+    ndarray of shape (<= top,), int64
+        Indices into `motions`, in the order of `order`.
+    """
     keep: list[int] = []
     kept_pos: list[np.ndarray] = []
-    probe = stations_b[:: max(1, mb // 100)]
     for s in range(0, len(order), 128):
         if len(keep) >= top:
             break
@@ -252,8 +277,7 @@ def rank_motions(
             kept_pos.append(pos[c])
             alive = alive[np.linalg.norm(pos[alive] - pos[c], axis=2).mean(axis=1)
                           >= min_separation]
-    keep_arr = np.asarray(keep, dtype=np.int64)
-    return keep_arr, support[keep_arr]
+    return np.asarray(keep, dtype=np.int64)
 
 
 def _plane_circles(p: np.ndarray) -> tuple:
