@@ -269,19 +269,12 @@ class MatchData:
     check_scale: float = 1.0
 
 
-def _voxel_subsample(points: np.ndarray, size: float) -> np.ndarray:
-    """Indices of one point per voxel of `size` (the one nearest the voxel centre), sorted:
-    independent of the order of the points."""
-    size = max(size, 1e-12)
-    lo = points.min(axis=0)
-    cell = np.floor((points - lo) / size)
-    off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
-    keys = np.ascontiguousarray(cell.astype(np.int64))
-    order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
-    k = keys[order]
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = np.any(k[1:] != k[:-1], axis=1)
-    return np.sort(order[first])
+def _occupied_voxels(points: np.ndarray, size: float) -> int:
+    """How many voxels of edge `size` (a grid from the points' lower corner) hold points."""
+    if not len(points):
+        return 0
+    cell = np.floor((points - points.min(axis=0)) / max(size, 1e-12)).astype(np.int64)
+    return int(len(np.unique(cell, axis=0)))
 
 
 def _point_hash(points: np.ndarray) -> np.ndarray:
@@ -298,15 +291,20 @@ def _point_hash(points: np.ndarray) -> np.ndarray:
 
 
 def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndarray, float]:
-    """The points that the overlap, collision and fill checks use: one per ``h`` voxel,
-    thinned evenly to at most `max_points` for a dense scan.
+    """The points that the overlap, collision and fill checks use: as many as there are
+    occupied ``h`` voxels (at most `max_points`), drawn evenly at random.
 
-    The thinning keeps the points of smallest :func:`_point_hash` (a function of the
-    points, not of their order), so it keeps the same fraction everywhere, the fragment's
-    edge included; growing the voxel instead (the earlier method) kept a point for every
-    voxel the edge cuts, so the outlines of dense scans looked denser than the inside and
-    true joins failed the jigsaw fit (a bowl broken in two, 160,000 points: fill 2.4 at the
-    true pose, 1.1 at 30,000 points).
+    The draw keeps the points of smallest :func:`_point_hash` (a function of the points,
+    not of their order), so it keeps the same fraction everywhere, the fragment's edge
+    included, and two fragments thinned apart are, across their seam, a uniform thinning
+    of the whole. One point per voxel (the one nearest its centre, the earlier method)
+    spaces each fragment's points evenly on its own, and where two fragments meet their
+    points crowd: at the true poses of the true pairs of a 12-piece plate (30,000 points)
+    the jigsaw fit (:func:`refit3d.align.verify_join`) filled the discs at the seam to
+    1.16-1.30 at noise 0.2 % of D, and 83 % of the pairs failed it there (17 % at 0.05 %);
+    drawn at random, 17 % (6 %). Growing the voxel for a dense scan (earlier still) kept
+    a point for every voxel the edge cuts, so the outlines of dense scans looked denser
+    than the inside (a bowl broken in two, 160,000 points: fill 2.4 at the true pose).
 
     Parameters
     ----------
@@ -324,11 +322,10 @@ def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndar
         The spacing of those points relative to one per ``h`` voxel, >= 1:
         ``sqrt(voxels / P)``.
     """
-    idx = _voxel_subsample(points, h)
-    if len(idx) <= max_points:
-        return idx, 1.0
-    keep = np.argsort(_point_hash(points[idx]), kind="stable")[:max_points]
-    return np.sort(idx[keep]), float(np.sqrt(len(idx) / max_points))
+    voxels = _occupied_voxels(points, h)
+    n = min(voxels, max_points)
+    keep = np.argsort(_point_hash(points), kind="stable")[:n]
+    return np.sort(keep).astype(np.int64), float(np.sqrt(voxels / n)) if n else 1.0
 
 
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
