@@ -242,3 +242,42 @@ def test_a_smooth_seam_is_tried_for_a_lock_at_the_assemblys_bar_for_a_lone_join(
 
     # a join too weak to stand alone in the assembly is not worth the slide test
     assert joins.MIN_LOCKED_SCORE == pipeline.MIN_UNCORROBORATED_SCORE
+
+
+def _shift(offset: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = offset
+    return T
+
+
+def test_true_pairs_of_a_noisy_plate_pass_the_jigsaw_fit_at_their_true_poses():
+    # noise 0.2 % of D: with one check point per voxel (nearest its centre) the discs at the
+    # seam of 15 of these 18 true pairs filled to 1.16-1.30 at the exact true pose
+    from scipy.spatial import cKDTree
+
+    from refit3d import pipeline, synth
+    from refit3d.align import apply_transform
+    from refit3d.io import Fragment
+
+    v = synth.make_broken_vessel(shape="plate", pieces=12, noise=0.002, seed=0)
+    frags = [pipeline.centred(pipeline.surface_fragment(Fragment(name=n, file=n, points=p))[0])
+             for n, p in v.pieces]
+    data = [joins.match_data(f, pipeline.fragment_features(f, pipeline.Params()))
+            for f, _ in frags]
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    names = [n for n, _ in v.pieces]
+    verdicts = []
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            # the true motion of b's centred frame into a's
+            T = (_shift(-frags[a][1]) @ np.linalg.inv(pose[names[a]]) @ pose[names[b]]
+                 @ _shift(frags[b][1]))
+            h = 0.5 * (data[a].h + data[b].h)
+            for ia, ea in enumerate(data[a].edges):
+                for ib, eb in enumerate(data[b].edges):
+                    d, _ = cKDTree(apply_transform(T, eb)).query(ea, distance_upper_bound=2.5 * h)
+                    if np.isfinite(d).sum() >= 20:
+                        verdicts.append(joins.verify_edges(data[a], ia, data[b], ib, T,
+                                                           h=h).accepted)
+    assert len(verdicts) >= 15
+    assert np.mean(verdicts) >= 0.7

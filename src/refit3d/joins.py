@@ -277,34 +277,22 @@ def _occupied_voxels(points: np.ndarray, size: float) -> int:
     return int(len(np.unique(cell, axis=0)))
 
 
-def _point_hash(points: np.ndarray) -> np.ndarray:
-    """A pseudo-random uint64 per point from its coordinates' bits (splitmix64 of each)."""
-    x = np.ascontiguousarray(points, dtype=np.float64).view(np.uint64)
-    out = np.zeros(len(points), dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        for c in range(x.shape[1]):
-            z = x[:, c] + out + np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            out = z ^ (z >> np.uint64(31))
-    return out
-
-
 def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndarray, float]:
     """The points that the overlap, collision and fill checks use: as many as there are
     occupied ``h`` voxels (at most `max_points`), drawn evenly at random.
 
-    The draw keeps the points of smallest :func:`_point_hash` (a function of the points,
-    not of their order), so it keeps the same fraction everywhere, the fragment's edge
-    included, and two fragments thinned apart are, across their seam, a uniform thinning
-    of the whole. One point per voxel (the one nearest its centre, the earlier method)
-    spaces each fragment's points evenly on its own, and where two fragments meet their
-    points crowd: at the true poses of the true pairs of a 12-piece plate (30,000 points)
-    the jigsaw fit (:func:`refit3d.align.verify_join`) filled the discs at the seam to
-    1.16-1.30 at noise 0.2 % of D, and 83 % of the pairs failed it there (17 % at 0.05 %);
-    drawn at random, 17 % (6 %). Growing the voxel for a dense scan (earlier still) kept
-    a point for every voxel the edge cuts, so the outlines of dense scans looked denser
-    than the inside (a bowl broken in two, 160,000 points: fill 2.4 at the true pose).
+    The draw is a fixed random permutation of the points sorted by their coordinates
+    (x, then y, then z), so it does not depend on the points' order, unit or origin; it
+    keeps the same fraction everywhere, the fragment's edge included, and two fragments
+    thinned apart are, across their seam, a uniform thinning of the whole. One point per
+    voxel (the one nearest its centre, the earlier method) spaces each fragment's points
+    evenly on its own, and where two fragments meet their points crowd: at the true poses
+    of the true pairs of a 12-piece plate (30,000 points, noise 0.2 % of D) the jigsaw fit
+    (:func:`refit3d.align.verify_join`) filled the discs at the seam to 1.16-1.30, and 15
+    of the 18 pairs failed it there (at 0.05 %: 3 of 18); drawn at random, 3 (none). Growing
+    the voxel for a dense scan (earlier still) kept a point for every voxel the edge cuts,
+    so the outlines of dense scans looked denser than the inside (a bowl broken in two,
+    160,000 points: fill 2.4 at the true pose).
 
     Parameters
     ----------
@@ -324,7 +312,8 @@ def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndar
     """
     voxels = _occupied_voxels(points, h)
     n = min(voxels, max_points)
-    keep = np.argsort(_point_hash(points), kind="stable")[:n]
+    order = np.lexsort(np.asarray(points, dtype=np.float64).T[::-1])
+    keep = order[np.random.default_rng(0).permutation(len(order))[:n]]
     return np.sort(keep).astype(np.int64), float(np.sqrt(voxels / n)) if n else 1.0
 
 
