@@ -251,8 +251,9 @@ def _shift(offset: np.ndarray) -> np.ndarray:
 
 
 def test_true_pairs_of_a_noisy_plate_pass_the_jigsaw_fit_at_their_true_poses():
-    # noise 0.2 % of D: with one check point per voxel (nearest its centre) the discs at the
-    # seam of 15 of these 18 true pairs filled to 1.16-1.30 at the exact true pose
+    # noise 0.2 % of D: each fragment's check points thinned on their own crowd at the seam;
+    # without the correction for it (seam_crowding) the discs at the seams of 15 of these
+    # 18 true pairs filled to 1.16-1.30 at the exact true pose and failed the jigsaw fit
     from scipy.spatial import cKDTree
 
     from refit3d import pipeline, synth
@@ -280,4 +281,14 @@ def test_true_pairs_of_a_noisy_plate_pass_the_jigsaw_fit_at_their_true_poses():
                         verdicts.append(joins.verify_edges(data[a], ia, data[b], ib, T,
                                                            h=h).accepted)
     assert len(verdicts) >= 15
-    assert np.mean(verdicts) >= 0.7
+    assert np.mean(verdicts) >= 0.8
+    # the pieces' check points crowd where two of them meet (1.16-1.30 at these seams)
+    assert np.mean([d.crowding for d in data]) > 1.05
+
+
+def test_seam_crowding_is_one_for_points_that_thinning_leaves_alone():
+    # points one per voxel already (a grid): thinning keeps them all, nothing crowds
+    g = np.stack(np.meshgrid(np.arange(-30, 30) + 0.5, np.arange(-15, 15) + 0.5), -1)
+    grid = np.column_stack([g.reshape(-1, 2), np.zeros(g.size // 2)])
+    assert joins.seam_crowding(grid, np.zeros((0, 3)), 1.0, 10**9,
+                               radius=2.0) == pytest.approx(1.0)

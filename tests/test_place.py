@@ -31,7 +31,7 @@ def _flat(stations: np.ndarray, smooth: np.ndarray) -> SimpleNamespace:
     frames = np.tile(np.eye(3), (len(stations), 1, 1))
     return SimpleNamespace(edges=[stations], frames=[frames], smooth=[smooth], rim=[],
                            points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
-                           check_scale=1.0)
+                           check_scale=1.0, crowding=1.0)
 
 
 def test_free_outline_drops_the_stations_another_member_covers():

@@ -986,6 +986,7 @@ def verify_join(
     thresholds: VerifyThresholds | None = None,
     trees: tuple[cKDTree, cKDTree] | None = None,
     fill_scale: float = 1.0,
+    fill_crowding: float = 1.0,
 ) -> Verification:
     """Decide whether fragment B, moved by `transform`, joins fragment A along a seam.
 
@@ -1051,6 +1052,10 @@ def verify_join(
         ``h`` voxel do at 1 (a bowl broken in two, 400,000 points: fill median 1.01 at the
         true pose, 70 % of the stations within tolerance with the window unscaled, 83 %
         scaled). Below 1 counts as 1.
+    fill_crowding : float
+        How much fuller the two fragments' points fill a disc at a seam than one's inside,
+        from thinning each on its own (:func:`refit3d.joins.seam_crowding`); the fill is
+        divided by it. 1 for points that were not thinned.
 
     Returns
     -------
@@ -1161,6 +1166,7 @@ def verify_join(
                        r=th.fill_radius * h * max(1.0, fill_scale))
     fit_q, _ = _seam_fill_profile(filler, T, SA, SB0, h=h, seam_tol=th.seam_tol,
                                   window=th.fill_window * max(1.0, fill_scale))
+    fit_q = fit_q / max(float(fill_crowding), 1e-12)
     fill_noise = filler.noise
     fill_tol = th.fill_tol + fill_noise
     max_fill_error = th.max_fill_error + 0.5 * fill_noise

@@ -34,6 +34,7 @@ __all__ = [
     "MatchData",
     "candidate_joins",
     "check_points",
+    "seam_crowding",
     "contacts",
     "content_key",
     "exclusive",
@@ -267,32 +268,48 @@ class MatchData:
     rim: list = field(default_factory=list)  # per curve (M,) bool, by with_rims; [] = unknown
     # spacing of `points` relative to one per h voxel (check_points): above 1 for dense scans
     check_scale: float = 1.0
+    # how much fuller the thinned points fill a disc at a seam than inside (seam_crowding)
+    crowding: float = 1.0
 
 
-def _occupied_voxels(points: np.ndarray, size: float) -> int:
-    """How many voxels of edge `size` (a grid from the points' lower corner) hold points."""
-    if not len(points):
-        return 0
-    cell = np.floor((points - points.min(axis=0)) / max(size, 1e-12)).astype(np.int64)
-    return int(len(np.unique(cell, axis=0)))
+def _voxel_subsample(points: np.ndarray, size: float) -> np.ndarray:
+    """Indices of one point per voxel of `size` (the one nearest the voxel centre), sorted:
+    independent of the order of the points."""
+    size = max(size, 1e-12)
+    lo = points.min(axis=0)
+    cell = np.floor((points - lo) / size)
+    off = np.linalg.norm(points - lo - (cell + 0.5) * size, axis=1)
+    keys = np.ascontiguousarray(cell.astype(np.int64))
+    order = np.lexsort((off, keys[:, 2], keys[:, 1], keys[:, 0]))
+    k = keys[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(k[1:] != k[:-1], axis=1)
+    return np.sort(order[first])
+
+
+def _point_hash(points: np.ndarray) -> np.ndarray:
+    """A pseudo-random uint64 per point from its coordinates' bits (splitmix64 of each)."""
+    x = np.ascontiguousarray(points, dtype=np.float64).view(np.uint64)
+    out = np.zeros(len(points), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for c in range(x.shape[1]):
+            z = x[:, c] + out + np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            out = z ^ (z >> np.uint64(31))
+    return out
 
 
 def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndarray, float]:
-    """The points that the overlap, collision and fill checks use: as many as there are
-    occupied ``h`` voxels (at most `max_points`), drawn evenly at random.
+    """The points that the overlap, collision and fill checks use: one per ``h`` voxel,
+    thinned evenly to at most `max_points` for a dense scan.
 
-    The draw is a fixed random permutation of the points sorted by their coordinates
-    (x, then y, then z), so it does not depend on the points' order, unit or origin; it
-    keeps the same fraction everywhere, the fragment's edge included, and two fragments
-    thinned apart are, across their seam, a uniform thinning of the whole. One point per
-    voxel (the one nearest its centre, the earlier method) spaces each fragment's points
-    evenly on its own, and where two fragments meet their points crowd: at the true poses
-    of the true pairs of a 12-piece plate (30,000 points, noise 0.2 % of D) the jigsaw fit
-    (:func:`refit3d.align.verify_join`) filled the discs at the seam to 1.16-1.30, and 15
-    of the 18 pairs failed it there (at 0.05 %: 3 of 18); drawn at random, 3 (none). Growing
-    the voxel for a dense scan (earlier still) kept a point for every voxel the edge cuts,
-    so the outlines of dense scans looked denser than the inside (a bowl broken in two,
-    160,000 points: fill 2.4 at the true pose).
+    The thinning keeps the points of smallest :func:`_point_hash` (a function of the
+    points, not of their order), so it keeps the same fraction everywhere, the fragment's
+    edge included; growing the voxel instead (the earlier method) kept a point for every
+    voxel the edge cuts, so the outlines of dense scans looked denser than the inside and
+    true joins failed the jigsaw fit (a bowl broken in two, 160,000 points: fill 2.4 at the
+    true pose, 1.1 at 30,000 points).
 
     Parameters
     ----------
@@ -310,11 +327,64 @@ def check_points(points: np.ndarray, h: float, max_points: int) -> tuple[np.ndar
         The spacing of those points relative to one per ``h`` voxel, >= 1:
         ``sqrt(voxels / P)``.
     """
-    voxels = _occupied_voxels(points, h)
-    n = min(voxels, max_points)
-    order = np.lexsort(np.asarray(points, dtype=np.float64).T[::-1])
-    keep = order[np.random.default_rng(0).permutation(len(order))[:n]]
-    return np.sort(keep).astype(np.int64), float(np.sqrt(voxels / n)) if n else 1.0
+    idx = _voxel_subsample(points, h)
+    if len(idx) <= max_points:
+        return idx, 1.0
+    keep = np.argsort(_point_hash(points[idx]), kind="stable")[:max_points]
+    return np.sort(idx[keep]), float(np.sqrt(len(idx) / max_points))
+
+
+def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: int, *,
+                  radius: float) -> float:
+    """How much fuller two fragments' check points fill a disc at their seam than one's do
+    inside, measured on the fragment itself.
+
+    Each fragment is thinned on its own (:func:`check_points`, one point per voxel it
+    occupies), so where two fragments meet, the voxels the seam cuts keep a point of each
+    and the union is denser than either inside: at the true poses of the 18 true pairs of
+    a 12-piece plate (30,000 points, noise 0.2 % of D) the discs at the seam held 1.16-1.30
+    times a full disc (the jigsaw fit of :func:`refit3d.align.verify_join` expects 1), and
+    15 of the 18 failed the fit there. The fragment's points are cut in two by the plane
+    through their median across their longest axis, each half thinned on its own, and at
+    the cut (stations on it, farther than ``radius + h`` from the fragment's edge
+    stations) the discs of radius `radius` hold ``mean(count of the two halves) /
+    mean(count of the whole thinned as one)`` times as many points: the factor returned
+    (1 when the cut has fewer than 5 such stations).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3)
+        The fragment's points.
+    edges : ndarray of shape (M, 3)
+        Its edge stations (:func:`refit3d.seam.edge_stations`), all curves.
+    h : float
+        Point spacing, coordinate units.
+    max_points : int
+        As for :func:`check_points`.
+    radius : float
+        The jigsaw fit's disc radius, coordinate units.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) < 20:
+        return 1.0
+    centre = np.median(points, axis=0)
+    axis = np.linalg.svd(points - centre, full_matrices=False)[2][0]
+    side = (points - centre) @ axis
+    lo, hi = points[side < 0], points[side >= 0]
+    if len(lo) < 10 or len(hi) < 10:
+        return 1.0
+    halves = np.vstack([lo[check_points(lo, h, max_points)[0]],
+                        hi[check_points(hi, h, max_points)[0]]])
+    whole = points[check_points(points, h, max_points)[0]]
+    cut = points[np.abs(side) <= 0.5 * h]
+    if len(edges):
+        cut = cut[cKDTree(edges).query(cut, k=1)[0] > radius + h]
+    if len(cut) < 5:
+        return 1.0
+    two = cKDTree(halves).query_ball_point(cut, r=radius, return_length=True)
+    one = cKDTree(whole).query_ball_point(cut, r=radius, return_length=True)
+    return float(max(np.mean(two), 1.0) / max(np.mean(one), 1.0))
 
 
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
@@ -351,9 +421,12 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
     idx, check_scale = check_points(fragment.points, feats.h, MAX_CHECK_POINTS)
     k = normal_neighbours(surface_noise(fragment.points, tree=tree), feats.h)
     normals = plane_normals(fragment.points, fragment.points[idx], k, tree=tree)
+    crowding = seam_crowding(fragment.points, np.vstack(edges) if edges else np.zeros((0, 3)),
+                             feats.h, MAX_CHECK_POINTS,
+                             radius=VERIFY_THRESHOLDS.fill_radius * feats.h * check_scale)
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
                       smooth=smooth, points=fragment.points[idx], normals=normals,
-                      check_scale=check_scale)
+                      check_scale=check_scale, crowding=crowding)
 
 
 def _smooth_half_window(curve, h: float) -> int:
@@ -677,7 +750,8 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
 
     return align.verify_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
                              db.edges[ib], T, h=h, thresholds=VERIFY_THRESHOLDS, trees=trees,
-                             fill_scale=max(da.check_scale, db.check_scale))
+                             fill_scale=max(da.check_scale, db.check_scale),
+                             fill_crowding=0.5 * (da.crowding + db.crowding))
 
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,

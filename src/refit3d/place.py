@@ -79,6 +79,7 @@ class Outline:
     normals: np.ndarray
     check_scale: float = 1.0
     step: float = 1.0
+    crowding: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,6 +181,7 @@ def free_outline(poses: np.ndarray, members: Sequence[int], data: Sequence, *,
                    owner=owner[free],
                    points=np.vstack(pts), normals=np.vstack(nrm),
                    check_scale=max(float(data[i].check_scale) for i in members),
+                   crowding=float(np.mean([data[i].crowding for i in members])),
                    step=float(np.median(steps)) if len(steps) else 1.0)
 
 
@@ -319,7 +321,8 @@ def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
 
     return align.verify_join(outline.points, outline.normals, outline.stations, db.points,
                              db.normals, eb, T, h=h, thresholds=joins.VERIFY_THRESHOLDS,
-                             trees=trees, fill_scale=max(outline.check_scale, db.check_scale))
+                             trees=trees, fill_scale=max(outline.check_scale, db.check_scale),
+                             fill_crowding=0.5 * (outline.crowding + db.crowding))
 
 
 def stands(p: Placement | None) -> bool:
@@ -344,12 +347,14 @@ class _Group:
     points: np.ndarray
     normals: np.ndarray
     check_scale: float
+    crowding: float
 
 
 def _group(outline: Outline) -> _Group:
     return _Group(edges=[outline.stations], frames=[outline.frames], smooth=[~outline.shaped],
                   rim=[~outline.off_rim], points=outline.points,
-                  normals=outline.normals, check_scale=outline.check_scale)
+                  normals=outline.normals, check_scale=outline.check_scale,
+                  crowding=outline.crowding)
 
 
 def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
