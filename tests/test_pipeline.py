@@ -424,7 +424,7 @@ def _square(x0: float, y0: float, size: float = 20.0):
                          np.column_stack([0 * s, size - s])])
     edge = np.column_stack([outline + [x0, y0], np.zeros(len(outline))])
     return SimpleNamespace(h=0.5, points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
-                           edges=[edge], rim=[], check_scale=1.0)
+                           edges=[edge], rim=[], check_scale=1.0, crowding=1.0)
 
 
 def _tiles_2x2() -> list:

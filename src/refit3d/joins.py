@@ -374,9 +374,14 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     lo, hi = points[side < 0], points[side >= 0]
     if len(lo) < 10 or len(hi) < 10:
         return 1.0
-    halves = np.vstack([lo[check_points(lo, h, max_points)[0]],
-                        hi[check_points(hi, h, max_points)[0]]])
     whole = points[check_points(points, h, max_points)[0]]
+    # each half thinned at the whole's rate (a dense scan's cap shared out by voxels)
+    share = min(1.0, max_points / max(1, len(_voxel_subsample(points, h))))
+
+    def thinned(x: np.ndarray) -> np.ndarray:
+        return x[check_points(x, h, max(1, round(share * len(_voxel_subsample(x, h)))))[0]]
+
+    halves = np.vstack([thinned(lo), thinned(hi)])
     cut = points[np.abs(side) <= 0.5 * h]
     if len(edges):
         cut = cut[cKDTree(edges).query(cut, k=1)[0] > radius + h]

@@ -68,6 +68,8 @@ class Outline:
     step : float
         Median distance between consecutive edge stations of the members' curves,
         coordinate units.
+    crowding : float
+        The mean of the members' ``crowding`` (:func:`refit3d.joins.seam_crowding`).
     """
 
     stations: np.ndarray
