@@ -292,3 +292,18 @@ def test_seam_crowding_is_one_for_points_that_thinning_leaves_alone():
     grid = np.column_stack([g.reshape(-1, 2), np.zeros(g.size // 2)])
     assert joins.seam_crowding(grid, np.zeros((0, 3)), 1.0, 10**9,
                                radius=2.0) == pytest.approx(1.0)
+
+
+def test_seam_crowding_does_not_depend_on_the_points_order_and_rescales_with_the_disc():
+    rng = np.random.default_rng(4)  # a noisy, curved patch, about 1.3 points per h^2
+    xy = rng.uniform(-20, 20, (2100, 2))
+    pts = np.column_stack([xy, 0.01 * (xy**2).sum(axis=1) + rng.normal(scale=0.2, size=2100)])
+    edges = np.zeros((0, 3))
+    c = joins.seam_crowding(pts, edges, 1.0, 10**9, radius=2.0)
+    for seed in range(3):
+        shuffled = pts[np.random.default_rng(seed).permutation(len(pts))]
+        assert joins.seam_crowding(shuffled, edges, 1.0, 10**9, radius=2.0) == c
+    assert c >= 1.0
+    d = SimpleNamespace(crowding=1.2, check_scale=1.0)
+    assert joins.crowding_at(d, 1.0) == pytest.approx(1.2)
+    assert joins.crowding_at(d, 2.0) == pytest.approx(1.1)  # an excess along the seam

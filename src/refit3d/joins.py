@@ -34,6 +34,7 @@ __all__ = [
     "MatchData",
     "candidate_joins",
     "check_points",
+    "crowding_at",
     "seam_crowding",
     "contacts",
     "content_key",
@@ -348,8 +349,11 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     through their median across their longest axis, each half thinned on its own, and at
     the cut (stations on it, farther than ``radius + h`` from the fragment's edge
     stations) the discs of radius `radius` hold ``mean(count of the two halves) /
-    mean(count of the whole thinned as one)`` times as many points: the factor returned
-    (1 when the cut has fewer than 5 such stations).
+    mean(count of the whole thinned as one)`` times as many points: the factor returned,
+    at least 1 (below is sampling noise). 1 also when it cannot be measured: fewer than 20
+    points, a half of fewer than 10, or fewer than 5 stations on the cut away from the
+    edges. The crowding is an excess along the seam, so in a disc of another radius it
+    scales inversely with the radius (:func:`crowding_at`).
 
     Parameters
     ----------
@@ -368,8 +372,11 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
 
     if len(points) < 20:
         return 1.0
+    # sorted, and the axis signed, so that the cut does not depend on the points' order
+    points = points[np.lexsort(np.asarray(points, dtype=np.float64).T[::-1])]
     centre = np.median(points, axis=0)
     axis = np.linalg.svd(points - centre, full_matrices=False)[2][0]
+    axis = axis * np.sign(axis[np.argmax(np.abs(axis))])
     side = (points - centre) @ axis
     lo, hi = points[side < 0], points[side >= 0]
     if len(lo) < 10 or len(hi) < 10:
@@ -389,7 +396,16 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
         return 1.0
     two = cKDTree(halves).query_ball_point(cut, r=radius, return_length=True)
     one = cKDTree(whole).query_ball_point(cut, r=radius, return_length=True)
-    return float(max(np.mean(two), 1.0) / max(np.mean(one), 1.0))
+    return max(1.0, float(max(np.mean(two), 1.0) / max(np.mean(one), 1.0)))
+
+
+def crowding_at(d, fill_scale: float) -> float:
+    """The seam crowding of fragment `d` (:class:`MatchData`, :func:`seam_crowding`,
+    measured in discs of its own ``check_scale``) in the discs of a check at `fill_scale`
+    (:func:`refit3d.align.verify_join`): the excess ``crowding - 1`` times
+    ``max(1, check_scale) / max(1, fill_scale)``."""
+    return 1.0 + (float(d.crowding) - 1.0) * max(1.0, float(d.check_scale)) \
+        / max(1.0, float(fill_scale))
 
 
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
@@ -407,7 +423,8 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
         Per curve: Darboux frames (:func:`refit3d.seam.station_frames`), edge stations
         (:func:`refit3d.seam.edge_stations`) and smooth-stretch flags; the fragment's points
         and normals thinned to one per ``h`` voxel, at most ``MAX_CHECK_POINTS``
-        (:func:`check_points`; ``check_scale`` records how much sparser a dense scan's are).
+        (:func:`check_points`; ``check_scale`` records how much sparser a dense scan's are), and
+        how much two such thinnings crowd at a seam (``crowding``, :func:`seam_crowding`).
     """
     from scipy.spatial import cKDTree
 
@@ -753,10 +770,11 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
     spacing, coordinate units."""
     from refit3d import align
 
+    scale = max(da.check_scale, db.check_scale)
     return align.verify_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
                              db.edges[ib], T, h=h, thresholds=VERIFY_THRESHOLDS, trees=trees,
-                             fill_scale=max(da.check_scale, db.check_scale),
-                             fill_crowding=0.5 * (da.crowding + db.crowding))
+                             fill_scale=scale,
+                             fill_crowding=0.5 * (crowding_at(da, scale) + crowding_at(db, scale)))
 
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
