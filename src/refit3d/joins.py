@@ -399,9 +399,11 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     return max(1.0, float(max(np.mean(two), 1.0) / max(np.mean(one), 1.0)))
 
 
-def crowding_at(d, fill_scale: float) -> float:
-    """The seam crowding of fragment `d` (:class:`MatchData`, :func:`seam_crowding`,
-    measured in discs of its own ``check_scale``) in the discs of a check at `fill_scale`
+def crowding_at(d: MatchData, fill_scale: float) -> float:
+    """The seam crowding of fragment `d` (:class:`MatchData`, or anything with its
+    ``crowding`` and ``check_scale``, such as :class:`refit3d.place.Outline`;
+    :func:`seam_crowding`, measured in discs of its own ``check_scale``) in the discs of a
+    check at `fill_scale`
     (:func:`refit3d.align.verify_join`): the excess ``crowding - 1`` times
     ``max(1, check_scale) / max(1, fill_scale)``."""
     return 1.0 + (float(d.crowding) - 1.0) * max(1.0, float(d.check_scale)) \
