@@ -35,6 +35,7 @@ __all__ = [
     "candidate_joins",
     "check_points",
     "crowding_at",
+    "fill_terms",
     "seam_crowding",
     "contacts",
     "content_key",
@@ -403,11 +404,18 @@ def crowding_at(d: MatchData, fill_scale: float) -> float:
     """The seam crowding of fragment `d` (:class:`MatchData`, or anything with its
     ``crowding`` and ``check_scale``, such as :class:`refit3d.place.Outline`;
     :func:`seam_crowding`, measured in discs of its own ``check_scale``) in the discs of a
-    check at `fill_scale`
-    (:func:`refit3d.align.verify_join`): the excess ``crowding - 1`` times
-    ``max(1, check_scale) / max(1, fill_scale)``."""
+    check at `fill_scale` (:func:`refit3d.align.verify_join`): the excess ``crowding - 1``
+    times ``max(1, check_scale) / max(1, fill_scale)``."""
     return 1.0 + (float(d.crowding) - 1.0) * max(1.0, float(d.check_scale)) \
         / max(1.0, float(fill_scale))
+
+
+def fill_terms(da: MatchData, db: MatchData) -> tuple[float, float]:
+    """``(fill_scale, fill_crowding)`` of :func:`refit3d.align.verify_join` for two
+    fragments (or components, :class:`refit3d.place.Outline`): the larger check scale,
+    and the mean of their crowdings at it (:func:`crowding_at`)."""
+    scale = max(float(da.check_scale), float(db.check_scale))
+    return scale, 0.5 * (crowding_at(da, scale) + crowding_at(db, scale))
 
 
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
@@ -772,11 +780,10 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
     spacing, coordinate units."""
     from refit3d import align
 
-    scale = max(da.check_scale, db.check_scale)
+    scale, crowding = fill_terms(da, db)
     return align.verify_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
                              db.edges[ib], T, h=h, thresholds=VERIFY_THRESHOLDS, trees=trees,
-                             fill_scale=scale,
-                             fill_crowding=0.5 * (crowding_at(da, scale) + crowding_at(db, scale)))
+                             fill_scale=scale, fill_crowding=crowding)
 
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,

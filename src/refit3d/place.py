@@ -321,8 +321,7 @@ def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
             trees: tuple) -> Verification:
     from refit3d import align, joins
 
-    scale = max(outline.check_scale, db.check_scale)
-    crowding = 0.5 * (joins.crowding_at(outline, scale) + joins.crowding_at(db, scale))
+    scale, crowding = joins.fill_terms(outline, db)
     return align.verify_join(outline.points, outline.normals, outline.stations, db.points,
                              db.normals, eb, T, h=h, thresholds=joins.VERIFY_THRESHOLDS,
                              trees=trees, fill_scale=scale, fill_crowding=crowding)
