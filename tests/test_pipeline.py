@@ -539,6 +539,22 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
         assert len(seen6) == 1 and list(seen6.values()) == [True] and len(got[1]) == 4
 
 
+def test_weak_bridges_along_the_rim_are_dropped_before_weak_scores():
+    # a bridge that scores at least MIN_UNCORROBORATED_SCORE is weak only for its rim seam:
+    # those go first, the weakest of them first; then the others by score, ties by key
+    eye = np.eye(4)
+    bar = pipeline.MIN_UNCORROBORATED_SCORE
+    rim_strong, rim_weaker = _join(0, 1, eye, bar + 8.0), _join(2, 3, eye, bar + 1.0)
+    low, lower = _join(4, 5, eye, bar - 3.0), _join(6, 7, eye, bar - 9.0)
+    keys = list(range(8))
+    pick = lambda js: min(js, key=lambda j: pipeline._drop_order(j, keys))  # noqa: E731
+    assert pick([lower, low, rim_strong, rim_weaker]) is rim_weaker
+    assert pick([lower, low, rim_strong]) is rim_strong
+    assert pick([low, lower]) is lower
+    tie = _join(1, 0, eye, bar - 9.0)  # same score as `lower`: the smaller keys go first
+    assert pick([lower, tie]) is tie
+
+
 @pytest.mark.parametrize("shift, kept", [(0.0, True), (30.0, False)])
 def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept):
     # the same 2 x 2 tiles; 1-2 is accepted but weak (below MIN_UNCORROBORATED_SCORE) and

@@ -704,7 +704,8 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
     sherd fits the rim of another flipped over; on replayed candidates of 40 12-piece
     vessels this took false joins from 4 to 0, part accuracy 0.721 -> 0.717, BENCHMARKS.md,
-    seventh session's design measurements). The weakest such join is dropped and the
+    seventh session's design measurements). One such join is dropped (:func:`_drop_order`:
+    the weakest of those suspected only for their rim seam, else the weakest) and the
     assembly rebuilt without it; :func:`_assembly_of` then assembles again, corroborated
     merges included, and prunes again, until no join is dropped. One join at a time: a
     weak join may have blocked a corroborated merge (it placed a fragment first), and
@@ -739,7 +740,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             weak.append(x)
     if not weak:
         return asm, joins, rejected
-    x = min(weak, key=lambda y: (joins[y].score, keys[joins[y].a], keys[joins[y].b]))
+    x = min(weak, key=lambda y: _drop_order(joins[y], keys))
     j = joins[x]
     weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
                 else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
@@ -751,6 +752,24 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     rejected += [_unused(joins[e], why)
                  for e, why in asm.rejected]  # a subset of a consistent set: none expected
     return asm, [joins[e] for e in asm.used], rejected
+
+
+def _drop_order(j: Join, keys: list) -> tuple:
+    """Which weak bridge :func:`_pruned_bridges` drops first: the least of these keys.
+
+    A join that scores at least ``MIN_UNCORROBORATED_SCORE`` is weak only for its seam
+    along the rim (:func:`refit3d.joins.rim_seam`); these go first, the weakest of them
+    first, then the others by score (ties by the fragments' `keys`). A drop is for good,
+    and dropping a weak true join first can undo what the rim join then breaks: on a
+    12-piece bowl (noise 0.2 % of D), dropping a true leaf join let a wrong rim join place
+    its fragment in another's stead, which broke the second seam that corroborated a true
+    join; by the time the rim join was dropped, that true join was gone too (3 fragments
+    placed; rim joins first: 7). On candidates replayed from 32 cached 12-piece vessels
+    (5 shapes, noise 0.05-0.2 % of D, seeds 0-2), two bowls gained (0.167 -> 0.500 and
+    0.667 -> 0.917), the other 30 came out the same, no false join either way (one-off
+    replays, BENCHMARKS.md, nineteenth session's design measurements).
+    """
+    return (j.score < MIN_UNCORROBORATED_SCORE, j.score, keys[j.a], keys[j.b])
 
 
 def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: list[str],
