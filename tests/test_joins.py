@@ -307,3 +307,25 @@ def test_seam_crowding_does_not_depend_on_the_points_order_and_rescales_with_the
     d = SimpleNamespace(crowding=1.2, check_scale=1.0)
     assert joins.crowding_at(d, 1.0) == pytest.approx(1.2)
     assert joins.crowding_at(d, 2.0) == pytest.approx(1.1)  # an excess along the seam
+
+
+def test_a_fragment_whose_crowding_cannot_be_measured_gets_the_sets_median():
+    # fewer than 20 points: no measure (NaN), and match data stands in 1 until the set's
+    # median excess, taken in discs of check scale 1, is given it at its own check scale
+    assert np.isnan(joins.seam_crowding(np.zeros((10, 3)), np.zeros((0, 3)), 1.0, 10**9,
+                                        radius=2.0))
+
+    def data(crowding: float, measured: bool, scale: float = 1.0) -> joins.MatchData:
+        return joins.MatchData(h=1.0, curves=[], frames=[], edges=[], smooth=[],
+                               points=np.zeros((0, 3)), normals=np.zeros((0, 3)),
+                               check_scale=scale, crowding=crowding,
+                               crowding_measured=measured)
+
+    # excesses 0.1, 0.2 (0.1 at check scale 2) and 0.4: median 0.2
+    got = joins.with_set_crowding([data(1.1, True), data(1.1, True, 2.0), data(1.4, True),
+                                   data(1.0, False), data(1.0, False, 4.0)])
+    assert [d.crowding for d in got[:3]] == [1.1, 1.1, 1.4]
+    assert got[3].crowding == pytest.approx(1.2) and not got[3].crowding_measured
+    assert got[4].crowding == pytest.approx(1.05)  # 0.2 in discs 4 times as wide
+    alone = [data(1.0, False), data(1.0, False)]
+    assert [d.crowding for d in joins.with_set_crowding(alone)] == [1.0, 1.0]

@@ -37,6 +37,7 @@ __all__ = [
     "crowding_at",
     "fill_terms",
     "seam_crowding",
+    "with_set_crowding",
     "contacts",
     "content_key",
     "exclusive",
@@ -272,6 +273,8 @@ class MatchData:
     check_scale: float = 1.0
     # how much fuller the thinned points fill a disc at a seam than inside (seam_crowding)
     crowding: float = 1.0
+    # whether `crowding` was measured on the fragment (seam_crowding), or is a stand-in
+    crowding_measured: bool = True
 
 
 def _voxel_subsample(points: np.ndarray, size: float) -> np.ndarray:
@@ -351,10 +354,11 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     the cut (stations on it, farther than ``radius + h`` from the fragment's edge
     stations) the discs of radius `radius` hold ``mean(count of the two halves) /
     mean(count of the whole thinned as one)`` times as many points: the factor returned,
-    at least 1 (below is sampling noise). 1 also when it cannot be measured: fewer than 20
+    at least 1 (below is sampling noise). NaN when it cannot be measured: fewer than 20
     points, a half of fewer than 10, or fewer than 5 stations on the cut away from the
-    edges. The crowding is an excess along the seam, so in a disc of another radius it
-    scales inversely with the radius (:func:`crowding_at`).
+    edges (:func:`with_set_crowding` then gives the fragment the set's median). The
+    crowding is an excess along the seam, so in a disc of another radius it scales
+    inversely with the radius (:func:`crowding_at`).
 
     Parameters
     ----------
@@ -372,7 +376,7 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     from scipy.spatial import cKDTree
 
     if len(points) < 20:
-        return 1.0
+        return float("nan")
     # sorted, and the axis signed, so that the cut does not depend on the points' order
     points = points[np.lexsort(np.asarray(points, dtype=np.float64).T[::-1])]
     centre = np.median(points, axis=0)
@@ -381,7 +385,7 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     side = (points - centre) @ axis
     lo, hi = points[side < 0], points[side >= 0]
     if len(lo) < 10 or len(hi) < 10:
-        return 1.0
+        return float("nan")
     whole = points[check_points(points, h, max_points)[0]]
     # each half thinned at the whole's rate (a dense scan's cap shared out by voxels)
     share = min(1.0, max_points / max(1, len(_voxel_subsample(points, h))))
@@ -394,7 +398,7 @@ def seam_crowding(points: np.ndarray, edges: np.ndarray, h: float, max_points: i
     if len(edges):
         cut = cut[cKDTree(edges).query(cut, k=1)[0] > radius + h]
     if len(cut) < 5:
-        return 1.0
+        return float("nan")
     two = cKDTree(halves).query_ball_point(cut, r=radius, return_length=True)
     one = cKDTree(whole).query_ball_point(cut, r=radius, return_length=True)
     return max(1.0, float(max(np.mean(two), 1.0) / max(np.mean(one), 1.0)))
@@ -418,6 +422,38 @@ def fill_terms(da: MatchData, db: MatchData) -> tuple[float, float]:
     return scale, 0.5 * (crowding_at(da, scale) + crowding_at(db, scale))
 
 
+def with_set_crowding(data: Sequence[MatchData]) -> list[MatchData]:
+    """The fragments' match data, those whose seam crowding could not be measured
+    (``crowding_measured`` false: a small fragment, or one with no cut away from its
+    edges; :func:`seam_crowding`) given the median of the others'.
+
+    The crowding comes of the thinning at the set's spacing more than of one fragment's
+    shape, so the others' stand for it better than 1 (no crowding), which would leave
+    such a fragment's true seams overfull in the jigsaw fit. The median is of the excess
+    ``crowding - 1`` in discs of check scale 1 (:func:`crowding_at`), rescaled to each
+    fragment's own ``check_scale``. Unchanged when none, or all, were measured.
+
+    Parameters
+    ----------
+    data : sequence of MatchData
+        One per fragment (:func:`match_data`); not modified.
+
+    Returns
+    -------
+    list of MatchData
+        Same order; the unmeasured ones with ``crowding`` set (``crowding_measured`` stays
+        false).
+    """
+    excess = [(float(d.crowding) - 1.0) * max(1.0, float(d.check_scale))
+              for d in data if d.crowding_measured]
+    if not excess or len(excess) == len(data):
+        return list(data)
+    median = float(np.median(excess))
+    return [d if d.crowding_measured else
+            replace(d, crowding=1.0 + median / max(1.0, float(d.check_scale)))
+            for d in data]
+
+
 def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
     """What pairwise matching needs of one fragment: frames, edges, a subsampled cloud.
 
@@ -434,7 +470,9 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
         (:func:`refit3d.seam.edge_stations`) and smooth-stretch flags; the fragment's points
         and normals thinned to one per ``h`` voxel, at most ``MAX_CHECK_POINTS``
         (:func:`check_points`; ``check_scale`` records how much sparser a dense scan's are), and
-        how much two such thinnings crowd at a seam (``crowding``, :func:`seam_crowding`).
+        how much two such thinnings crowd at a seam (``crowding``, :func:`seam_crowding`;
+        1 and ``crowding_measured`` false where it cannot be measured, see
+        :func:`with_set_crowding`).
     """
     from scipy.spatial import cKDTree
 
@@ -456,9 +494,11 @@ def match_data(fragment: Fragment, feats: FragmentFeatures) -> MatchData:
     crowding = seam_crowding(fragment.points, np.vstack(edges) if edges else np.zeros((0, 3)),
                              feats.h, MAX_CHECK_POINTS,
                              radius=VERIFY_THRESHOLDS.fill_radius * feats.h * check_scale)
+    measured = bool(np.isfinite(crowding))
     return MatchData(h=feats.h, curves=feats.curves, frames=frames, edges=edges,
                       smooth=smooth, points=fragment.points[idx], normals=normals,
-                      check_scale=check_scale, crowding=crowding)
+                      check_scale=check_scale, crowding=crowding if measured else 1.0,
+                      crowding_measured=measured)
 
 
 def _smooth_half_window(curve, h: float) -> int:

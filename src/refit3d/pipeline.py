@@ -32,6 +32,7 @@ from refit3d.joins import (
     rim_seam,
     swap,
     with_rims,
+    with_set_crowding,
 )
 from refit3d.joins import parameters as join_parameters
 from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
@@ -405,8 +406,8 @@ def match_pair(fragment_a: Fragment, fragment_b: Fragment, params: Params) -> li
         if not f.curves:
             raise InputError(f"{frag.file}: no boundary contour long enough to match was found")
     scale = feature_scale([fa, fb])
-    joins = candidate_joins(match_data(fragment_a, fa), match_data(fragment_b, fb), 0, 1,
-                            scale)
+    joins = candidate_joins(*with_set_crowding([match_data(fragment_a, fa),
+                                                match_data(fragment_b, fb)]), 0, 1, scale)
     return [_join_in_scan_frames(j, (ca, cb)) for j in joins]
 
 
@@ -1078,7 +1079,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              if not ft.curves]
     if empty:
         raise InputError("; ".join(empty))
-    data = with_rims([match_data(f, ft) for f, ft in zip(frags, feats, strict=True)])
+    data = with_set_crowding(with_rims([match_data(f, ft)
+                                        for f, ft in zip(frags, feats, strict=True)]))
     scale = feature_scale(feats)
     pairs = [(a, b) for a in range(len(frags)) for b in range(a + 1, len(frags))]
     cand = _pool_map(_pair_task, pairs, jobs=params.jobs, desc="matching pairs",
