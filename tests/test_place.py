@@ -185,3 +185,43 @@ def test_placement_does_not_depend_on_the_order_of_the_fragments(jar):
                                         [jar.data[i] for i in perm],
                                         [jar.keys[i] for i in perm], h=jar.h)
     np.testing.assert_allclose(shuffled[np.argsort(perm)], poses, atol=1e-9)
+
+
+def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
+    # reassemble polishes every seam once more after the placements (each placement was
+    # polished against its component alone, and chains of them drift): a placement's join
+    # joins the component's seams. The left-out piece, placed and then knocked 1.5 degrees
+    # and 0.3 % of D off, comes back; the component's joins are its true neighbours' seams.
+    from dataclasses import replace
+
+    from scipy.spatial.transform import Rotation
+
+    placed, start = _left_out(jar)
+    poses, _, _, found = place.place_left_out(start, placed, np.where(placed, 0, 1),
+                                              jar.data, jar.keys, h=jar.h)
+    knock = np.eye(4)  # about the piece's own centre (its frame's origin)
+    knock[:3, :3] = Rotation.from_rotvec(np.radians(1.5) * np.array([0.6, 0.0, 0.8])).as_matrix()
+    knock[:3, 3] = 0.003 * jar.D * np.array([0.0, 0.8, -0.6])
+    off = poses.copy()
+    off[jar.b] = poses[jar.b] @ knock
+    (placement,) = pipeline._placement_joins(off, found, jar.data, jar.keys,
+                                             joins.feature_scale(jar.data), jar.h)
+    edges = [[e @ p[:3, :3].T + p[:3, 3] for e in d.edges]
+             for d, p in zip(jar.data, jar.poses, strict=True)]
+    component = []
+    for i, k, _ in jar.v.ground_truth["adjacency"]:
+        contact = edges and joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
+        if jar.b not in (i, k) and contact:
+            component.append(replace(placement, a=i, b=k, curve_a=contact[1],
+                                     curve_b=contact[2]))
+
+    def err(P: np.ndarray) -> float:  # RMS over the piece, relative to the others
+        rel = (np.linalg.inv(P[placement.a]) @ P[jar.b]
+               - np.linalg.inv(jar.poses[placement.a]) @ jar.poses[jar.b])
+        pts = jar.data[jar.b].points
+        return float(np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))))
+
+    polished = pipeline._polished_poses(off, component + [placement], jar.data, jar.keys,
+                                        joins.POLISH_ITERATIONS)
+    assert err(off) > 0.004 * jar.D
+    assert err(polished) < 0.5 * err(off)  # 0.98 -> 0.37, 0.2 % of D

@@ -551,10 +551,16 @@ PRUNING_POLISH = 4
 
 def _polished(asm, joins: list[Join], data: list, keys: list, iterations: int):
     """`asm` with its poses polished by `iterations` steps of
-    :func:`refit3d.joins.polish_assembly` (fragments taken in the order of their content)."""
+    :func:`refit3d.joins.polish_assembly` (:func:`_polished_poses`)."""
+    return replace(asm, poses=_polished_poses(asm.poses, joins, data, keys, iterations))
+
+
+def _polished_poses(poses: np.ndarray, joins: list[Join], data: list, keys: list,
+                    iterations: int) -> np.ndarray:
+    """`poses` polished by `iterations` steps of :func:`refit3d.joins.polish_assembly`
+    (fragments taken in the order of their content)."""
     order = sorted(range(len(data)), key=lambda i: keys[i])
-    return replace(asm, poses=polish_assembly(asm.poses, joins, data, order,
-                                              iterations=iterations))
+    return polish_assembly(poses, joins, data, order, iterations=iterations)
 
 
 def _unused(j: Join, why: str) -> Join:
@@ -1092,7 +1098,12 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
     poses, placed, component, found = place_left_out(poses, asm.placed, asm.component, data,
                                                      keys, h=h)
-    joins = joins + _placement_joins(poses, found, data, keys, scale, h)
+    placement = _placement_joins(poses, found, data, keys, scale, h)
+    if placement:
+        # each placement was polished against its component alone: polish all the seams
+        # together once more, so that the errors along chains of placements even out
+        joins = joins + placement
+        poses = _polished_poses(poses, joins, data, keys, POLISH_ITERATIONS)
     poses, joins, rejected, feats = _in_scan_frames(poses, placed, component, joins,
                                                     rejected, list(feats), centres, keys)
     t = lap("assemble", t)
