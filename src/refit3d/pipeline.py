@@ -772,9 +772,10 @@ def _drop_order(j: Join, keys: list) -> tuple:
     its fragment in another's stead, which broke the second seam that corroborated a true
     join; by the time the rim join was dropped, that true join was gone too (3 fragments
     placed; rim joins first: 7). On candidates replayed from 32 cached 12-piece vessels
-    (5 shapes, noise 0.05-0.2 % of D, seeds 0-2), two bowls gained (0.167 -> 0.500 and
-    0.667 -> 0.917), the other 30 came out the same, no false join either way (one-off
-    replays, BENCHMARKS.md, nineteenth session's design measurements).
+    (5 shapes, noise 0.05-0.2 % of D, seeds 0-1, bowls at 0.1-0.2 % seeds 0-2), two bowls
+    gained (0.167 -> 0.500 and 0.667 -> 0.917), the other 30 came out the same, no false
+    join either way (one-off replays, BENCHMARKS.md, nineteenth session's design
+    measurements).
     """
     return (j.score < MIN_UNCORROBORATED_SCORE, j.score, keys[j.a], keys[j.b])
 
@@ -1102,6 +1103,8 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     if placement:
         # each placement was polished against its component alone: polish all the seams
         # together once more, so that the errors along chains of placements even out
+        # (replays of 11 12-piece vessels: 5 gained, none lost; BENCHMARKS.md, nineteenth
+        # session's design measurements)
         joins = joins + placement
         poses = _polished_poses(poses, joins, data, keys, POLISH_ITERATIONS)
     poses, joins, rejected, feats = _in_scan_frames(poses, placed, component, joins,
