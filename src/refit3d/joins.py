@@ -444,8 +444,7 @@ def with_set_crowding(data: Sequence[MatchData]) -> list[MatchData]:
         Same order; the unmeasured ones with ``crowding`` set (``crowding_measured`` stays
         false).
     """
-    excess = [(float(d.crowding) - 1.0) * max(1.0, float(d.check_scale))
-              for d in data if d.crowding_measured]
+    excess = [crowding_at(d, 1.0) - 1.0 for d in data if d.crowding_measured]
     if not excess or len(excess) == len(data):
         return list(data)
     median = float(np.median(excess))
