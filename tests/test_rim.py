@@ -104,12 +104,13 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
         assert o.rim[0][:n_arc].all() and not d.smooth[0][:n_arc].all()
 
     def join(stations_a, stations_b):
-        # measured as staying where it is slid along its seam (joins.slide_locked)
+        # measured as staying where it is slid along its seam, its surfaces sliding onto
+        # themselves (joins.slide_locked)
         return joins.Join(a=0, b=1, curve_a=0, curve_b=0, transform=np.eye(4), score=30.0,
                           lcs_length=0, similarity=0.0, m=0, n=0, pairs=np.empty((0, 2)),
                           rms=0.0, seam_length=float(len(stations_a)), accepted=True,
                           reason="", seam=(np.asarray(stations_a), np.asarray(stations_b)),
-                          evidence={"slide_return": 0.0})
+                          evidence={"slide_return": 0.0, "slide_departure": 1.0})
 
     n0 = outl[0][1]
     # a 40-station seam on the end of fragment 0's rim arc: along the rim
@@ -117,10 +118,16 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     assert joins.rim_seam(along, out)
     assert not joins.rim_seam(along, data)  # no rim labels (not from with_rims): never
     # a join that the polish pulled back when slid along its seam is locked, rim or not
-    locked = dataclasses.replace(along, evidence={"slide_return": joins.MIN_SLIDE_RETURN})
+    locked = dataclasses.replace(along, evidence={"slide_return": joins.MIN_SLIDE_RETURN,
+                                                  "slide_departure": float("nan")})
     assert not joins.rim_seam(locked, out)
-    stays = dataclasses.replace(along, evidence={"slide_return": 0.1})
+    stays = dataclasses.replace(along, evidence={"slide_return": 0.1, "slide_departure": 1.0})
     assert joins.rim_seam(stays, out)
+    # so is one whose surfaces leave themselves when slid along it (a plane cut across a
+    # generic surface), however smooth the seam
+    held = dataclasses.replace(along, evidence={"slide_return": 0.1,
+                                                "slide_departure": joins.MIN_SLIDE_DEPARTURE})
+    assert not joins.rim_seam(held, out)
     # the same seam on the fracture lines of both fragments
     assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
                                    range(outl[1][1] + 5, outl[1][1] + 45)), out)

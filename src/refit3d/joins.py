@@ -231,6 +231,21 @@ MIN_SEAM_DEVIATION_H = 0.5
 SLIDE_H = 5.0
 MIN_SLIDE_RETURN = 0.5
 MIN_LOCKED_SCORE = 20.0
+#: A smooth seam that the polish does not pull back is still fixed by the surfaces beside
+#: it when, slid ``SLIDE_H`` spacings along it either way, the surface of each fragment
+#: within ``DEPARTURE_RADIUS_H`` spacings of the seam leaves itself by at least
+#: ``MIN_SLIDE_DEPARTURE`` times its own scatter (:func:`refit3d.seam.slide_departure`):
+#: a rim on a surface of revolution slides onto itself, a plane cut across a generic
+#: surface (a clean break of a scanned part) does not. On the cached candidates of 36
+#: 12-piece vessels (5 shapes, noise 0 to 0.2 % of D) and of the bunny scan bun045.ply cut
+#: in 8 by planes (3 seeds), the 240 wrong smooth-seam candidates of the vessels that scored
+#: at least ``MIN_LOCKED_SCORE`` and slid (rim joins) departed at most 1.33, the 4 wrong
+#: ones of the plane cuts (the true join slid 3-15 h along its cut) 3.4-7.8, the 8 true
+#: ones there 3.66-8.43 and the vessels' 9 true ones 0-4.63; below ``MIN_LOCKED_SCORE``
+#: wrong vessel joins along smooth stretches of fracture depart as far as true ones
+#: (twentieth session's design measurements, BENCHMARKS.md).
+MIN_SLIDE_DEPARTURE = 3.0
+DEPARTURE_RADIUS_H = 10.0
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
 #: A step between the two surfaces at the seam of ``STEP_FLOOR_H`` h plus ``STEP_SCATTER``
@@ -569,34 +584,55 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
 
 
 def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
-    """Whether the polish pulls join `j` back at least ``MIN_SLIDE_RETURN`` of the way when
-    it is slid ``SLIDE_H`` spacings along its seam, either way
-    (:func:`refit3d.seam.slide_return`; ``evidence["slide_return"]`` when the candidate
-    test measured it already). `data` are the fragments `j` indexes, in the frames of
+    """Whether join `j`, slid ``SLIDE_H`` spacings along its seam either way, is held where
+    it is: the polish pulls it back at least ``MIN_SLIDE_RETURN`` of the way
+    (:func:`refit3d.seam.slide_return`), or the surface beside the seam leaves itself by
+    at least ``MIN_SLIDE_DEPARTURE`` times its scatter (:func:`refit3d.seam.slide_departure`;
+    ``evidence["slide_return"]`` and ``evidence["slide_departure"]`` when the candidate
+    test measured them already). `data` are the fragments `j` indexes, in the frames of
     `j.transform`. A measure taken here is recorded in ``j.evidence`` (the assembly asks
     again on every pass, and the report shows it).
     """
     from refit3d import seam
 
-    back = j.evidence.get("slide_return")
-    if back is None:
+    if "slide_return" not in j.evidence or "slide_departure" not in j.evidence:
         da, db = data[j.a], data[j.b]
-        if len(j.seam[1]) < 3:
+        if len(j.seam[0]) < 3 or len(j.seam[1]) < 3:
             return False
         h = 0.5 * (da.h + db.h)
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
-        back = _slide_return(sides, j.transform, db.edges[j.curve_b][j.seam[1]], h)
-        j.evidence["slide_return"] = back
-    return back >= MIN_SLIDE_RETURN
+        back, departure = _slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
+                                      db, db.edges[j.curve_b][j.seam[1]], h)
+        j.evidence.update(slide_return=back, slide_departure=departure)
+    return _locked(j.evidence["slide_return"], j.evidence["slide_departure"])
 
 
-def _slide_return(sides: tuple, T: np.ndarray, seam_b: np.ndarray, h: float) -> float:
-    """:func:`refit3d.seam.slide_return` of a join with this module's slide and polish."""
+def _locked(back: float, departure: float) -> bool:
+    """Whether a join's slide test holds it: pulled back, or its surfaces depart
+    (``departure`` is NaN when not measurable, and then does not hold it)."""
+    return back >= MIN_SLIDE_RETURN or departure >= MIN_SLIDE_DEPARTURE
+
+
+def _slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
+                db: MatchData, seam_b: np.ndarray, h: float) -> tuple[float, float]:
+    """``(return, departure)`` of a join slid along its seam: :func:`refit3d.seam.slide_return`
+    with this module's slide and polish, and the smaller of the two fragments'
+    :func:`refit3d.seam.slide_departure` (against a scatter of at least ``STEP_FLOOR_H``
+    h; NaN when either is not measurable): slid along a surface that maps onto itself, the
+    other fragment still continues it, so both surfaces must depart to hold the join. The
+    departure is measured only when the return does not hold the join already (else NaN).
+    `seam_a` and `seam_b` are each fragment's seam stations in its own frame."""
     from refit3d import seam
 
-    return seam.slide_return(*sides, T, seam_b, h=h, slide=SLIDE_H * h,
+    back = seam.slide_return(*sides, T, seam_b, h=h, slide=SLIDE_H * h,
                              iterations=POLISH_STEPS)
+    if back >= MIN_SLIDE_RETURN:
+        return float(back), float("nan")
+    dep = [seam.slide_departure(d.points, d.normals, e, h=h, slide=SLIDE_H * h,
+                                radius=DEPARTURE_RADIUS_H * h, floor=STEP_FLOOR_H * h)
+           for d, e in ((da, seam_a), (db, seam_b))]
+    return float(back), float(np.min(dep))  # NaN if either is NaN
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
@@ -856,13 +892,16 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = verified_score(v, h)
-    if ambiguous and score >= MIN_LOCKED_SCORE and len(seam_b) >= 3:
-        back = _slide_return(sides, T, eb[seam_b], h)
-        ev.update(slide_return=back)
-        if back < MIN_SLIDE_RETURN:
-            ambiguous += f", and slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back)"
-        else:
+    if ambiguous and score >= MIN_LOCKED_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
+        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h)
+        ev.update(slide_return=back, slide_departure=departure)
+        if _locked(back, departure):
             ambiguous = ""
+        else:
+            beside = (f"and so do the surfaces beside it ({departure:.1f} times their scatter)"
+                      if np.isfinite(departure) else "(the surfaces beside it too short to tell)")
+            ambiguous += (f", and slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) "
+                          + beside)
     if ambiguous:
         accepted, check, reason = False, "smooth", ambiguous
     if accepted and score < MIN_SCORE:
@@ -1008,7 +1047,8 @@ def parameters() -> dict:
                 max_smooth_seam=MAX_SMOOTH_SEAM,
                 min_shaped_seam_h=MIN_SHAPED_SEAM_H, min_seam_deviation_h=MIN_SEAM_DEVIATION_H,
                 slide_h=SLIDE_H, min_slide_return=MIN_SLIDE_RETURN,
-                min_locked_score=MIN_LOCKED_SCORE,
+                min_locked_score=MIN_LOCKED_SCORE, min_slide_departure=MIN_SLIDE_DEPARTURE,
+                departure_radius_h=DEPARTURE_RADIUS_H,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
                 polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,

@@ -595,6 +595,68 @@ def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.nda
     return float(worst)
 
 
+def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.ndarray, *,
+                    h: float, slide: float, radius: float, floor: float = 0.0) -> float:
+    """How far a fragment's surface beside a seam leaves itself when slid along the seam.
+
+    The slides are those of :func:`slide_motions` (either way along the seam's circle or
+    line). A vessel's rim on a surface of revolution, slid about the vessel's axis, stays
+    on its own surface, and so does the surface beside it: a join along it is truly
+    ambiguous. A plane section of a generic surface (a clean break across a scanned part)
+    is as smooth a seam, but the surface beside it, slid along it, leaves itself: the
+    surfaces, not the contours, fix the join along such a seam. The departure of the
+    fragment's points within `radius` of the seam is the median distance of each slid
+    point to the tangent plane of its nearest point (slid points that leave the
+    fragment, farther than ``2 h`` from any point, are not counted), divided by the same
+    median for each point and its nearest other point, unslid, or by `floor` if that is
+    more (a noise-free sample lies on its own tangent planes to rounding): about 1 for a
+    surface that the slide maps onto itself (the sampling and the noise in both), more for
+    one it does not. The result is the smaller of the two slides' departures.
+
+    Parameters
+    ----------
+    points, normals : ndarray of shape (P, 3)
+        The fragment's points and unit normals.
+    seam_points : ndarray of shape (M, 3)
+        Points along the seam (M >= 3), in the fragment's frame.
+    h : float
+        Point spacing, coordinate units.
+    slide : float
+        Arc length of each slide, coordinate units.
+    radius : float
+        How far from the seam the surface is compared, coordinate units.
+    floor : float
+        Least scatter the departure is measured against, coordinate units.
+
+    Returns
+    -------
+    departure : float
+        Dimensionless; NaN when fewer than 10 points stay on the fragment after a slide.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    tree = cKDTree(p)
+    seam_tree = cKDTree(np.asarray(seam_points, dtype=np.float64))
+    band = p[np.isfinite(seam_tree.query(p, distance_upper_bound=radius)[0])]
+    if len(band) < 10:
+        return float("nan")
+
+    def offset(q: np.ndarray, k: np.ndarray) -> float:
+        return float(np.median(np.abs(np.sum((q - p[k]) * n[k], axis=1))))
+
+    _, k2 = tree.query(band, k=2)
+    own = max(offset(band, k2[:, 1]), floor, 1e-12 * h)
+    worst = np.inf
+    for M in slide_motions(seam_points, slide):
+        q = band @ M[:3, :3].T + M[:3, 3]
+        d, k = tree.query(q)
+        on = d < 2.0 * h
+        if on.sum() < 10:
+            return float("nan")
+        worst = min(worst, offset(q[on], k[on]) / own)
+    return float(worst)
+
+
 def seam_support(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
                  tol: float = 1.5) -> float:
     """How well b's edge lies along a's under `transform` (b -> a, ``(4, 4)``).
