@@ -231,19 +231,23 @@ MIN_SEAM_DEVIATION_H = 0.5
 SLIDE_H = 5.0
 MIN_SLIDE_RETURN = 0.5
 MIN_LOCKED_SCORE = 20.0
-#: A smooth seam that the polish does not pull back is still fixed by the surfaces beside
-#: it when, slid ``SLIDE_H`` spacings along it either way, the surface of each fragment
-#: within ``DEPARTURE_RADIUS_H`` spacings of the seam leaves itself by at least
-#: ``MIN_SLIDE_DEPARTURE`` times its own scatter (:func:`refit3d.seam.slide_departure`):
-#: a rim on a surface of revolution slides onto itself, a plane cut across a generic
-#: surface (a clean break of a scanned part) does not. On the cached candidates of 36
-#: 12-piece vessels (5 shapes, noise 0 to 0.2 % of D) and of the bunny scan bun045.ply cut
-#: in 8 by planes (3 seeds), the 240 wrong smooth-seam candidates of the vessels that scored
-#: at least ``MIN_LOCKED_SCORE`` and slid (rim joins) departed at most 1.33, the 4 wrong
-#: ones of the plane cuts (the true join slid 3-15 h along its cut) 3.4-7.8, the 8 true
-#: ones there 3.66-8.43 and the vessels' 9 true ones 0-4.63; below ``MIN_LOCKED_SCORE``
-#: wrong vessel joins along smooth stretches of fracture depart as far as true ones
-#: (twentieth session's design measurements, BENCHMARKS.md).
+#: A smooth seam is also held, whatever its score (from ``MIN_SCORE``), by the surfaces
+#: beside it: when, slid ``SLIDE_H`` spacings along it either way, the surface of each
+#: fragment within ``DEPARTURE_RADIUS_H`` spacings of the seam leaves itself by at least
+#: ``MIN_SLIDE_DEPARTURE`` times its own scatter (:func:`refit3d.seam.slide_departure`).
+#: A rim on a surface of revolution slides onto itself; a plane cut across a generic
+#: surface (a clean break of a scanned part) does not, and its join stands or falls by its
+#: score and, in the assembly, by corroboration, as a join along a shaped seam does. On
+#: the cached candidates of 36 12-piece vessels (5 shapes, noise 0 to 0.2 % of D) and of
+#: the bunny scan bun045.ply cut in 8 by planes (3 seeds): of the smooth-seam candidates
+#: that scored at least ``MIN_LOCKED_SCORE`` and slid, the vessels' 240 wrong ones (rim
+#: joins) departed at most 1.33, their 9 true ones 0-4.63, the plane cuts' 8 true ones
+#: 3.66-8.43 and 4 wrong ones (the true join slid 3-15 h along its cut) 3.4-7.8. Below
+#: that score some wrong vessel joins along smooth stretches of fracture depart as far
+#: as true ones; replayed through the assembly, the vessels came out as before (49
+#: candidates let through, no false join) and bun045.ply from 0.292 to 0.583 (0.417 with
+#: the test from ``MIN_LOCKED_SCORE`` only; twentieth session's design measurements,
+#: BENCHMARKS.md).
 MIN_SLIDE_DEPARTURE = 3.0
 DEPARTURE_RADIUS_H = 10.0
 #: The seam residual that halves a join's score, in h (:func:`_score`).
@@ -585,17 +589,20 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
 
 def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`, slid ``SLIDE_H`` spacings along its seam either way, is held where
-    it is: the polish pulls it back at least ``MIN_SLIDE_RETURN`` of the way
-    (:func:`refit3d.seam.slide_return`), or the surface beside the seam leaves itself by
-    at least ``MIN_SLIDE_DEPARTURE`` times its scatter (:func:`refit3d.seam.slide_departure`;
-    ``evidence["slide_return"]`` and ``evidence["slide_departure"]`` when the candidate
-    test measured them already). `data` are the fragments `j` indexes, in the frames of
-    `j.transform`. A measure taken here is recorded in ``j.evidence`` (the assembly asks
-    again on every pass, and the report shows it).
+    it is: the surfaces beside the seam leave themselves by at least
+    ``MIN_SLIDE_DEPARTURE`` times their scatter (:func:`refit3d.seam.slide_departure`),
+    or the polish pulls it back at least ``MIN_SLIDE_RETURN`` of the way
+    (:func:`refit3d.seam.slide_return`). ``evidence["slide_departure"]`` and
+    ``evidence["slide_return"]`` hold them when the candidate test measured them already;
+    `data` are the fragments `j` indexes, in the frames of `j.transform`. A measure taken
+    here is recorded in ``j.evidence`` (the assembly asks again on every pass, and the
+    report shows it).
     """
     from refit3d import seam
 
-    if "slide_return" not in j.evidence or "slide_departure" not in j.evidence:
+    ev = j.evidence
+    departure = ev.get("slide_departure", np.nan)
+    if "slide_return" not in ev and not departure >= MIN_SLIDE_DEPARTURE:
         da, db = data[j.a], data[j.b]
         if len(j.seam[0]) < 3 or len(j.seam[1]) < 3:
             return False
@@ -603,36 +610,41 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
         back, departure = _slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
-                                      db, db.edges[j.curve_b][j.seam[1]], h)
-        j.evidence.update(slide_return=back, slide_departure=departure)
-    return _locked(j.evidence["slide_return"], j.evidence["slide_departure"])
+                                      db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
+        ev.update(slide_return=back, slide_departure=departure)
+    return _locked(ev.get("slide_return", np.nan), departure)
 
 
 def _locked(back: float, departure: float) -> bool:
-    """Whether a join's slide test holds it: pulled back, or its surfaces depart
-    (``departure`` is NaN when not measurable, and then does not hold it)."""
-    return back >= MIN_SLIDE_RETURN or departure >= MIN_SLIDE_DEPARTURE
+    """Whether a join's slide test holds it: its surfaces depart, or it is pulled back
+    (either NaN when not measured or not measurable, and then it does not hold it)."""
+    return departure >= MIN_SLIDE_DEPARTURE or back >= MIN_SLIDE_RETURN
 
 
 def _slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
-                db: MatchData, seam_b: np.ndarray, h: float) -> tuple[float, float]:
-    """``(return, departure)`` of a join slid along its seam: :func:`refit3d.seam.slide_return`
-    with this module's slide and polish, and the smaller of the two fragments'
-    :func:`refit3d.seam.slide_departure` (against a scatter of at least ``STEP_FLOOR_H``
-    h; NaN when either is not measurable): slid along a surface that maps onto itself, the
-    other fragment still continues it, so both surfaces must depart to hold the join. The
-    departure is measured only when the return does not hold the join already (else NaN).
-    `seam_a` and `seam_b` are each fragment's seam stations in its own frame."""
+                db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
+                ) -> tuple[float, float]:
+    """``(return, departure)`` of a join slid along its seam.
+
+    The departure is the smaller of the two fragments' :func:`refit3d.seam.slide_departure`
+    (against a scatter of at least ``STEP_FLOOR_H`` h; NaN when either is not measurable):
+    slid along a surface that maps onto itself, the other fragment still continues it, so
+    both surfaces must depart to hold the join. Only when they do not, and with `pull`, is
+    the return measured (:func:`refit3d.seam.slide_return` with this module's slide and
+    polish; else NaN). `seam_a` and `seam_b` are each fragment's seam stations in its own
+    frame.
+    """
     from refit3d import seam
 
+    dep = float(np.min([seam.slide_departure(d.points, d.normals, e, h=h, slide=SLIDE_H * h,
+                                             radius=DEPARTURE_RADIUS_H * h,
+                                             floor=STEP_FLOOR_H * h)
+                        for d, e in ((da, seam_a), (db, seam_b))]))  # NaN if either is
+    if dep >= MIN_SLIDE_DEPARTURE or not pull:
+        return float("nan"), dep
     back = seam.slide_return(*sides, T, seam_b, h=h, slide=SLIDE_H * h,
                              iterations=POLISH_STEPS)
-    if back >= MIN_SLIDE_RETURN:
-        return float(back), float("nan")
-    dep = [seam.slide_departure(d.points, d.normals, e, h=h, slide=SLIDE_H * h,
-                                radius=DEPARTURE_RADIUS_H * h, floor=STEP_FLOOR_H * h)
-           for d, e in ((da, seam_a), (db, seam_b))]
-    return float(back), float(np.min(dep))  # NaN if either is NaN
+    return float(back), dep
 
 
 #: Neighbours of the tangent planes that polish and verify a join (:func:`normal_neighbours`).
@@ -892,16 +904,21 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     ev = dict(v.evidence)
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = verified_score(v, h)
-    if ambiguous and score >= MIN_LOCKED_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
-        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h)
-        ev.update(slide_return=back, slide_departure=departure)
+    if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
+        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
+                                      pull=score >= MIN_LOCKED_SCORE)
+        ev.update(slide_departure=departure)
+        if np.isfinite(back):
+            ev.update(slide_return=back)
         if _locked(back, departure):
             ambiguous = ""
         else:
-            beside = (f"and so do the surfaces beside it ({departure:.1f} times their scatter)"
-                      if np.isfinite(departure) else "(the surfaces beside it too short to tell)")
-            ambiguous += (f", and slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) "
-                          + beside)
+            beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
+                      "their scatter)" if np.isfinite(departure)
+                      else "the surfaces beside it too short to tell")
+            pulled = (f"slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) and "
+                      if np.isfinite(back) else "")
+            ambiguous += f", and {pulled}{beside}"
     if ambiguous:
         accepted, check, reason = False, "smooth", ambiguous
     if accepted and score < MIN_SCORE:
