@@ -28,3 +28,22 @@ def debris(points: np.ndarray, n: int, clearance: float, seed: int = 0) -> np.nd
         q = rng.uniform(lo, hi, (4 * n, 3))
         out = np.vstack([out, q[tree.query(q)[0] >= clearance]])
     return out[:n]
+
+
+def noisy_sheet(height, sigma: float = 0.02, seed: int = 0, side: int = 1):
+    """Points of the sheet ``z = height(x, y)`` on the side ``side * y > 0`` of the x axis,
+    on a jittered 0.5 grid with noise `sigma` along z; analytic normals; and its edge row
+    at ``y = 0.25 side`` (the seam), x in [-12, 12]."""
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.arange(-15.0, 15.0 + 1e-9, 0.5), np.arange(0.25, 10.0, 0.5))
+    x = x.ravel() + rng.uniform(-0.1, 0.1, x.size)
+    y = side * (y.ravel() + rng.uniform(-0.1, 0.1, y.size))
+    eps = 1e-4
+    zx = (height(x + eps, y) - height(x - eps, y)) / (2 * eps)
+    zy = (height(x, y + eps) - height(x, y - eps)) / (2 * eps)
+    n = np.column_stack([-zx, -zy, np.ones_like(x)])
+    pts = np.column_stack([x, y, height(x, y) + rng.normal(0.0, sigma, x.size)])
+    g = np.arange(-12.0, 12.0 + 1e-9, 0.5)
+    row = np.full_like(g, 0.25 * side)
+    edge = np.column_stack([g, row, height(g, row)])
+    return pts, n / np.linalg.norm(n, axis=1, keepdims=True), edge

@@ -329,3 +329,30 @@ def test_a_fragment_whose_crowding_cannot_be_measured_gets_the_sets_median():
     assert got[4].crowding == pytest.approx(1.05)  # 0.2 in discs 4 times as wide
     alone = [data(1.0, False), data(1.0, False)]
     assert [d.crowding for d in joins.with_set_crowding(alone)] == [1.0, 1.0]
+
+
+def test_a_smooth_seam_is_held_by_surfaces_that_leave_themselves_when_slid_along_it():
+    from _helpers import noisy_sheet
+
+    def pair(height):
+        (pa, na, ea), (pb, nb, eb) = (noisy_sheet(height, seed=k, side=s)
+                                      for k, s in ((1, 1), (2, -1)))
+        data = [joins.MatchData(h=0.5, curves=[None], frames=[None], edges=[e], smooth=[None],
+                                points=p, normals=n) for p, n, e in ((pa, na, ea), (pb, nb, eb))]
+        j = joins.Join(a=0, b=1, curve_a=0, curve_b=0, transform=np.eye(4), score=30.0,
+                       lcs_length=0, similarity=0.0, m=0, n=0, pairs=np.empty((0, 2)), rms=0.0,
+                       seam_length=24.0, accepted=True, reason="",
+                       seam=(np.arange(len(ea)), np.arange(len(eb))), evidence={})
+        return j, data
+
+    # a straight cut across a twisted sheet (its slope across the cut changes along it):
+    # slid along the cut, both halves leave themselves; held without a polish
+    j, data = pair(lambda x, y: 0.4 * y + 0.05 * x * y)
+    assert joins.slide_locked(j, data)
+    assert j.evidence["slide_departure"] >= joins.MIN_SLIDE_DEPARTURE
+    assert not np.isfinite(j.evidence["slide_return"])
+    # the same cut across a sheet that is a cylinder along it: both halves slide onto
+    # themselves, and the polish leaves the slid join where it is
+    j, data = pair(lambda x, y: 0.4 * y + 0.03 * y**2)
+    assert not joins.slide_locked(j, data)
+    assert j.evidence["slide_departure"] < 1.5 and j.evidence["slide_return"] < 0.1

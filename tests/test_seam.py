@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from _helpers import noisy_sheet
 from refit3d import seam
 
 
@@ -325,36 +326,19 @@ def test_slide_return_tells_a_locked_seam_from_a_sliding_one():
     assert seam.slide_return(a, b, G, b.edge, h=0.5, slide=2.5) < 0.1
 
 
-def _noisy_sheet(height, sigma=0.02, seed=0):
-    """Points of the sheet ``z = height(x, y)``, y > 0, on a jittered 0.5 grid with noise
-    `sigma` along z, analytic normals, and its edge row at y = 0.25 (the seam)."""
-    rng = np.random.default_rng(seed)
-    x, y = np.meshgrid(np.arange(-15.0, 15.0 + 1e-9, 0.5), np.arange(0.25, 10.0, 0.5))
-    x = x.ravel() + rng.uniform(-0.1, 0.1, x.size)
-    y = y.ravel() + rng.uniform(-0.1, 0.1, y.size)
-    eps = 1e-4
-    zx = (height(x + eps, y) - height(x - eps, y)) / (2 * eps)
-    zy = (height(x, y + eps) - height(x, y - eps)) / (2 * eps)
-    n = np.column_stack([-zx, -zy, np.ones_like(x)])
-    pts = np.column_stack([x, y, height(x, y) + rng.normal(0.0, sigma, x.size)])
-    g = np.arange(-12.0, 12.0 + 1e-9, 0.5)
-    edge = np.column_stack([g, np.full_like(g, 0.25), height(g, np.full_like(g, 0.25))])
-    return pts, n / np.linalg.norm(n, axis=1, keepdims=True), edge
-
-
 def test_slide_departure_tells_a_surface_that_slides_onto_itself_from_one_that_does_not():
     # a sheet that is a cylinder along the seam, and a sphere cut along a plane section:
     # slid along the seam (a line, a circle) each maps onto itself, and its points lie
     # from their slid neighbours as they do from their own (the noise and the sampling)
     for height in (lambda x, y: 0.4 * y + 0.03 * y**2,
                    lambda x, y: 30.0 - np.sqrt(900.0 - x**2 - y**2)):
-        pts, nrm, edge = _noisy_sheet(height)
+        pts, nrm, edge = noisy_sheet(height)
         d = seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0)
         assert 0.7 < d < 1.5
     # a twisted sheet cut along a straight line: its slope across the seam changes along
     # it by 0.05 per unit, so 2.5 units along, the surface 1-5 units from the seam stands
     # 0.1-0.6 off itself, against a noise of 0.02
-    pts, nrm, edge = _noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)
+    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)
     assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) > 5.0
     # a seam too short to slide along: nothing stays on the fragment
     assert np.isnan(seam.slide_departure(pts[:5], nrm[:5], edge, h=0.5, slide=2.5, radius=5.0))
