@@ -631,7 +631,8 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     Returns
     -------
     departure : float
-        Dimensionless; NaN when fewer than 10 points stay on the fragment after a slide.
+        Dimensionless; NaN when fewer than 10 points lie within `radius` of the seam, or
+        stay on the fragment after a slide.
     """
     p = np.asarray(points, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
