@@ -573,10 +573,11 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
 
     The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
-    counted as smooth. False without rim labels, and for a join that the polish pulls back
-    when it is slid along its seam (:func:`slide_locked`): its seam's ends and shape lock
-    it, however smooth the seam (the "rim" of a real scan is often just where plane cuts
-    of similar radius run).
+    counted as smooth. False without rim labels, and for a join that its slide test holds
+    (:func:`slide_locked`: the surfaces beside the seam leave themselves slid along it, or
+    the polish pulls it back): its surfaces, or its seam's ends and shape, lock it, however
+    smooth the seam (the "rim" of a real scan is often just where plane cuts of similar
+    radius run).
     """
     da, db = data[j.a], data[j.b]
     if not (da.rim and db.rim):
