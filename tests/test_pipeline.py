@@ -721,10 +721,13 @@ def test_weak_bridges_are_dropped_one_at_a_time():
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
 
 
-def test_a_densely_scanned_jar_broken_in_two_joins():
+@pytest.mark.parametrize("shape", ["jar", "bowl"])
+def test_a_densely_scanned_vessel_broken_in_two_joins(shape):
     # 40,000 points per piece: the check points are thinned (check_points) and the jigsaw
-    # fit's discs grow with their spacing; before, the true join failed it (fill 1.67)
-    v = synth.make_broken_vessel(shape="jar", pieces=2, noise=0.0005, points=80000, seed=0)
+    # fit's discs grow with their spacing; before, the jar's true join failed it (fill
+    # 1.67). The bowl's true proposal ranked behind the slides of its rims along each
+    # other, which at this density filled the list (joins.SMOOTH_PROPOSALS)
+    v = synth.make_broken_vessel(shape=shape, pieces=2, noise=0.0005, points=80000, seed=0)
     a, b = _fragments(v)
     joins = pipeline.match_pair(a, b, pipeline.Params())
     pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}

@@ -192,6 +192,19 @@ VERIFIED_PER_CURVE_PAIR = 10
 #: session's design measurements).
 PROPOSALS_PER_CURVE_PAIR = 30
 RANKED_VERIFIED = 5
+#: Of the ``PROPOSALS_PER_CURVE_PAIR``, at most this many proposed by two stations that both
+#: lie on smooth stretches (``MatchData.smooth``). Two such stretches of one radius (a rim
+#: on a rim, flipped over) fit each other at every slide along them: one ambiguity, which
+#: the verification rejects, but one that yields a distinct proposal every
+#: ``MOTION_SEPARATION_H`` spacings, so it takes more of the list the denser the scan. A
+#: bowl broken in two at 80,000 points (seeds 0-2) found no join: its true proposal ranked
+#: 55th behind the slides of the rims (local soft supports 29.5-30.3 against 26.4), all ten
+#: verified were rim joins; at 30,000 points it joined. With the cap it joins at 80,000
+#: and 150,000 points. The cap is the number verified, not zero: a bowl's true seams run
+#: along smooth stretches too, and leaving such proposals out cost 6-piece bowls 0.889 ->
+#: 0.722 at 0.2 % noise and a false join at 0.1 % (fourteenth session's design
+#: measurements; twenty-first session's, BENCHMARKS.md).
+SMOOTH_PROPOSALS = 10
 SCREEN_STEPS = 2
 #: Most Gauss-Newton steps of each proposal's polish (:func:`refit3d.seam.polish_sides`).
 POLISH_STEPS = 15
@@ -769,7 +782,8 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`). The
     ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
-    proposing station) are screened down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
+    proposing station; at most ``SMOOTH_PROPOSALS`` from two smooth stretches) are screened
+    down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
     and the best of the rest after a short polish), which are polished
     (:func:`refit3d.seam.polish_sides`: edges meet, surfaces continue) and verified
     (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of
@@ -824,10 +838,12 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
                 continue
             motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
+            smooth = np.tile(da.smooth[ia][sa[pi]] & db.smooth[ib][sb[pj]], 2)
             order, _ = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
                                          scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
                                          closed_b=cb.closed, top=PROPOSALS_PER_CURVE_PAIR,
-                                         min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a)
+                                         min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a,
+                                         capped=smooth, cap=SMOOTH_PROPOSALS)
             sides = (side_a, _side(db, ib, sides_b, h))
             for T0, done in _screened(motions[order], sides, h):
                 joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol,
@@ -1059,7 +1075,8 @@ def parameters() -> dict:
                 motion_separation_h=MOTION_SEPARATION_H,
                 verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR,
                 proposals_per_curve_pair=PROPOSALS_PER_CURVE_PAIR,
-                ranked_verified=RANKED_VERIFIED, screen_steps=SCREEN_STEPS,
+                smooth_proposals=SMOOTH_PROPOSALS, ranked_verified=RANKED_VERIFIED,
+                screen_steps=SCREEN_STEPS,
                 polish_steps=POLISH_STEPS, seam_tol_h=SEAM_TOL_H,
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,
                 max_smooth_seam=MAX_SMOOTH_SEAM,

@@ -172,6 +172,8 @@ def rank_motions(
     top: int,
     min_separation: float,
     tree_a: cKDTree | None = None,
+    capped: np.ndarray | None = None,
+    cap: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The `top` motions under which b's contour lies best along a's near their anchors.
 
@@ -205,6 +207,9 @@ def rank_motions(
         Two motions are the same when they move b's stations by less than this, on average.
     tree_a : cKDTree, optional
         Tree on `stations_a`.
+    capped : ndarray of shape (K,), bool, optional
+        Motions of which at most `cap` are returned (:func:`distinct_motions`).
+    cap : int
 
     Returns
     -------
@@ -233,17 +238,22 @@ def rank_motions(
     order = np.lexsort((np.arange(K), -support))
     order = order[support[order] > 0]
     keep_arr = distinct_motions(motions, order, stations_b[:: max(1, mb // 100)],
-                                min_separation=min_separation, top=top)
+                                min_separation=min_separation, top=top, capped=capped,
+                                cap=cap)
     return keep_arr, support[keep_arr]
 
 
 def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, *,
-                     min_separation: float, top: int) -> np.ndarray:
+                     min_separation: float, top: int, capped: np.ndarray | None = None,
+                     cap: int = 0) -> np.ndarray:
     """The first `top` motions of `order` that are not near duplicates of one taken before.
 
     Greedy: a motion is kept unless it moves the `probe` points ``(P, 3)`` within
     `min_separation` (mean displacement, coordinate units) of where a motion kept before it
     moves them. Each kept motion strikes out its near duplicates among a chunk at once.
+    Once `cap` motions flagged by `capped` are kept, the other flagged ones are passed
+    over (and strike out nothing): a family of near-equal proposals, such as the slides of
+    one smooth stretch along another, cannot fill the list.
 
     Parameters
     ----------
@@ -254,6 +264,9 @@ def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, 
         Points of the moving fragment, in its own frame.
     min_separation : float
     top : int
+    capped : ndarray of shape (K,), bool, optional
+        Flags motions of which at most `cap` are kept (none flagged when omitted).
+    cap : int
 
     Returns
     -------
@@ -262,10 +275,13 @@ def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, 
     """
     keep: list[int] = []
     kept_pos: list[np.ndarray] = []
+    n_capped = 0
     for s in range(0, len(order), 128):
         if len(keep) >= top:
             break
         chunk = order[s:s + 128]
+        if capped is not None and n_capped >= cap:
+            chunk = chunk[~capped[chunk]]
         pos = np.einsum("kij,pj->kpi", motions[chunk, :3, :3], probe)
         pos += motions[chunk, None, :3, 3]
         alive = np.arange(len(chunk))
@@ -273,6 +289,10 @@ def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, 
             alive = alive[np.linalg.norm(pos[alive] - q, axis=2).mean(axis=1) >= min_separation]
         while len(keep) < top and len(alive):
             c, alive = alive[0], alive[1:]
+            if capped is not None and capped[chunk[c]]:
+                if n_capped >= cap:
+                    continue
+                n_capped += 1
             keep.append(int(chunk[c]))
             kept_pos.append(pos[c])
             alive = alive[np.linalg.norm(pos[alive] - pos[c], axis=2).mean(axis=1)
