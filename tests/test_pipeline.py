@@ -736,3 +736,20 @@ def test_a_densely_scanned_vessel_broken_in_two_joins(shape):
     assert best.accepted
     gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
     assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.01 * v.ground_truth["diameter"]
+
+
+def test_continuity_is_checked_on_thinned_check_points(monkeypatch):
+    # A dense scan's check points are thinned to a fixed count (joins.MAX_CHECK_POINTS):
+    # at 1,000,000 points, 6.6 times one per h voxel. Emulated here on a small vessel with
+    # 200 check points (about 7 times): the continuity discs must grow with the spacing, as
+    # the fill discs do, or they hold no points and the true join is rejected for want of any
+    monkeypatch.setattr(joins, "MAX_CHECK_POINTS", 200)
+    v = synth.make_broken_vessel(shape="jar", pieces=2, noise=0.0005, points=30000, seed=0)
+    a, b = _fragments(v)
+    best = pipeline.match_pair(a, b, pipeline.Params())[0]
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    true = np.linalg.inv(pose[a.name]) @ pose[b.name]
+    assert best.accepted, best.reason
+    assert best.evidence["continuity_stations"] > 0
+    gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
+    assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.01 * v.ground_truth["diameter"]

@@ -1000,7 +1000,7 @@ def verify_join(
     2. *No overlap*: of the points of each fragment farther than ``away h`` from the seam,
        at most ``max_overlap`` lie within ``overlap_dist h`` of the other fragment's points.
     3. *Continuity*: at each seam station, the principal directions of A's and B's normals
-       within ``local_radius h`` agree: their median angle, less ``bend_allowance`` times
+       within ``local_radius h fill_scale`` agree: their median angle, less ``bend_allowance`` times
        the bend each surface shows on its own side over the same distance, is at most
        ``max_normal_angle`` degrees (``normal_agreement`` reports the median cosine); and
        the centroids of A's and B's local points lie on opposite sides of the station
@@ -1051,7 +1051,11 @@ def verify_join(
         then hold as many points per disc, and as many discs per window, as points one per
         ``h`` voxel do at 1 (a bowl broken in two, 400,000 points: fill median 1.01 at the
         true pose, 70 % of the stations within tolerance with the window unscaled, 83 %
-        scaled). Below 1 counts as 1.
+        scaled). Below 1 counts as 1. The continuity test's and the surface step's discs
+        (``local_radius h``) grow by the same factor: unscaled, the discs of a bowl broken
+        in two at 1,000,000 points (check points 6.6 times one per ``h`` voxel) held fewer
+        than 3 points each and its true join, 0.2 % of D from the true pose, was rejected
+        for want of any.
     fill_crowding : float
         How much fuller the two fragments' points fill a disc at a seam than one's inside,
         from thinning each on its own (:func:`refit3d.joins.seam_crowding`); the fill is
@@ -1154,9 +1158,11 @@ def verify_join(
                        f"{other} away from the seam")
 
     # (v) one surface across the seam: the step between A and B, for the join's score
+    # the continuity discs, grown with the check points' spacing as the fill discs are
+    local_r = th.local_radius * h * max(1.0, fill_scale)
     on = SA[on_a]
     fits = surface_step(A, tree_a, B0, tree_b0, on[:: max(1, len(on) // STEP_STATIONS)],
-                        to_b, radius=th.local_radius * h)
+                        to_b, radius=local_r)
     step, scatter = np.median(fits, axis=0) if len(fits) else (0.0, 0.0)
     ev.update({"surface_step_h": float(step / h), "surface_noise_h": float(scatter / h),
                "step_stations": len(fits)})
@@ -1192,7 +1198,7 @@ def verify_join(
     bend = {"normal_angle_deg": 90.0, "expected_bend_deg": 0.0, "bend_excess_deg": 90.0}
     n_valid = 0
     if sel.size:
-        r = th.local_radius * h
+        r = local_r
         st = SA[sel]
         na, ca, cnta = _local_frames(st, A, NA, tree_a, r)
         nb, cb, cntb = _local_frames(st, B, NB, tree_b0, r, to_b)
