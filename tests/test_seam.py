@@ -112,29 +112,36 @@ def test_rank_motions_dedupes_like_the_plain_greedy_loop():
     motions[:, :3, 3] = rng.normal(scale=1.5, size=(400, 3))
     anchors = rng.integers(0, 150, 400)
     flagged = rng.uniform(size=400) < 0.5
-    for top, cap in ((10, 400), (60, 400), (60, 7)):
-        # at most `cap` of the flagged motions are kept; one passed over strikes out nothing
-        order, support = seam.rank_motions(motions, a, a, anchors, scale=1.0, half_window=10,
-                                           closed_b=True, top=top, min_separation=1.0,
-                                           capped=flagged, cap=cap)
-        one = [seam.rank_motions(motions[k:k + 1], a, a, anchors[k:k + 1], scale=1.0,
-                                 half_window=10, closed_b=True, top=1,
-                                 min_separation=1.0)[1] for k in range(400)]
-        full = np.array([x[0] if len(x) else 0.0 for x in one])
-        probe = a[:: max(1, len(a) // 100)]
+    one = [seam.rank_motions(motions[k:k + 1], a, a, anchors[k:k + 1], scale=1.0,
+                             half_window=10, closed_b=True, top=1,
+                             min_separation=1.0)[1] for k in range(400)]
+    full = np.array([x[0] if len(x) else 0.0 for x in one])
+    probe = a[:: max(1, len(a) // 100)]
+
+    def greedy(top, cap):
         keep: list[int] = []
         for o in np.lexsort((np.arange(400), -full)):
             if len(keep) == top or full[o] <= 0:
                 break
             if flagged[o] and flagged[keep].sum() >= cap:
-                continue
+                continue  # passed over: strikes out nothing
             pos = probe + motions[o, :3, 3]
             if all(np.linalg.norm(pos - (probe + motions[k, :3, 3]), axis=1).mean() >= 1.0
                    for k in keep):
                 keep.append(int(o))
+        return keep
+
+    for top, cap in ((10, 400), (60, 400), (60, 7)):
+        # the list with at most `cap` flagged motions, then the plain list's others
+        order, support = seam.rank_motions(motions, a, a, anchors, scale=1.0, half_window=10,
+                                           closed_b=True, top=top, min_separation=1.0,
+                                           capped=flagged, cap=cap)
+        capped = greedy(top, cap)
+        keep = capped + [k for k in greedy(top, 400) if k not in capped]
         assert list(order) == keep
         np.testing.assert_allclose(support, full[keep])
-    assert flagged[order].sum() == 7 and len(order) == 60  # the cap bit, the top filled
+    assert flagged[capped].sum() == 7 and len(capped) == 60  # the cap bit, the top filled
+    assert len(order) > 60  # the plain list's flagged motions follow
 
 
 def test_circle_deviation_of_a_circle_a_line_and_a_wiggle():

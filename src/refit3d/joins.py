@@ -203,7 +203,11 @@ RANKED_VERIFIED = 5
 #: and 150,000 points. The cap is the number verified, not zero: a bowl's true seams run
 #: along smooth stretches too, and leaving such proposals out cost 6-piece bowls 0.889 ->
 #: 0.722 at 0.2 % noise and a false join at 0.1 % (fourteenth session's design
-#: measurements; twenty-first session's, BENCHMARKS.md).
+#: measurements). The proposals that the cap passed over but the plain list held follow
+#: the capped list (:func:`refit3d.seam.rank_motions`), so that the cap only adds: with it
+#: alone a 12-piece plate at 100,000 points and 0.2 % noise lost a true join and a
+#: component was placed 54 degrees off (part accuracy 1.00 -> 0.67; twenty-first
+#: session's design measurements, BENCHMARKS.md).
 SMOOTH_PROPOSALS = 10
 SCREEN_STEPS = 2
 #: Most Gauss-Newton steps of each proposal's polish (:func:`refit3d.seam.polish_sides`).
@@ -782,7 +786,8 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     Darboux frames on top of each other (:func:`refit3d.seam.frame_motions`). The
     ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
-    proposing station; at most ``SMOOTH_PROPOSALS`` from two smooth stretches) are screened
+    proposing station; at most ``SMOOTH_PROPOSALS`` from two smooth stretches, then the
+    others that the plain list would hold) are screened
     down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
     and the best of the rest after a short polish), which are polished
     (:func:`refit3d.seam.polish_sides`: edges meet, surfaces continue) and verified

@@ -175,7 +175,8 @@ def rank_motions(
     capped: np.ndarray | None = None,
     cap: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The `top` motions under which b's contour lies best along a's near their anchors.
+    """The `top` motions under which b's contour lies best along a's near their anchors
+    (more with `capped`).
 
     Each motion was proposed by one station pair; its *local soft support* is
     ``sum exp(-(d_k / scale)^2)`` over the stations ``k`` of b within `half_window`
@@ -208,14 +209,17 @@ def rank_motions(
     tree_a : cKDTree, optional
         Tree on `stations_a`.
     capped : ndarray of shape (K,), bool, optional
-        Motions of which at most `cap` are returned (:func:`distinct_motions`).
+        Motions of which at most `cap` count among the `top` (:func:`distinct_motions`);
+        the plain list's own (without a cap) follow those, so that nothing it held is
+        lost: up to ``2 top`` motions in all.
     cap : int
 
     Returns
     -------
-    order : ndarray of shape (<= top,), int64
-        Indices into `motions`, best first (ties: lower index).
-    support : ndarray of shape (<= top,), float64
+    order : ndarray of shape (<= top,) (<= 2 top with `capped`), int64
+        Indices into `motions`, best first (ties: lower index); with `capped`, the capped
+        list best first, then the plain list's others best first.
+    support : ndarray of the same shape, float64
         Local soft support of each.
     """
     tree_a = cKDTree(stations_a) if tree_a is None else tree_a
@@ -237,9 +241,12 @@ def rank_motions(
         support[s:s + batch] = np.exp(-(d.reshape(len(T), -1) / scale) ** 2).sum(axis=1)
     order = np.lexsort((np.arange(K), -support))
     order = order[support[order] > 0]
-    keep_arr = distinct_motions(motions, order, stations_b[:: max(1, mb // 100)],
-                                min_separation=min_separation, top=top, capped=capped,
-                                cap=cap)
+    probe = stations_b[:: max(1, mb // 100)]
+    keep_arr = distinct_motions(motions, order, probe, min_separation=min_separation,
+                                top=top, capped=capped, cap=cap)
+    if capped is not None:
+        plain = distinct_motions(motions, order, probe, min_separation=min_separation, top=top)
+        keep_arr = np.concatenate([keep_arr, plain[~np.isin(plain, keep_arr)]])
     return keep_arr, support[keep_arr]
 
 
