@@ -206,8 +206,10 @@ RANKED_VERIFIED = 5
 #: measurements). The proposals that the cap passed over but the plain list held follow
 #: the capped list (:func:`refit3d.seam.rank_motions`), so that the cap only adds: with it
 #: alone a 12-piece plate at 100,000 points and 0.2 % noise lost a true join and a
-#: component was placed 54 degrees off (part accuracy 1.00 -> 0.67; twenty-first
-#: session's design measurements, BENCHMARKS.md).
+#: component was placed 54 degrees off (part accuracy 1.00 -> 0.67). A cost: a bowl broken
+#: in two at 1,000,000 points, which the cap alone joined, finds no join again (presumably
+#: the plain list's slides take the screen's places; twenty-first session's design
+#: measurements, BENCHMARKS.md).
 SMOOTH_PROPOSALS = 10
 SCREEN_STEPS = 2
 #: Most Gauss-Newton steps of each proposal's polish (:func:`refit3d.seam.polish_sides`).
