@@ -789,9 +789,8 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
     ``PROPOSALS_PER_CURVE_PAIR`` distinct proposals with the best local soft support
     (:func:`refit3d.seam.rank_motions`: how closely b's contour follows a's near the
     proposing station; at most ``SMOOTH_PROPOSALS`` from two smooth stretches, then the
-    others that the plain list would hold) are screened
-    down to ``VERIFIED_PER_CURVE_PAIR`` (the best ranked,
-    and the best of the rest after a short polish), which are polished
+    others that the plain list would hold) are screened down to ``VERIFIED_PER_CURVE_PAIR``
+    (the best ranked, and the best of the rest after a short polish), which are polished
     (:func:`refit3d.seam.polish_sides`: edges meet, surfaces continue) and verified
     (:func:`refit3d.align.verify_join`). The fuzzy LCS (eq 15) of
     the two feature strings along each aligned seam gives the paper's L and xi.

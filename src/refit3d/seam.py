@@ -244,7 +244,8 @@ def rank_motions(
     probe = stations_b[:: max(1, mb // 100)]
     keep_arr = distinct_motions(motions, order, probe, min_separation=min_separation,
                                 top=top, capped=capped, cap=cap)
-    if capped is not None:
+    if capped is not None and capped[keep_arr].sum() >= cap:
+        # the cap may have passed motions over (below it the plain list is the same one)
         plain = distinct_motions(motions, order, probe, min_separation=min_separation, top=top)
         keep_arr = np.concatenate([keep_arr, plain[~np.isin(plain, keep_arr)]])
     return keep_arr, support[keep_arr]
