@@ -8,7 +8,9 @@ best-anchor alignment, unplaced counted wrong), median and RMSE of the rotation 
 (degrees) and translation error of the placed fragments, the joins used and how many of them
 are false (a wrong placement: under the join's transform the moving fragment's points land
 more than 5% of the diameter, RMS, from where the truth puts them; a correct pairing that is
-merely imprecise is not counted), and the wall time.
+merely imprecise is not counted), the fragments misplaced (more than 5% of the diameter,
+RMS, off the rest of their own component: :attr:`refit3d.metrics.Score.misplaced`, which
+also counts placements made without a join), and the wall time.
 
 ``--scan`` makes the pieces less ideal, as separate real scans are: ``density`` keeps a
 random 40-100 % of each piece's points (each scanned at its own density), ``debris`` adds
@@ -75,7 +77,8 @@ def run_one(shape: str, pieces: int, noise: float, points: int, seed: int, jobs:
                 rot_rmse=float(np.sqrt(np.mean(rot**2))) if len(rot) else float("nan"),
                 tr_med=float(np.median(tr)) if len(tr) else float("nan"),
                 tr_rmse=float(np.sqrt(np.mean(tr**2))) if len(tr) else float("nan"),
-                joins=len(res.joins), false=false_joins(res, v.ground_truth), time=dt)
+                joins=len(res.joins), false=false_joins(res, v.ground_truth),
+                misplaced=int(sc.misplaced.sum()), time=dt)
 
 
 def main(argv: list[str]) -> None:
@@ -99,16 +102,18 @@ def main(argv: list[str]) -> None:
                 rows.append([shape, pieces, noise, a.seeds, m["part_accuracy"],
                              f"{m['placed']:.1f}", m["rot_med"], m["rot_rmse"], m["tr_med"],
                              m["tr_rmse"], f"{m['joins']:.1f}",
-                             int(sum(r["false"] for r in runs)), m["time"]])
+                             int(sum(r["false"] for r in runs)),
+                             int(sum(r["misplaced"] for r in runs)), m["time"]])
                 print(rows[-1], flush=True)
     header = ["shape", "pieces", "noise (x D)", "seeds", "part acc", "placed",
               "rot med (deg)", "rot RMSE", "trans med", "trans RMSE", "joins", "false joins",
-              "time (s)"]
+              "misplaced", "time (s)"]
     overall = float(np.mean([r["part_accuracy"] for r in per]))
     title = "Reassembly accuracy (synthetic vessels)"
     if a.scan != "clean":
         title += f", pieces scanned with {a.scan} (--scan {a.scan})"
     record(title, markdown_table(header, rows),
            notes=f"Mean part accuracy over all {len(per)} runs: {overall:.3f}; false joins "
-                 f"in total: {sum(r['false'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
+                 f"in total: {sum(r['false'] for r in per)}; misplaced fragments in total: "
+                 f"{sum(r['misplaced'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
                  f"{a.points} points per vessel; errors over placed fragments.")

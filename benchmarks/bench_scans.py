@@ -9,7 +9,8 @@ changes. Each scan (default: the Stanford bunny range scans of ``../shared/data/
 broken into pieces with jagged borders (as the vessels are) or straight ones (plane
 sections, as a saw cut or a clean break of a brittle sheet gives), every piece moved by
 its own rigid motion, and reassembled; the table gives part accuracy, the joins used and
-how many are false (as in ``python -m benchmarks reassemble``), and the wall time.
+how many are false and the fragments misplaced (as in ``python -m benchmarks reassemble``),
+and the wall time.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ def run_one(points: np.ndarray, pieces: int, noise: float, seed: int, jobs: int,
     dt = time.perf_counter() - t0
     sc = metrics.score_assembly(v.ground_truth, res.transforms_dict(), source="benchmark")
     return dict(part_accuracy=sc.part_accuracy, placed=int(res.placed.sum()),
-                joins=len(res.joins), false=false_joins(res, v.ground_truth), time=dt)
+                joins=len(res.joins), false=false_joins(res, v.ground_truth),
+                misplaced=int(sc.misplaced.sum()), time=dt)
 
 
 def main(argv: list[str]) -> None:
@@ -64,15 +66,17 @@ def main(argv: list[str]) -> None:
             m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
             rows.append([path.name, fracture, pieces, noise, a.seeds, m["part_accuracy"],
                          f"{m['placed']:.1f}", f"{m['joins']:.1f}",
-                         int(sum(r["false"] for r in runs)), m["time"]])
+                         int(sum(r["false"] for r in runs)),
+                         int(sum(r["misplaced"] for r in runs)), m["time"]])
             print(rows[-1], flush=True)
     if not per:
         return
     header = ["scan", "fracture", "pieces", "noise (x D)", "seeds", "part acc", "placed", "joins",
-              "false joins", "time (s)"]
+              "false joins", "misplaced", "time (s)"]
     overall = float(np.mean([r["part_accuracy"] for r in per]))
     record("Reassembly of real scans broken in pieces (synth.break_scan)",
            markdown_table(header, rows),
            notes=f"Mean part accuracy over all {len(per)} runs: {overall:.3f}; false joins "
-                 f"in total: {sum(r['false'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
+                 f"in total: {sum(r['false'] for r in per)}; misplaced fragments in total: "
+                 f"{sum(r['misplaced'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
                  "noise is added to the scan's own, as a fraction of its diameter.")

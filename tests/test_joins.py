@@ -204,7 +204,8 @@ def test_screen_keeps_the_best_ranked_and_adds_the_best_supported_of_the_rest():
     # 29 wrong motions ranked above the one true motion, which ranks last
     motions = np.stack([off(0.5, 8.0) for _ in range(joins.PROPOSALS_PER_CURVE_PAIR - 1)]
                        + [off(0.01, 0.2)])
-    out = joins._screened(motions, sides, 1.0)
+    n = len(motions)
+    out = joins._screened(motions, n, sides, 1.0)
     assert len(out) == joins.VERIFIED_PER_CURVE_PAIR
     for k in range(joins.RANKED_VERIFIED):  # taken as ranked, unpolished
         assert out[k][1] == 0 and np.array_equal(out[k][0], motions[k])
@@ -213,7 +214,17 @@ def test_screen_keeps_the_best_ranked_and_adds_the_best_supported_of_the_rest():
     E = out[joins.RANKED_VERIFIED][0] @ np.linalg.inv(T)
     assert np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()) < 0.5
     # fewer proposals than ranked slots: all of them, nothing screened
-    assert [s for _, s in joins._screened(motions[:3], sides, 1.0)] == [0, 0, 0]
+    assert [s for _, s in joins._screened(motions[:3], 3, sides, 1.0)] == [0, 0, 0]
+    # motions appended from the plain list, better supported than the true one, are
+    # screened among themselves on their own budget: the capped list's screen is unchanged
+    appended = np.stack([off(0.5, 8.0), off(0.002, 0.05), off(0.5, 8.0), off(0.3, 5.0)])
+    both = joins._screened(np.concatenate([motions, appended]), n, sides, 1.0)
+    assert len(both) == joins.VERIFIED_PER_CURVE_PAIR + joins.APPENDED_VERIFIED
+    for (M, k), (M0, k0) in zip(both[:len(out)], out, strict=True):
+        assert k == k0 and np.array_equal(M, M0)
+    E = both[joins.VERIFIED_PER_CURVE_PAIR][0] @ np.linalg.inv(T)
+    assert np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()) < 0.5
+    assert all(steps == joins.SCREEN_STEPS for _, steps in both[len(out):])
 
 
 def test_check_points_thin_a_dense_scan_evenly_edge_included():

@@ -134,6 +134,40 @@ def test_best_anchor_is_the_largest_consistent_group(gt):
     assert sc.anchor == "piece_02"
 
 
+def test_misplaced_is_judged_inside_each_component(gt):
+    """Two frames: as two components nothing is misplaced; as one, the smaller group is."""
+    s1, s2 = _rigid(6), _rigid(7)
+    tr = _perfect(gt, s2)
+    for k in (0, 1):
+        tr["fragments"][k]["transform"] = (s1 @ np.asarray(gt["pieces"][k]["pose"])).tolist()
+    assert metrics.score_assembly(gt, tr).misplaced.tolist() == [True, True] + [False] * 4
+    for k in (0, 1):
+        tr["fragments"][k]["component"] = 1
+    sc = metrics.score_assembly(gt, tr)
+    assert not sc.misplaced.any() and sc.part_accuracy == pytest.approx(4 / 6)
+    assert sc.to_dict()["n_misplaced"] == 0
+
+
+@pytest.mark.parametrize("shift, bad", [(0.03, False), (0.049, False), (0.051, True),
+                                        (0.3, True)])
+def test_misplaced_bar_is_five_percent_of_the_diameter(gt, shift, bad):
+    tr = _perfect(gt, _rigid(9))
+    t = np.asarray(tr["fragments"][3]["transform"])
+    t[:3, 3] += [0.0, 0.0, shift * gt["diameter"]]
+    tr["fragments"][3]["transform"] = t.tolist()
+    sc = metrics.score_assembly(gt, tr)
+    assert sc.misplaced.tolist() == [False] * 3 + [bad] + [False] * 2
+    assert not sc.correct[3]
+    assert sc.to_dict()["fragments"][3]["misplaced"] is bad
+
+
+def test_unplaced_fragments_are_not_misplaced(gt):
+    tr = _perfect(gt, _rigid(10))
+    tr["fragments"][2]["placed"] = False
+    tr["fragments"][2]["transform"] = (_rigid(11) @ np.eye(4)).tolist()
+    assert not metrics.score_assembly(gt, tr).misplaced.any()
+
+
 def test_order_of_fragments_does_not_matter(gt):
     tr = _perfect(gt, _rigid(8))
     t = np.asarray(tr["fragments"][3]["transform"])
@@ -162,6 +196,8 @@ def test_missing_fragment_names_the_source(gt):
      r"t.json: 'placed' of piece_01 must be true or false, got 'no'"),
     (lambda tr: tr["fragments"][0].update(transform="x"),
      r"t.json: transform of piece_00: expected a numeric array"),
+    (lambda tr: tr["fragments"][2].update(component="a"),
+     r"t.json: 'component' of piece_02 must be an integer, got 'a'"),
 ])
 def test_bad_transforms(gt, mutate, msg):
     tr = _perfect(gt)

@@ -76,12 +76,12 @@ def test_rank_motions_prefers_the_motion_that_lays_the_contours_together():
     bad[:3, 3] = [0.0, 0.0, 5.0]
     near = np.eye(4)
     near[:3, 3] = [0.0, 0.0, 0.05]
-    order, support = seam.rank_motions(np.stack([bad, good, near]), a, a, [0, 150, 299],
+    order, support, first = seam.rank_motions(np.stack([bad, good, near]), a, a, [0, 150, 299],
                                        scale=0.5, half_window=20, closed_b=True, top=3,
                                        min_separation=0.5)
     assert order[0] == 1 and support[0] == pytest.approx(41.0)  # every window station on a
     # the near duplicate of the best is suppressed; 5 units off (10 kernel widths) is no support
-    assert list(order) == [1]
+    assert list(order) == [1] and first == 1
 
 
 def test_rank_motions_counts_only_the_stations_near_the_anchor():
@@ -92,12 +92,12 @@ def test_rank_motions_counts_only_the_stations_near_the_anchor():
     b = a.copy()
     b[100:, 2] += 4.0
     eye = np.stack([np.eye(4), np.eye(4)])
-    order, support = seam.rank_motions(eye, a, b, [50, 150], scale=0.5, half_window=10,
+    order, support, _ = seam.rank_motions(eye, a, b, [50, 150], scale=0.5, half_window=10,
                                        closed_b=True, top=2, min_separation=0.0)
     assert list(order) == [0]  # the bent half's anchor has no support: dropped
     assert support[0] == pytest.approx(21.0)
     # an open b is clipped at its ends, not wrapped
-    _, s_open = seam.rank_motions(eye[:1], a, b, [0], scale=0.5, half_window=10,
+    _, s_open, _ = seam.rank_motions(eye[:1], a, b, [0], scale=0.5, half_window=10,
                                   closed_b=False, top=1, min_separation=0.0)
     assert s_open[0] == pytest.approx(21.0)
 
@@ -133,12 +133,12 @@ def test_rank_motions_dedupes_like_the_plain_greedy_loop():
 
     for top, cap in ((10, 400), (60, 400), (60, 7)):
         # the list with at most `cap` flagged motions, then the plain list's others
-        order, support = seam.rank_motions(motions, a, a, anchors, scale=1.0, half_window=10,
-                                           closed_b=True, top=top, min_separation=1.0,
-                                           capped=flagged, cap=cap)
+        order, support, first = seam.rank_motions(
+            motions, a, a, anchors, scale=1.0, half_window=10, closed_b=True, top=top,
+            min_separation=1.0, capped=flagged, cap=cap)
         capped = greedy(top, cap)
         keep = capped + [k for k in greedy(top, 400) if k not in capped]
-        assert list(order) == keep
+        assert list(order) == keep and first == len(capped)
         np.testing.assert_allclose(support, full[keep])
     assert flagged[capped].sum() == 7 and len(capped) == 60  # the cap bit, the top filled
     assert len(order) > 60  # the plain list's flagged motions follow

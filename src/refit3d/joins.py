@@ -211,6 +211,13 @@ RANKED_VERIFIED = 5
 #: the plain list's slides take the screen's places; twenty-first session's design
 #: measurements, BENCHMARKS.md).
 SMOOTH_PROPOSALS = 10
+#: Of the proposals appended from the plain list, this many (the best by seam support after
+#: ``SCREEN_STEPS`` polish steps) are verified on top of ``VERIFIED_PER_CURVE_PAIR``. They
+#: are the slides of smooth stretches that the cap passed over, and in the capped list's
+#: screen they would take its places: a bowl broken in two at 1,000,000 points ranked its
+#: true proposal 17th (of 50: 30 capped, 20 appended) and 8th in that screen, behind five
+#: appended rim slides, and found no join.
+APPENDED_VERIFIED = 2
 SCREEN_STEPS = 2
 #: Most Gauss-Newton steps of each proposal's polish (:func:`refit3d.seam.polish_sides`).
 POLISH_STEPS = 15
@@ -845,13 +852,15 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
             smooth = np.tile(da.smooth[ia][sa[pi]] & db.smooth[ib][sb[pj]], 2)
-            order, _ = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
+            order, _, first = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
                                          scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
-                                         closed_b=cb.closed, top=PROPOSALS_PER_CURVE_PAIR,
-                                         min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a,
-                                         capped=smooth, cap=SMOOTH_PROPOSALS)
+                                                closed_b=cb.closed,
+                                                top=PROPOSALS_PER_CURVE_PAIR,
+                                                min_separation=MOTION_SEPARATION_H * h,
+                                                tree_a=tree_a, capped=smooth,
+                                                cap=SMOOTH_PROPOSALS)
             sides = (side_a, _side(db, ib, sides_b, h))
-            for T0, done in _screened(motions[order], sides, h):
+            for T0, done in _screened(motions[order], first, sides, h):
                 joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol,
                                             sides=sides, polished_steps=done, trees=trees))
     joins.sort(key=lambda j: (not j.accepted, -j.score, j.curve_a, j.curve_b))
@@ -867,19 +876,32 @@ def _side(d: MatchData, c: int, cache: dict, h: float) -> SeamSide:
     return cache[c]
 
 
-def _screened(motions: np.ndarray, sides: tuple, h: float) -> list[tuple[np.ndarray, int]]:
-    """The proposals to verify, ranked ones ``(K, 4, 4)`` in: ``(motion, polish steps
-    already taken)`` for the ``RANKED_VERIFIED`` first and for the best of the rest after
+def _screened(motions: np.ndarray, first: int, sides: tuple,
+              h: float) -> list[tuple[np.ndarray, int]]:
+    """The proposals to verify, ranked ones ``(K, 4, 4)`` in, of which the `first` make the
+    capped list and the others were appended from the plain list
+    (:func:`refit3d.seam.rank_motions`): ``(motion, polish steps already taken)`` for the
+    ``RANKED_VERIFIED`` first, for the best of the rest of the capped list after
     ``SCREEN_STEPS`` steps (:func:`refit3d.seam.seam_support`; ties by rank), up to
-    ``VERIFIED_PER_CURVE_PAIR`` in all."""
+    ``VERIFIED_PER_CURVE_PAIR`` in all, and for the ``APPENDED_VERIFIED`` best of the
+    appended ones, screened among themselves."""
+    out = [(T, 0) for T in motions[:min(RANKED_VERIFIED, first)]]
+    out += _best_screened(motions[len(out):first], sides, h, VERIFIED_PER_CURVE_PAIR - len(out))
+    return out + _best_screened(motions[first:], sides, h, APPENDED_VERIFIED)
+
+
+def _best_screened(motions: np.ndarray, sides: tuple, h: float,
+                   k: int) -> list[tuple[np.ndarray, int]]:
+    """The `k` best of `motions` ``(K, 4, 4)`` by seam support after ``SCREEN_STEPS``
+    polish steps (ties by rank), each with the steps taken."""
     from refit3d import seam
 
-    out = [(T, 0) for T in motions[:RANKED_VERIFIED]]
-    rest = [seam.polish_sides(*sides, T, h=h, iterations=SCREEN_STEPS)
-            for T in motions[RANKED_VERIFIED:]]
-    support = np.array([seam.seam_support(*sides, T, h=h) for T in rest])
-    best = np.lexsort((np.arange(len(rest)), -support))[:VERIFIED_PER_CURVE_PAIR - len(out)]
-    return out + [(rest[i], SCREEN_STEPS) for i in best]
+    if k <= 0 or not len(motions):
+        return []
+    polished = [seam.polish_sides(*sides, T, h=h, iterations=SCREEN_STEPS) for T in motions]
+    support = np.array([seam.seam_support(*sides, T, h=h) for T in polished])
+    return [(polished[i], SCREEN_STEPS)
+            for i in np.lexsort((np.arange(len(polished)), -support))[:k]]
 
 
 def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, *,
@@ -1081,7 +1103,8 @@ def parameters() -> dict:
                 motion_separation_h=MOTION_SEPARATION_H,
                 verified_per_curve_pair=VERIFIED_PER_CURVE_PAIR,
                 proposals_per_curve_pair=PROPOSALS_PER_CURVE_PAIR,
-                smooth_proposals=SMOOTH_PROPOSALS, ranked_verified=RANKED_VERIFIED,
+                smooth_proposals=SMOOTH_PROPOSALS, appended_verified=APPENDED_VERIFIED,
+                ranked_verified=RANKED_VERIFIED,
                 screen_steps=SCREEN_STEPS,
                 polish_steps=POLISH_STEPS, seam_tol_h=SEAM_TOL_H,
                 smooth_window_h=SMOOTH_WINDOW_H, smooth_dev_h=SMOOTH_DEV_H,

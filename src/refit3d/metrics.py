@@ -20,6 +20,9 @@ __all__ = ["PART_TOLERANCE", "Score", "boundary_prf", "score_assembly"]
 
 #: A fragment is correct when its point RMS is under this fraction of the diameter.
 PART_TOLERANCE = 0.01
+#: A placed fragment is misplaced when its point RMS is over this fraction of the diameter
+#: from where the best anchor of its own component puts it (the benchmarks' false-join bar).
+MISPLACED_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,6 +45,12 @@ class Score:
         ``rms < PART_TOLERANCE * diameter``; False when unplaced.
     part_accuracy : float
         ``correct.sum() / n``: unplaced fragments count as wrong.
+    misplaced : ndarray of shape (n,), bool
+        Placed fragments whose RMS exceeds ``MISPLACED_TOLERANCE * diameter`` when the best
+        anchor of their own component (``component`` in `transforms`; all placed fragments
+        are one component when it is absent) fixes the frame: a wrong placement inside a
+        component, whatever the join or placement that made it. A component merely placed
+        apart from the anchor's is not misplaced.
     median_rotation_error, rmse_rotation_error : float
         Over placed fragments (NaN when none is placed).
     median_translation_error, rmse_translation_error : float
@@ -62,6 +71,7 @@ class Score:
     rms: np.ndarray
     correct: np.ndarray
     part_accuracy: float
+    misplaced: np.ndarray
     median_rotation_error: float
     rmse_rotation_error: float
     median_translation_error: float
@@ -83,6 +93,7 @@ class Score:
             "n_fragments": len(self.names),
             "n_placed": int(self.n_placed),
             "n_correct": int(self.correct.sum()),
+            "n_misplaced": int(self.misplaced.sum()),
             "anchor": self.anchor,
             "diameter": num(self.diameter),
             "tolerance": num(self.tolerance),
@@ -92,10 +103,10 @@ class Score:
             "rmse_translation_error": num(self.rmse_translation_error),
             "fragments": [
                 {"name": n, "placed": bool(p), "correct": bool(c), "rotation_error_deg": num(r),
-                 "translation_error": num(t), "rms": num(e)}
-                for n, p, c, r, t, e in zip(self.names, self.placed, self.correct,
-                                            self.rotation_error_deg, self.translation_error,
-                                            self.rms, strict=True)
+                 "translation_error": num(t), "rms": num(e), "misplaced": bool(m)}
+                for n, p, c, r, t, e, m in zip(self.names, self.placed, self.correct,
+                                               self.rotation_error_deg, self.translation_error,
+                                               self.rms, self.misplaced, strict=True)
             ],
         }
 
@@ -104,7 +115,8 @@ class Score:
         lines = [
             f"part accuracy {self.part_accuracy:.3f} ({int(self.correct.sum())}/{len(self.names)}"
             f" correct, {self.n_placed} placed; RMS tolerance {self.tolerance:.4g} = 1% of D;"
-            f" anchor {self.anchor})",
+            f" anchor {self.anchor}; {int(self.misplaced.sum())} misplaced within their"
+            f" component, over {MISPLACED_TOLERANCE:.0%} of D)",
             f"rotation error (deg): median {self.median_rotation_error:.4g}, "
             f"RMSE {self.rmse_rotation_error:.4g}; translation error: median "
             f"{self.median_translation_error:.4g}, RMSE {self.rmse_translation_error:.4g}",
@@ -146,6 +158,23 @@ def _stats(x: np.ndarray) -> tuple[float, float]:
     return float(np.median(x)), float(np.sqrt(np.mean(x * x)))
 
 
+def _best_anchor(rms_by_anchor: np.ndarray, members: np.ndarray, tol: float,
+                 diameter: float) -> int | None:
+    """The anchor among `members` that puts the most of them within `tol` (ties: the
+    smallest sum of their RMS, then the first); None when no member can anchor."""
+    n = len(rms_by_anchor)
+    rows = [(int(np.count_nonzero(rms_by_anchor[a, members] < tol)),
+             float(np.nansum(rms_by_anchor[a, members])), int(a))
+            for a in members if np.isfinite(rms_by_anchor[a, a])]
+    if not rows:
+        return None
+    most = max(r[0] for r in rows)
+    top = [r for r in rows if r[0] == most]
+    least = min(r[1] for r in top)
+    # totals within round-off (1e-9 D per fragment) tie: the first in ground-truth order
+    return min((r for r in top if r[1] <= least + 1e-9 * diameter * n), key=lambda r: r[2])[2]
+
+
 def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") -> Score:
     """Score predicted fragment poses against the ground truth.
 
@@ -184,6 +213,11 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
     reassembly put in different components: a component placed inconsistently with the
     anchor's counts as wrong. Unplaced fragments are wrong and have NaN errors (left out of
     medians and RMSEs, counted in part accuracy).
+
+    **Misplaced.** The same rule inside each component, with 5 % of the diameter as the bar
+    (``MISPLACED_TOLERANCE``): a fragment the assembly put more than that off the rest of
+    its own component is misplaced. This counts what a false join counts, also where a
+    placement without a join (:mod:`refit3d.place`) made the error.
     """
     where = source or "transforms"
     try:
@@ -202,7 +236,7 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
             raise InputError(f"{where}: fragments[{k}] has no 'name'")
         by_name[str(f["name"])] = f
 
-    names, poses_gt, samples, poses, placed = [], [], [], [], []
+    names, poses_gt, samples, poses, placed, components = [], [], [], [], [], []
     for p in gt_pieces:
         try:
             name = str(p["name"])
@@ -220,12 +254,17 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
             raise InputError(f"{where}: 'placed' of {name} must be true or false, got {ok!r}")
         t = _matrix(f.get("transform"), (4, 4), f"{where}: transform of {name}") if ok \
             else np.eye(4)
+        comp = f.get("component", 0)
+        if isinstance(comp, bool) or not isinstance(comp, int):
+            raise InputError(f"{where}: 'component' of {name} must be an integer, got {comp!r}")
         names.append(name)
         poses_gt.append(g)
         samples.append(s)
         poses.append(t)
         placed.append(ok)
+        components.append(comp)
     n = len(names)
+    component = np.array(components, dtype=np.int64)
     G, T = np.stack(poses_gt), np.stack(poses)
     placed_arr = np.array(placed, dtype=bool)
     tol = PART_TOLERANCE * diameter
@@ -234,26 +273,24 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
         return pts @ m[:3, :3].T + m[:3, 3]
 
     truth = [apply(G[i], samples[i]) for i in range(n)]
-    candidates = []  # (n_correct, total RMS, anchor index, rms per fragment)
+    # rms[a, i]: fragment i's sample-point RMS with fragment a as the anchor (NaN: unplaced)
+    rms_by_anchor = np.full((n, n), np.nan)
     for a in np.flatnonzero(placed_arr):
         try:
             s_a = G[a] @ np.linalg.inv(T[a])
         except np.linalg.LinAlgError:
             continue
-        rms_a = np.full(n, np.nan)
         for i in np.flatnonzero(placed_arr):
             d = apply(s_a @ T[i], samples[i]) - truth[i]
-            rms_a[i] = math.sqrt(float(np.mean(np.sum(d * d, axis=1))))
-        candidates.append((int(np.count_nonzero(rms_a < tol)), float(np.nansum(rms_a)),
-                           int(a), rms_a))
-    anchor, best_rms = None, None
-    if candidates:
-        most = max(c[0] for c in candidates)
-        top = [c for c in candidates if c[0] == most]
-        least = min(c[1] for c in top)
-        # totals within round-off (1e-9 D per fragment) tie: the first in ground-truth order
-        _, _, anchor, best_rms = min((c for c in top if c[1] <= least + 1e-9 * diameter * n),
-                                     key=lambda c: c[2])
+            rms_by_anchor[a, i] = math.sqrt(float(np.mean(np.sum(d * d, axis=1))))
+    anchor = _best_anchor(rms_by_anchor, np.flatnonzero(placed_arr), tol, diameter)
+    best_rms = None if anchor is None else rms_by_anchor[anchor]
+    misplaced = np.zeros(n, dtype=bool)
+    for c in np.unique(component[placed_arr]):
+        members = np.flatnonzero(placed_arr & (component == c))
+        a = _best_anchor(rms_by_anchor, members, MISPLACED_TOLERANCE * diameter, diameter)
+        if a is not None:
+            misplaced[members] = ~(rms_by_anchor[a, members] < MISPLACED_TOLERANCE * diameter)
 
     rot = np.full(n, np.nan)
     trans = np.full(n, np.nan)
@@ -270,7 +307,7 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
     med_t, rmse_t = _stats(trans)
     return Score(
         names=tuple(names), placed=placed_arr, rotation_error_deg=rot, translation_error=trans,
-        rms=rms, correct=correct, part_accuracy=float(correct.sum() / n),
+        rms=rms, correct=correct, part_accuracy=float(correct.sum() / n), misplaced=misplaced,
         median_rotation_error=med_r, rmse_rotation_error=rmse_r,
         median_translation_error=med_t, rmse_translation_error=rmse_t,
         n_placed=int(placed_arr.sum()), anchor=None if anchor is None else names[anchor],

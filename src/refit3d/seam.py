@@ -174,7 +174,7 @@ def rank_motions(
     tree_a: cKDTree | None = None,
     capped: np.ndarray | None = None,
     cap: int = 0,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, int]:
     """The `top` motions under which b's contour lies best along a's near their anchors
     (more with `capped`).
 
@@ -221,6 +221,9 @@ def rank_motions(
         list best first, then the plain list's others best first.
     support : ndarray of the same shape, float64
         Local soft support of each.
+    first : int
+        How many of `order` make the capped list (all of them without `capped`); the
+        others are the plain list's.
     """
     tree_a = cKDTree(stations_a) if tree_a is None else tree_a
     K, mb = len(motions), len(stations_b)
@@ -244,11 +247,12 @@ def rank_motions(
     probe = stations_b[:: max(1, mb // 100)]
     keep_arr = distinct_motions(motions, order, probe, min_separation=min_separation,
                                 top=top, capped=capped, cap=cap)
+    first = len(keep_arr)
     if capped is not None and capped[keep_arr].sum() >= cap:
         # the cap may have passed motions over (below it the plain list is the same one)
         plain = distinct_motions(motions, order, probe, min_separation=min_separation, top=top)
         keep_arr = np.concatenate([keep_arr, plain[~np.isin(plain, keep_arr)]])
-    return keep_arr, support[keep_arr]
+    return keep_arr, support[keep_arr], first
 
 
 def distinct_motions(motions: np.ndarray, order: np.ndarray, probe: np.ndarray, *,
