@@ -464,6 +464,22 @@ def test_bad_input():
         hartley_judd_knots(np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0.0]]))
 
 
+def test_unstable_fit_on_too_few_points_is_refused():
+    # 8 noisy points on a half circle of radius 3: the smoothing fit oscillated between them
+    # and each arc-length refit fed the next (old code: a curve about 19 times the polyline)
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, np.pi, 8)
+    p = 3 * np.column_stack([np.cos(t), np.sin(t), 0 * t]) + rng.normal(scale=0.25, size=(8, 3))
+    with pytest.raises(InputError, match="unstable on these 8 points .* too few points"):
+        fit_curve(p, closed=False)
+    # the same half circle, sampled densely enough, fits
+    t = np.linspace(0, np.pi, 60)
+    q = 3 * np.column_stack([np.cos(t), np.sin(t), 0 * t]) + rng.normal(scale=0.02, size=(60, 3))
+    c = fit_curve(q, closed=False)
+    assert c.length == pytest.approx(3 * np.pi, rel=0.03)
+    assert np.median(c.kappa) == pytest.approx(1 / 3, rel=0.1)
+
+
 def test_duplicate_points_are_dropped():
     p = circle(np.linspace(0, 2 * np.pi, 50, endpoint=False))
     q = np.insert(p, [5, 20, 20], p[[4, 19, 19]], axis=0)

@@ -926,6 +926,14 @@ def _median_kappa(fit: _Fit) -> float:
     return float(np.median(kap))
 
 
+#: A smoothing fit is shorter than the polyline through the noisy points it smooths (a chord
+#: polyline of a clean curve is shorter by only ``(kappa h)^2 / 24``); a fit longer than
+#: this many times the polyline oscillates between too few points. An open contour of 8
+#: points (about 12 h) on a piece of a range scan gave a curve 34,000 times as long: each
+#: arc-length re-parametrization fed the next refit's wiggles.
+MAX_LENGTH_RATIO = 1.5
+
+
 def fit_curve(
     points: np.ndarray,
     *,
@@ -997,7 +1005,9 @@ def fit_curve(
     Raises
     ------
     InputError
-        Fewer than 6 distinct points, non-finite values, or bad options.
+        Fewer than 6 distinct points, non-finite values, or bad options; or a smoothing fit
+        more than ``MAX_LENGTH_RATIO`` times as long as the points' polyline (too few
+        points for it: it oscillates between them).
 
     Notes
     -----
@@ -1054,6 +1064,11 @@ def fit_curve(
             for _ in range(2):
                 fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
             kap_typ = _median_kappa(fit)
+    poly = float(_sides(pts, closed).sum())
+    if fit.length > MAX_LENGTH_RATIO * poly:
+        raise InputError(
+            f"points: the smoothing fit is unstable on these {len(pts)} points (a curve "
+            f"{fit.length:.4g} long through a polyline {poly:.4g} long): too few points")
     # Torsion from the same fit by default: a separate, smoother torsion fit (the torsion noise
     # floor, noise_floor(order=3)) agreed *less* between the two sides of true seams of
     # synthetic sherds (it mixes in the geometry beyond the seam's corners), see the report.

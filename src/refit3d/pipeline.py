@@ -355,7 +355,9 @@ def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     Returns
     -------
     FragmentFeatures
-        Curves shorter than ``MIN_CURVE_LENGTH_H * h`` are dropped (with their contours).
+        Curves shorter than ``MIN_CURVE_LENGTH_H * h`` are dropped (with their contours),
+        as are contours too short for that and those too sparse for a stable fit
+        (:data:`refit3d.curve.MAX_LENGTH_RATIO`).
     """
     from refit3d import curve
 
@@ -363,9 +365,13 @@ def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     pts = fragment.points
     contours, curves = [], []
     for c in loops:
-        if len(c.indices) < 8:
+        # a fitted curve is no longer than its contour's polyline: short ones are not fitted
+        if len(c.indices) < 8 or c.length(pts) < MIN_CURVE_LENGTH_H * br.h:
             continue
-        cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
+        try:
+            cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
+        except InputError:
+            continue  # too few points for a stable fit (curve.MAX_LENGTH_RATIO)
         if cv.length < MIN_CURVE_LENGTH_H * br.h:
             continue
         contours.append(c)
