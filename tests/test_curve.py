@@ -480,6 +480,25 @@ def test_unstable_fit_on_too_few_points_is_refused():
     assert np.median(c.kappa) == pytest.approx(1 / 3, rel=0.1)
 
 
+def test_refits_do_not_feed_their_own_wiggles():
+    # An open contour of 79 points (a generated vase piece at 0.2 % noise): each arc-length
+    # refit grew the curve (0.87, 0.90, 0.98, then 1.53 times the polyline) until it was
+    # 6,000 times as long as the polyline; the refit that grows it by over 20 % is not taken.
+    from refit3d import pipeline, synth
+    from refit3d.io import Fragment
+
+    v = synth.make_broken_vessel(shape="vase", pieces=12, noise=0.002, points=30000, seed=0)
+    p = dict(v.pieces)["piece_09"]
+    _, loops = pipeline.fragment_contours(Fragment(name="p", file="p", points=p),
+                                          pipeline.Params())
+    c = loops[0]
+    h = pipeline.fragment_features(Fragment(name="p", file="p", points=p),
+                                   pipeline.Params()).h
+    cv = fit_curve(p[c.indices], closed=c.closed, h=h)
+    assert 0.8 < cv.length / c.length(p) < 1.0
+    assert len(cv.s) < 1.2 * c.length(p) / h
+
+
 def test_duplicate_points_are_dropped():
     p = circle(np.linspace(0, 2 * np.pi, 50, endpoint=False))
     q = np.insert(p, [5, 20, 20], p[[4, 19, 19]], axis=0)

@@ -543,6 +543,25 @@ def _fit_once(pts: np.ndarray, u: np.ndarray, length: float, scale: float, k: in
     return _Fit(spline=crv, u=s_pts, param=u, length=float(sb[-1]), rss=rss, dof=dof)
 
 
+#: A refit that lengthens the curve by more than this fraction is not taken: the arc-length
+#: re-parametrization is feeding the fit's own wiggles back into it. Converging refits
+#: change the length by well under 1 %; on a 190-point contour of a range-scan piece
+#: successive refits gave 0.89, 0.94, then 1.45 times the points' polyline.
+MAX_REFIT_GROWTH = 0.2
+
+
+def _refits(pts: np.ndarray, fit: _Fit, scale: float, k: int, closed: bool, method: str,
+            h: float, n: int) -> _Fit:
+    """Up to `n` refits, each from the last one's foot points, stopping before one that grows
+    the curve by more than ``MAX_REFIT_GROWTH``."""
+    for _ in range(n):
+        nxt = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h)
+        if nxt.length > (1.0 + MAX_REFIT_GROWTH) * fit.length:
+            break
+        fit = nxt
+    return fit
+
+
 def _sigma_from_fit(fit: _Fit, n: int) -> float:
     # Residuals are normal to the curve: two noise components per point; the fit's normal
     # displacement takes ``2 dof`` of them (its tangential freedom only re-parametrizes).
@@ -1053,16 +1072,14 @@ def fit_curve(
         scale = select_smoothing(pts, pilot, sigma, k=k, closed=closed, h=h_fit, method=method)
     else:
         scale = float(smoothing)
-    fit = pilot
-    for _ in range(3):
-        fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
+    fit = _fit_once(pts, pilot.u, pilot.length, scale, k, closed, method, h_fit)
+    fit = _refits(pts, fit, scale, k, closed, method, h_fit, 2)
     kap_typ = _median_kappa(fit)
     if smoothing is None and method == "penalized":
         floor = min(noise_floor(sigma, h_fit, kap_typ, 2, closed=closed), top)
         if floor > scale:
             scale = floor
-            for _ in range(2):
-                fit = _fit_once(pts, fit.u, fit.length, scale, k, closed, method, h_fit)
+            fit = _refits(pts, fit, scale, k, closed, method, h_fit, 2)
             kap_typ = _median_kappa(fit)
     poly = float(_sides(pts, closed).sum())
     if fit.length > MAX_LENGTH_RATIO * poly:
