@@ -492,6 +492,7 @@ def test_refits_do_not_feed_their_own_wiggles():
     _, loops = pipeline.fragment_contours(Fragment(name="p", file="p", points=p),
                                           pipeline.Params())
     c = loops[0]
+    assert len(c) == 79 and not c.closed
     h = pipeline.fragment_features(Fragment(name="p", file="p", points=p),
                                    pipeline.Params()).h
     cv = fit_curve(p[c.indices], closed=c.closed, h=h)

@@ -161,10 +161,17 @@ def test_misplaced_bar_is_five_percent_of_the_diameter(gt, shift, bad):
     assert sc.to_dict()["fragments"][3]["misplaced"] is bad
 
 
-def test_unplaced_fragments_are_not_misplaced(gt):
-    tr = _perfect(gt, _rigid(10))
-    tr["fragments"][2]["placed"] = False
-    tr["fragments"][2]["transform"] = (_rigid(11) @ np.eye(4)).tolist()
+def test_components_without_the_key_or_as_numpy_integers(gt):
+    """No 'component': all placed fragments are one; numpy integers are integers."""
+    s1, s2 = _rigid(6), _rigid(7)
+    tr = _perfect(gt, s2)
+    for k in (0, 1):
+        tr["fragments"][k]["transform"] = (s1 @ np.asarray(gt["pieces"][k]["pose"])).tolist()
+    for f in tr["fragments"]:
+        del f["component"]
+    assert metrics.score_assembly(gt, tr).misplaced.tolist() == [True, True] + [False] * 4
+    for k, f in enumerate(tr["fragments"]):
+        f["component"] = np.int64(1 if k < 2 else 0)
     assert not metrics.score_assembly(gt, tr).misplaced.any()
 
 

@@ -979,8 +979,9 @@ def fit_curve(
        parameters of a lightly averaged polyline; the noise ``sigma`` from its residual
        (:func:`estimate_noise`) and the spacing ``h`` from its length per point;
     2. the smoothing length by Mallows' Cp times DERIVATIVE_SCALE (:func:`select_smoothing`),
-       raised to the curvature noise floor (:func:`noise_floor`, order 2) if below it; three
-       refits with the points re-projected onto the curve (foot points) and re-parametrized
+       raised to the curvature noise floor (:func:`noise_floor`, order 2) if below it; up to
+       three refits (a refit that grows the curve by more than ``MAX_REFIT_GROWTH`` is not
+       taken) with the points re-projected onto the curve (foot points) and re-parametrized
        by its arc length;
     3. stations every `step` from the foot point of the first input point, in input order;
        ``kappa``, ``tau`` and the Frenet frame at each; ``tau = 0`` where ``kappa`` is within
@@ -1078,9 +1079,10 @@ def fit_curve(
     if smoothing is None and method == "penalized":
         floor = min(noise_floor(sigma, h_fit, kap_typ, 2, closed=closed), top)
         if floor > scale:
-            scale = floor
-            fit = _refits(pts, fit, scale, k, closed, method, h_fit, 2)
-            kap_typ = _median_kappa(fit)
+            refit = _refits(pts, fit, floor, k, closed, method, h_fit, 2)
+            if refit is not fit:  # at least one refit at the floor was taken
+                fit, scale = refit, floor
+                kap_typ = _median_kappa(fit)
     poly = float(_sides(pts, closed).sum())
     if fit.length > MAX_LENGTH_RATIO * poly:
         raise InputError(
@@ -1101,9 +1103,9 @@ def fit_curve(
                       KAPPA_GUARD * derivative_noise(sigma, h_fit, scale, 2, closed=closed))
     kappa, tau, tng, nrm, bnm = frenet(d[1], d[2], d[3], kappa_floor=k_floor)
     if t_scale > scale * (1 + 1e-9):
-        tfit = fit
-        for _ in range(2):
-            tfit = _fit_once(pts, tfit.u, tfit.length, t_scale, k, closed, method, h_fit)
+        tfit = _refits(pts, fit, t_scale, k, closed, method, h_fit, 2)
+        if tfit is fit:
+            t_scale = scale  # no refit at the torsion scale was taken: tau of the fit itself
         tau = _torsion_at_stations(fit, tfit, s_abs, d[0], closed)
         tau[kappa <= k_floor] = 0.0
     return Curve(

@@ -9,6 +9,7 @@ whose RMS is under 1 % of the object diameter.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,14 +159,14 @@ def _stats(x: np.ndarray) -> tuple[float, float]:
     return float(np.median(x)), float(np.sqrt(np.mean(x * x)))
 
 
-def _best_anchor(rms_by_anchor: np.ndarray, members: np.ndarray, tol: float,
-                 diameter: float) -> int | None:
+def _best_anchor(rms_by_anchor: np.ndarray, members: np.ndarray, can_anchor: np.ndarray,
+                 tol: float, diameter: float) -> int | None:
     """The anchor among `members` that puts the most of them within `tol` (ties: the
     smallest sum of their RMS, then the first); None when no member can anchor."""
     n = len(rms_by_anchor)
     rows = [(int(np.count_nonzero(rms_by_anchor[a, members] < tol)),
              float(np.nansum(rms_by_anchor[a, members])), int(a))
-            for a in members if np.isfinite(rms_by_anchor[a, a])]
+            for a in members if can_anchor[a]]
     if not rows:
         return None
     most = max(r[0] for r in rows)
@@ -186,8 +187,9 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
         ``sample_points`` (file coordinates).
     transforms : dict
         The ``transforms.json`` contract (DESIGN.md): ``fragments``, each with ``name``,
-        ``transform`` (4x4, file coordinates -> assembled frame) and ``placed``. Fragments
-        are matched to ground-truth pieces by name; extra fragments are ignored.
+        ``transform`` (4x4, file coordinates -> assembled frame), ``placed`` and, optionally,
+        ``component`` (an integer; absent or null: all placed fragments are one component).
+        Fragments are matched to ground-truth pieces by name; extra fragments are ignored.
     source : str
         Name of the transforms file (or other origin), used in messages.
 
@@ -199,7 +201,8 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
     ------
     InputError
         A ground-truth piece has no fragment of that name in `transforms`, a transform is
-        not a finite 4x4 matrix, or either dict lacks a required key.
+        not a finite 4x4 matrix, a component is not an integer, or either dict lacks a
+        required key.
 
     Notes
     -----
@@ -254,15 +257,16 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
             raise InputError(f"{where}: 'placed' of {name} must be true or false, got {ok!r}")
         t = _matrix(f.get("transform"), (4, 4), f"{where}: transform of {name}") if ok \
             else np.eye(4)
-        comp = f.get("component", 0)
-        if isinstance(comp, bool) or not isinstance(comp, int):
+        comp = f.get("component")
+        comp = 0 if comp is None else comp
+        if isinstance(comp, bool) or not isinstance(comp, numbers.Integral):
             raise InputError(f"{where}: 'component' of {name} must be an integer, got {comp!r}")
         names.append(name)
         poses_gt.append(g)
         samples.append(s)
         poses.append(t)
         placed.append(ok)
-        components.append(comp)
+        components.append(int(comp))
     n = len(names)
     component = np.array(components, dtype=np.int64)
     G, T = np.stack(poses_gt), np.stack(poses)
@@ -275,22 +279,25 @@ def score_assembly(ground_truth: dict, transforms: dict, *, source: str = "") ->
     truth = [apply(G[i], samples[i]) for i in range(n)]
     # rms[a, i]: fragment i's sample-point RMS with fragment a as the anchor (NaN: unplaced)
     rms_by_anchor = np.full((n, n), np.nan)
+    can_anchor = np.zeros(n, dtype=bool)
     for a in np.flatnonzero(placed_arr):
         try:
             s_a = G[a] @ np.linalg.inv(T[a])
         except np.linalg.LinAlgError:
             continue
+        can_anchor[a] = True
         for i in np.flatnonzero(placed_arr):
             d = apply(s_a @ T[i], samples[i]) - truth[i]
             rms_by_anchor[a, i] = math.sqrt(float(np.mean(np.sum(d * d, axis=1))))
-    anchor = _best_anchor(rms_by_anchor, np.flatnonzero(placed_arr), tol, diameter)
-    best_rms = None if anchor is None else rms_by_anchor[anchor]
+    anchor = _best_anchor(rms_by_anchor, np.flatnonzero(placed_arr), can_anchor, tol, diameter)
+    best_rms = None if anchor is None else rms_by_anchor[anchor].copy()
     misplaced = np.zeros(n, dtype=bool)
+    bar = MISPLACED_TOLERANCE * diameter
     for c in np.unique(component[placed_arr]):
         members = np.flatnonzero(placed_arr & (component == c))
-        a = _best_anchor(rms_by_anchor, members, MISPLACED_TOLERANCE * diameter, diameter)
+        a = _best_anchor(rms_by_anchor, members, can_anchor, bar, diameter)
         if a is not None:
-            misplaced[members] = ~(rms_by_anchor[a, members] < MISPLACED_TOLERANCE * diameter)
+            misplaced[members] = rms_by_anchor[a, members] >= bar  # NaN (no points): no
 
     rot = np.full(n, np.nan)
     trans = np.full(n, np.nan)

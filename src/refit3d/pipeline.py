@@ -365,13 +365,14 @@ def fragment_features(fragment: Fragment, params: Params) -> FragmentFeatures:
     pts = fragment.points
     contours, curves = [], []
     for c in loops:
-        # a fitted curve is no longer than its contour's polyline: short ones are not fitted
-        if len(c.indices) < 8 or c.length(pts) < MIN_CURVE_LENGTH_H * br.h:
+        # a fit is at most MAX_LENGTH_RATIO times its polyline: too short ones are not fitted
+        if (len(c.indices) < 8
+                or curve.MAX_LENGTH_RATIO * c.length(pts) < MIN_CURVE_LENGTH_H * br.h):
             continue
         try:
             cv = curve.fit_curve(pts[c.indices], closed=c.closed, h=br.h)
         except InputError:
-            continue  # too few points for a stable fit (curve.MAX_LENGTH_RATIO)
+            continue  # too few (distinct) points for a stable fit (curve.MAX_LENGTH_RATIO)
         if cv.length < MIN_CURVE_LENGTH_H * br.h:
             continue
         contours.append(c)
