@@ -852,13 +852,11 @@ def candidate_joins(da: MatchData, db: MatchData, a: int, b: int,
             motions = seam.frame_motions(da.frames[ia], ea, db.frames[ib], eb,
                                          np.column_stack([sa[pi], sb[pj]]))
             smooth = np.tile(da.smooth[ia][sa[pi]] & db.smooth[ib][sb[pj]], 2)
-            order, _, first = seam.rank_motions(motions, ea, eb, np.tile(sb[pj], 2),
-                                         scale=RANK_TOL_H * h, half_window=SUPPORT_WINDOW_H,
-                                                closed_b=cb.closed,
-                                                top=PROPOSALS_PER_CURVE_PAIR,
-                                                min_separation=MOTION_SEPARATION_H * h,
-                                                tree_a=tree_a, capped=smooth,
-                                                cap=SMOOTH_PROPOSALS)
+            order, _, first = seam.rank_motions(
+                motions, ea, eb, np.tile(sb[pj], 2), scale=RANK_TOL_H * h,
+                half_window=SUPPORT_WINDOW_H, closed_b=cb.closed, top=PROPOSALS_PER_CURVE_PAIR,
+                min_separation=MOTION_SEPARATION_H * h, tree_a=tree_a, capped=smooth,
+                cap=SMOOTH_PROPOSALS)
             sides = (side_a, _side(db, ib, sides_b, h))
             for T0, done in _screened(motions[order], first, sides, h):
                 joins.append(_verified_join(da, db, a, b, ia, ib, fa, fb, T0, h, tol,
