@@ -489,12 +489,10 @@ def test_refits_do_not_feed_their_own_wiggles():
 
     v = synth.make_broken_vessel(shape="vase", pieces=12, noise=0.002, points=30000, seed=0)
     p = dict(v.pieces)["piece_09"]
-    _, loops = pipeline.fragment_contours(Fragment(name="p", file="p", points=p),
-                                          pipeline.Params())
-    c = loops[0]
+    br, loops = pipeline.fragment_contours(Fragment(name="p", file="p", points=p),
+                                           pipeline.Params())
+    c, h = loops[0], br.h
     assert len(c) == 79 and not c.closed
-    h = pipeline.fragment_features(Fragment(name="p", file="p", points=p),
-                                   pipeline.Params()).h
     cv = fit_curve(p[c.indices], closed=c.closed, h=h)
     assert 0.8 < cv.length / c.length(p) < 1.0
     assert len(cv.s) < 1.2 * c.length(p) / h

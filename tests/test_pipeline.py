@@ -721,6 +721,17 @@ def test_weak_bridges_are_dropped_one_at_a_time():
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
 
 
+def _best_join_of_two(v) -> tuple[Join, float]:
+    """The best candidate join of a vessel broken in two, and its RMS distance from the true
+    pose over b's points, in units of the diameter."""
+    a, b = _fragments(v)
+    best = pipeline.match_pair(a, b, pipeline.Params())[0]
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    true = np.linalg.inv(pose[a.name]) @ pose[b.name]
+    gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
+    return best, float(np.sqrt(np.mean(np.sum(gap**2, axis=1)))) / v.ground_truth["diameter"]
+
+
 @pytest.mark.parametrize("shape", ["jar", "bowl"])
 def test_a_densely_scanned_vessel_broken_in_two_joins(shape):
     # 40,000 points per piece: the check points are thinned (check_points) and the jigsaw
@@ -728,14 +739,9 @@ def test_a_densely_scanned_vessel_broken_in_two_joins(shape):
     # 1.67). The bowl's true proposal ranked behind the slides of its rims along each
     # other, which at this density filled the list (joins.SMOOTH_PROPOSALS)
     v = synth.make_broken_vessel(shape=shape, pieces=2, noise=0.0005, points=80000, seed=0)
-    a, b = _fragments(v)
-    joins = pipeline.match_pair(a, b, pipeline.Params())
-    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
-    true = np.linalg.inv(pose[a.name]) @ pose[b.name]
-    best = joins[0]
+    best, off = _best_join_of_two(v)
     assert best.accepted
-    gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
-    assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.01 * v.ground_truth["diameter"]
+    assert off < 0.01
 
 
 def test_continuity_is_checked_on_thinned_check_points(monkeypatch):
@@ -745,11 +751,7 @@ def test_continuity_is_checked_on_thinned_check_points(monkeypatch):
     # the fill discs do, or they hold no points and the true join is rejected for want of any
     monkeypatch.setattr(joins, "MAX_CHECK_POINTS", 200)
     v = synth.make_broken_vessel(shape="jar", pieces=2, noise=0.0005, points=30000, seed=0)
-    a, b = _fragments(v)
-    best = pipeline.match_pair(a, b, pipeline.Params())[0]
-    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
-    true = np.linalg.inv(pose[a.name]) @ pose[b.name]
+    best, off = _best_join_of_two(v)
     assert best.accepted, best.reason
     assert best.evidence["continuity_stations"] > 0
-    gap = b.points @ (best.transform[:3, :3] - true[:3, :3]).T + best.transform[:3, 3] - true[:3, 3]
-    assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 0.01 * v.ground_truth["diameter"]
+    assert off < 0.01

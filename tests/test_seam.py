@@ -76,9 +76,9 @@ def test_rank_motions_prefers_the_motion_that_lays_the_contours_together():
     bad[:3, 3] = [0.0, 0.0, 5.0]
     near = np.eye(4)
     near[:3, 3] = [0.0, 0.0, 0.05]
-    order, support, first = seam.rank_motions(np.stack([bad, good, near]), a, a, [0, 150, 299],
-                                       scale=0.5, half_window=20, closed_b=True, top=3,
-                                       min_separation=0.5)
+    order, support, first = seam.rank_motions(np.stack([bad, good, near]), a, a,
+                                              [0, 150, 299], scale=0.5, half_window=20,
+                                              closed_b=True, top=3, min_separation=0.5)
     assert order[0] == 1 and support[0] == pytest.approx(41.0)  # every window station on a
     # the near duplicate of the best is suppressed; 5 units off (10 kernel widths) is no support
     assert list(order) == [1] and first == 1
@@ -93,12 +93,12 @@ def test_rank_motions_counts_only_the_stations_near_the_anchor():
     b[100:, 2] += 4.0
     eye = np.stack([np.eye(4), np.eye(4)])
     order, support, _ = seam.rank_motions(eye, a, b, [50, 150], scale=0.5, half_window=10,
-                                       closed_b=True, top=2, min_separation=0.0)
+                                          closed_b=True, top=2, min_separation=0.0)
     assert list(order) == [0]  # the bent half's anchor has no support: dropped
     assert support[0] == pytest.approx(21.0)
     # an open b is clipped at its ends, not wrapped
     _, s_open, _ = seam.rank_motions(eye[:1], a, b, [0], scale=0.5, half_window=10,
-                                  closed_b=False, top=1, min_separation=0.0)
+                                     closed_b=False, top=1, min_separation=0.0)
     assert s_open[0] == pytest.approx(21.0)
 
 

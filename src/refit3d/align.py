@@ -1000,9 +1000,10 @@ def verify_join(
     2. *No overlap*: of the points of each fragment farther than ``away h`` from the seam,
        at most ``max_overlap`` lie within ``overlap_dist h`` of the other fragment's points.
     3. *Continuity*: at each seam station, the principal directions of A's and B's normals
-       within ``local_radius h fill_scale`` agree: their median angle, less ``bend_allowance`` times
-       the bend each surface shows on its own side over the same distance, is at most
-       ``max_normal_angle`` degrees (``normal_agreement`` reports the median cosine); and
+       within ``local_radius h max(1, fill_scale)`` agree: their median angle, less
+       ``bend_allowance`` times the bend each surface shows on its own side over the same
+       distance, is at most ``max_normal_angle`` degrees (``normal_agreement`` reports the
+       median cosine); and
        the centroids of A's and B's local points lie on opposite sides of the station
        (their offsets from it, projected on A's tangent plane, have a negative cosine) at a
        fraction ``>= min_side_fraction`` of the stations.
