@@ -87,6 +87,8 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.0005, 0.001, 0.002])
     ap.add_argument("--pieces", nargs="+", type=int, default=[6, 12, 24])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="seeds are first-seed .. first-seed + seeds - 1 (to split a run)")
     ap.add_argument("--points", type=int, default=30000)
     ap.add_argument("--jobs", type=int, default=0)
     ap.add_argument("--scan", choices=SCANS, default="clean")
@@ -96,7 +98,7 @@ def main(argv: list[str]) -> None:
         for pieces in a.pieces:
             for noise in a.noise:
                 runs = [run_one(shape, pieces, noise, a.points, s, a.jobs, a.scan)
-                        for s in range(a.seeds)]
+                        for s in range(a.first_seed, a.first_seed + a.seeds)]
                 per += runs
                 m = {k: float(np.nanmean([r[k] for r in runs])) for k in runs[0]}
                 rows.append([shape, pieces, noise, a.seeds, m["part_accuracy"],
@@ -115,5 +117,6 @@ def main(argv: list[str]) -> None:
     record(title, markdown_table(header, rows),
            notes=f"Mean part accuracy over all {len(per)} runs: {overall:.3f}; false joins "
                  f"in total: {sum(r['false'] for r in per)}; misplaced fragments in total: "
-                 f"{sum(r['misplaced'] for r in per)}. Means over seeds 0..{a.seeds - 1}; "
+                 f"{sum(r['misplaced'] for r in per)}. Means over seeds "
+                 f"{a.first_seed}..{a.first_seed + a.seeds - 1}; "
                  f"{a.points} points per vessel; errors over placed fragments.")
