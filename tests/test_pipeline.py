@@ -413,23 +413,58 @@ def test_two_vessels_mixed_in_one_folder_come_out_as_two_components(vase):
     assert res.n_components == 2
 
 
+def _patch(pts: np.ndarray, outline: np.ndarray):
+    """A flat patch of points ``(P, 2)`` in the plane z = 0 with its outline ``(M, 2)``."""
+    z = np.zeros((len(pts), 1))
+    edge = np.column_stack([outline, np.zeros(len(outline))])
+    return SimpleNamespace(h=0.5, points=np.hstack([pts, z]),
+                           normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)), edges=[edge],
+                           rim=[], smooth=[np.zeros(len(edge), dtype=bool)], check_scale=1.0,
+                           crowding=1.0)
+
+
 def _square(x0: float, y0: float, size: float = 20.0):
     """A flat square patch (points at the cell centres, spacing 0.5), its outline."""
     g = np.arange(0.25, size, 0.5)
     x, y = np.meshgrid(g, g)
-    pts = np.column_stack([x.ravel() + x0, y.ravel() + y0, np.zeros(x.size)])
     s = np.arange(0.0, size, 0.5)
     outline = np.vstack([np.column_stack([s, 0 * s]), np.column_stack([size + 0 * s, s]),
                          np.column_stack([size - s, size + 0 * s]),
                          np.column_stack([0 * s, size - s])])
-    edge = np.column_stack([outline + [x0, y0], np.zeros(len(outline))])
-    return SimpleNamespace(h=0.5, points=pts, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
-                           edges=[edge], rim=[], check_scale=1.0, crowding=1.0)
+    return _patch(np.column_stack([x.ravel(), y.ravel()]) + [x0, y0], outline + [x0, y0])
 
 
-def _tiles_2x2() -> list:
-    """Four 20 x 20 tiles (40 h): 0 | 1 below, 3 | 2 above."""
-    return [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+def _wave(x: np.ndarray, amplitude: float) -> np.ndarray:
+    """The seam between tiles 1 and 2 of :func:`_tiles_2x2`: y = 20 + this, x in [20, 40]."""
+    return amplitude * np.sin(2.0 * np.pi * (x - 20.0) / 10.0)
+
+
+def _tiles_2x2(wave: float = 0.0) -> list:
+    """Four 20 x 20 tiles (40 h): 0 | 1 below, 3 | 2 above; with `wave`, 1 and 2 meet along
+    two periods of a sine of that amplitude (a seam whose shape fixes the join) instead of
+    the straight line y = 20 (a seam that slides along itself)."""
+    if not wave:
+        return [_square(0, 0), _square(20, 0), _square(20, 20), _square(0, 20)]
+    g = np.arange(0.25, 40.0, 0.5)
+    x, y = np.meshgrid(g + 20.0, g)
+    x, y = x.ravel(), y.ravel()
+    below = y < 20.0 + _wave(x, wave)
+    s = np.arange(0.0, 20.0, 0.5)
+    top = np.column_stack([40.0 - s, 20.0 + _wave(40.0 - s, wave)])  # x from 40 down to 20
+    one = np.vstack([np.column_stack([20.0 + s, 0 * s]), np.column_stack([40.0 + 0 * s, s]),
+                     top, np.column_stack([20.0 + 0 * s, 20.0 - s])])
+    bottom = np.column_stack([20.0 + s, 20.0 + _wave(20.0 + s, wave)])
+    two = np.vstack([bottom, np.column_stack([40.0 + 0 * s, 20.0 + s]),
+                     np.column_stack([40.0 - s, 40.0 + 0 * s]),
+                     np.column_stack([20.0 + 0 * s, 40.0 - s])])
+    keep = y < 40.0
+    return [_square(0, 0),
+            _patch(np.column_stack([x, y])[below & keep], one),
+            _patch(np.column_stack([x, y])[~below & keep], two), _square(0, 20)]
+
+
+#: Stations of tiles 1 and 2 of :func:`_tiles_2x2` on their seam: 1's top, 2's bottom side.
+SEAM_1_2 = (np.arange(80, 120), np.arange(0, 40))
 
 
 def _moved(x: float = 0.0, y: float = 0.0) -> np.ndarray:
@@ -439,31 +474,37 @@ def _moved(x: float = 0.0, y: float = 0.0) -> np.ndarray:
     return T
 
 
-def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted") -> Join:
+def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted",
+          seam: tuple = ()) -> Join:
+    extra = {"seam": seam} if seam else {}
     return Join(a=a, b=b, curve_a=0, curve_b=0, transform=T, score=score, lcs_length=0,
                 similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64), rms=0.0,
-                seam_length=0.0, accepted=check == "accepted", reason=check, check=check)
+                seam_length=0.0, accepted=check == "accepted", reason=check, check=check,
+                **extra)
 
 
-@pytest.mark.parametrize("shift, check, score, merged",
-                         [(0.0, "rival", 12.0, True), (0.0, "fill", 12.0, True),
-                          (0.0, "fill", 5.0, False), (0.0, "evidence", 5.0, False),
-                          (0.0, "overlap", 12.0, False), (0.0, "smooth", 12.0, False),
-                          (30.0, "fill", 12.0, False)])
+@pytest.mark.parametrize("shift, check, score, wave, merged",
+                         [(0.0, "rival", 12.0, 0.0, True), (0.0, "fill", 12.0, 1.0, True),
+                          (0.0, "fill", 12.0, 0.0, False), (0.0, "fill", 5.0, 1.0, False),
+                          (0.0, "evidence", 5.0, 1.0, False), (0.0, "overlap", 12.0, 1.0, False),
+                          (0.0, "smooth", 12.0, 1.0, False), (30.0, "fill", 12.0, 1.0, False)])
 def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check, score,
-                                                                    merged):
+                                                                    wave, merged):
     # 2 x 2 tiles (20 x 20, 40 h): 0 | 1 below, 3 | 2 above; 0-1 and 3-2 are joined, 1-2
     # only weakly (a rival about as good, outlines that do not quite fill). Put right, the
     # weak join also closes the seam between 0 and 3 (which verifies as a join); shifted,
     # it closes nothing. A join that failed a hard test, or scores under MIN_SCORE (too
-    # little evidence on its own), never merges.
+    # little evidence on its own), never merges; nor does one that failed the fill and,
+    # verified again without it, fails another test: along the straight seam of two flat
+    # tiles (no wave) it would slide (joins.recheck_soft), which corroboration never
+    # overrules. A rival's join was verified in full.
     from refit3d import assemble
 
-    data = _tiles_2x2()
+    data = _tiles_2x2(wave)
     eye = np.eye(4)
     strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
     weak_T = _moved(y=shift)
-    weak = _join(1, 2, weak_T, score, check)
+    weak = _join(1, 2, weak_T, score, check, seam=SEAM_1_2)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     keys = list(range(4))
@@ -471,11 +512,34 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
                                                          pipeline._clouds(data, 0.5))
     assert (len(used) == 3) is merged
     assert (asm2.n_components == 1) is merged
-    assert (weak in rejected) is not merged
+    assert (len(rejected) == 1) is not merged and all((r.a, r.b) == (1, 2) for r in rejected)
     if merged:
         assert used[-1].accepted and used[-1].reason.startswith("accepted by corroboration")
         assert used[-1].check == "corroborated"
         np.testing.assert_allclose(np.linalg.inv(asm2.poses[0]) @ asm2.poses[3], eye, atol=1e-9)
+    elif check == "fill" and score >= joins.MIN_SCORE and not shift:
+        (r,) = rejected
+        assert r.check == "smooth" and "a second seam corroborates it, but" in r.reason
+    else:
+        assert rejected[0].check == check
+
+
+def test_a_join_rejected_for_its_fill_is_verified_again_without_it():
+    # joins.recheck_soft on the weak 1-2 join of the tiles: with a shaped seam it passes every
+    # other test; along a straight seam of flat tiles it slides; folded up about the seam by
+    # 60 degrees, the surfaces no longer continue
+    def recheck(wave: float, T: np.ndarray) -> tuple:
+        data = _tiles_2x2(wave)
+        return joins.recheck_soft(data[1], data[2], _join(1, 2, T, 12.0, "fill", SEAM_1_2), 0.5)
+
+    assert recheck(1.0, np.eye(4))[0] == "accepted"
+    check, why = recheck(0.0, np.eye(4))
+    assert check == "smooth" and why.startswith("ambiguous")
+    c, s = np.cos(np.radians(60.0)), np.sin(np.radians(60.0))
+    fold = np.eye(4)
+    fold[1:3, 1:3] = [[c, -s], [s, c]]  # about the x axis through y = z = 0 ...
+    to_seam, back = _moved(y=-20.0), _moved(y=20.0)  # ... moved to the seam, y = 20
+    assert recheck(1.0, back @ fold @ to_seam)[0] == "normals"
 
 
 @pytest.mark.parametrize("above", [False, True])
@@ -485,7 +549,7 @@ def test_a_second_seam_corroborates_only_with_enough_evidence(monkeypatch, above
     from refit3d import align, assemble
     from refit3d.joins import VERIFY_THRESHOLDS, verified_score
 
-    data, eye = _tiles_2x2(), np.eye(4)
+    data, eye = _tiles_2x2(wave=1.0), np.eye(4)
     v = align.verify_join(data[0].points, data[0].normals, data[0].edges[0], data[3].points,
                           data[3].normals, data[3].edges[0], eye, h=0.5,
                           thresholds=VERIFY_THRESHOLDS)
@@ -496,8 +560,9 @@ def test_a_second_seam_corroborates_only_with_enough_evidence(monkeypatch, above
     strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
-    got = pipeline._corroborated_merges(asm, strong, [_join(1, 2, eye, 12.0, "fill")], data,
-                                        list(range(4)), pipeline._clouds(data, 0.5))
+    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
+    got = pipeline._corroborated_merges(asm, strong, [weak], data, list(range(4)),
+                                        pipeline._clouds(data, 0.5))
     assert len(got[1]) == (2 if above else 3)
 
 
@@ -506,9 +571,9 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     # remembered, keyed by the merged component's joins, its two sides and its poses
     from refit3d import assemble
 
-    data, eye = _tiles_2x2(), np.eye(4)
+    data, eye = _tiles_2x2(wave=1.0), np.eye(4)
     strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
-    weak = _join(1, 2, eye, 12.0, "fill")
+    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     clouds, seen = pipeline._clouds(data, 0.5), {}
@@ -697,26 +762,27 @@ def test_a_candidate_that_would_lay_a_free_fragment_over_the_assembly_is_refuted
 
 
 def test_weak_bridges_are_dropped_one_at_a_time():
-    # the 2 x 2 tiles: 0 | 1 below, 3 | 2 above; 1-2 strong, 0-1 true but weak (a bridge
-    # under MIN_UNCORROBORATED_SCORE), 3-2 true but rejected for its fill, so it can only
-    # come in by corroboration (the seam 0-3 it closes). A wrong weak join 1-3 places 3
-    # first, far off, and so pre-empts that merge. Pruning drops 1-3 (the weakest
-    # uncorroborated bridge); dropping 0-1 in the same pass too (nothing corroborates it
-    # while 3 is away) would lose it. Assembled again without 1-3, 3-2 merges, corroborated
-    # by the seam 0-3, which also corroborates 0-1: every tile is placed.
-    data = _tiles_2x2()
+    # the 2 x 2 tiles: 0 | 1 below, 3 | 2 above; 3-2 strong, 0-3 true but weak (a bridge
+    # under MIN_UNCORROBORATED_SCORE), 1-2 true (along a shaped seam) but rejected for its
+    # fill, so it can only come in by corroboration (the seam 0-1 it closes). A wrong weak
+    # join 3-1 places 1 first, far off, and so pre-empts that merge. Pruning drops 3-1 (the
+    # weakest uncorroborated bridge); dropping 0-3 in the same pass too (nothing
+    # corroborates it while 1 is away) would lose it. Assembled again without 3-1, 1-2
+    # merges, corroborated by the seam 0-1, which also corroborates 0-3: every tile is
+    # placed.
+    data = _tiles_2x2(wave=1.0)
     eye = np.eye(4)
     far = _moved(100.0)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    cand = [[_join(1, 2, eye, 30.0)], [_join(0, 1, eye, weak)],
-            [_join(3, 2, eye, 25.0, "fill")], [_join(1, 3, far, 12.0)]]
+    cand = [[_join(3, 2, eye, 30.0)], [_join(0, 3, eye, weak)],
+            [_join(1, 2, eye, 25.0, "fill", SEAM_1_2)], [_join(3, 1, far, 12.0)]]
     names = [f"tile_{k}" for k in range(4)]
     poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
                                                               names, 0.5)
     assert asm.placed.all() and asm.n_components == 1
     assert sorted((j.a, j.b, j.check) for j in used) == [
-        (0, 1, "accepted"), (1, 2, "accepted"), (3, 2, "corroborated")]
-    assert [(j.a, j.b) for j in rejected] == [(1, 3)]
+        (0, 3, "accepted"), (1, 2, "corroborated"), (3, 2, "accepted")]
+    assert [(j.a, j.b) for j in rejected] == [(3, 1)]
     for k in range(4):
         np.testing.assert_allclose(np.linalg.inv(poses[0]) @ poses[k], eye, atol=0.1)  # h 0.5
 

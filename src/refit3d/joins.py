@@ -903,7 +903,8 @@ def _best_screened(motions: np.ndarray, sides: tuple, h: float,
 
 
 def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, *,
-                 h: float, trees: tuple | None = None) -> Verification:
+                 h: float, trees: tuple | None = None,
+                 thresholds: VerifyThresholds = VERIFY_THRESHOLDS) -> Verification:
     """:func:`refit3d.align.verify_join` of curve `ia` of `da` and curve `ib` of `db`, b
     moved into a's frame by `T` ``(4, 4)``: with ``VERIFY_THRESHOLDS`` and the jigsaw-fit
     scale of the two fragments' check points (:func:`check_points`); `h` is the pair's
@@ -912,8 +913,84 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
 
     scale, crowding = fill_terms(da, db)
     return align.verify_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
-                             db.edges[ib], T, h=h, thresholds=VERIFY_THRESHOLDS, trees=trees,
+                             db.edges[ib], T, h=h, thresholds=thresholds, trees=trees,
                              fill_scale=scale, fill_crowding=crowding)
+
+
+def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
+               seam_a: np.ndarray, seam_b: np.ndarray, seam_length: float, score: float,
+               h: float, sides: tuple, ev: dict, *, judge: bool = True) -> str:
+    """Why a verified join along a smooth seam is ambiguous, or ``""`` when it is not.
+
+    The seam (stations `seam_a` of curve `ia` of `da`, `seam_b` of curve `ib` of `db`, b moved
+    by `T`) is smooth when its stations deviate from a circle by less than
+    ``MIN_SEAM_DEVIATION_H`` h or it runs mostly along smooth stretches
+    (:func:`_smooth_seam`); such a join stands only when the slide tests lock it
+    (:func:`_slide_lock`, :func:`_locked`). Records its measures in `ev`; without `judge`
+    (a join that failed verification) only those are taken.
+    """
+    from refit3d import seam
+
+    ea, eb = da.edges[ia], db.edges[ib]
+    dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    smooth = _smooth_fraction(da.smooth[ia], seam_a, db.smooth[ib], seam_b)
+    ambiguous = ""
+    if judge and dev < MIN_SEAM_DEVIATION_H:
+        ambiguous = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
+                     "(a smooth stretch such as the rim slides along itself)")
+    elif judge and _smooth_seam(smooth, seam_length, h):
+        ambiguous = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
+                     f"stretches and its shaped part is only "
+                     f"{(1 - smooth) * seam_length / h:.0f}h long (a rim fits any other rim "
+                     "flipped over)")
+    ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
+    if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
+        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
+                                      pull=score >= MIN_LOCKED_SCORE)
+        ev.update(slide_departure=departure)
+        if np.isfinite(back):
+            ev.update(slide_return=back)
+        if _locked(back, departure):
+            return ""
+        beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
+                  "their scatter)" if np.isfinite(departure)
+                  else "the surfaces beside it too short to tell")
+        pulled = (f"slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) and "
+                  if np.isfinite(back) else "")
+        ambiguous += f", and {pulled}{beside}"
+    return ambiguous
+
+
+def recheck_soft(da: MatchData, db: MatchData, j: Join, h: float) -> tuple[str, str]:
+    """``(check, reason)`` of a join rejected by a soft check, with that check passed over.
+
+    :func:`verify_edges` stops at the first test that fails, and a join rejected for its
+    jigsaw fill (``"fill"``) never had the surfaces' continuity tested, nor its seam's
+    ambiguity (:func:`_ambiguity`). The assembly may still accept such a join when a second
+    seam corroborates it (:func:`refit3d.pipeline._corroborated_merges`), which overrules
+    the fill only: so the join is verified again without the fill test. Returns
+    ``("accepted", reason)`` when it passes, else the test that fails and why.
+
+    Parameters
+    ----------
+    da, db : MatchData
+        Fragments ``j.a`` and ``j.b``.
+    j : Join
+        Its transform maps b into a; ``j.seam`` are its seam stations.
+    h : float
+        The pair's point spacing, coordinate units.
+    """
+    from refit3d import seam
+
+    free = replace(VERIFY_THRESHOLDS, max_fill_error=np.inf, min_fill_ok=0.0)
+    v = verify_edges(da, j.curve_a, db, j.curve_b, j.transform, h=h, thresholds=free)
+    if not v.accepted:
+        return v.check, v.reason
+    sides = tuple(seam.seam_side(d.points, d.normals, d.edges[c], h=h)
+                  for d, c in ((da, j.curve_a), (db, j.curve_b)))
+    why = _ambiguity(da, j.curve_a, db, j.curve_b, j.transform, *j.seam, v.seam_length,
+                     verified_score(v, h), h, sides, dict(v.evidence))
+    return ("smooth", why) if why else ("accepted", v.reason)
 
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
@@ -932,36 +1009,11 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     v = verify_edges(da, ia, db, ib, T, h=h, trees=trees)
 
     pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cb, ea, eb, fa, fb, T, tol)
-    dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
-    smooth = _smooth_fraction(da.smooth[ia], seam_a, db.smooth[ib], seam_b)
     accepted, reason, check = v.accepted, v.reason, v.check
-    ambiguous = ""
-    if accepted and dev < MIN_SEAM_DEVIATION_H:
-        ambiguous = (f"ambiguous: the seam deviates only {dev:.2f}h from a circle "
-                     "(a smooth stretch such as the rim slides along itself)")
-    elif accepted and _smooth_seam(smooth, v.seam_length, h):
-        ambiguous = (f"ambiguous: {100 * smooth:.0f}% of the seam runs along smooth circular "
-                     f"stretches and its shaped part is only "
-                     f"{(1 - smooth) * v.seam_length / h:.0f}h long (a rim fits any other rim "
-                     "flipped over)")
     ev = dict(v.evidence)
-    ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     score = verified_score(v, h)
-    if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
-        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
-                                      pull=score >= MIN_LOCKED_SCORE)
-        ev.update(slide_departure=departure)
-        if np.isfinite(back):
-            ev.update(slide_return=back)
-        if _locked(back, departure):
-            ambiguous = ""
-        else:
-            beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
-                      "their scatter)" if np.isfinite(departure)
-                      else "the surfaces beside it too short to tell")
-            pulled = (f"slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) and "
-                      if np.isfinite(back) else "")
-            ambiguous += f", and {pulled}{beside}"
+    ambiguous = _ambiguity(da, ia, db, ib, T, seam_a, seam_b, v.seam_length, score, h, sides,
+                           ev, judge=accepted)
     if ambiguous:
         accepted, check, reason = False, "smooth", ambiguous
     if accepted and score < MIN_SCORE:

@@ -615,7 +615,8 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
-                         keys: list, clouds: Clouds, seen: dict | None = None):
+                         keys: list, clouds: Clouds, seen: dict | None = None,
+                         rechecked: dict | None = None):
     """Merge components with weakly verified joins that a second seam corroborates.
 
     A join rejected only for outlines that do not quite fill each other or a rival about
@@ -626,16 +627,23 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     seam that passes
     :func:`refit3d.align.verify_join` on its own. A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
-    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Returns
-    the new assembly, the joins used and the rejected joins.
+    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). The fill
+    is all that corroboration overrules: the join must pass the tests that verification
+    never reached once the fill failed (:func:`_still_soft`). Without that, a 24-piece
+    bowl of 100,000 points (noise 0.1 % of D, seed 2) took a wrong join 0.48 D from the
+    truth (along a smooth seam, 0.37 h from a circle; 69 % of its stations filled where
+    70 % must be) because a second seam closed by chance. Returns the new assembly, the
+    joins used and the rejected joins (those that failed the other tests with the test).
 
     Only the merged component is polished and searched for the second seam; the verdict,
     a function of its joins, its two sides and its poses, is remembered in `seen`: the
-    pruning (:func:`_assembly_of`) repeats most trial merges after each join it drops.
+    pruning (:func:`_assembly_of`) repeats most trial merges after each join it drops; the
+    verdicts of :func:`_still_soft` are remembered in `rechecked`, by join.
     """
     from refit3d.joins import contacts
 
     seen = {} if seen is None else seen
+    rechecked = {} if rechecked is None else rechecked
 
     soft = {}
     for j in rejected:
@@ -644,7 +652,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
             if k not in soft or j.score > soft[k].score:
                 soft[k] = j
     order = sorted(soft.values(), key=lambda j: (-j.score, keys[j.a], keys[j.b]))
-    taken = []
+    taken, refused = [], {}
     for j in order:
         comp = asm.component
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
@@ -665,9 +673,11 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         if key not in seen:
             P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
             seen[key] = _second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
-        if seen[key]:
+        if seen[key] and _still_soft(j, data, rechecked, refused):
             asm, joins = new, trial
             taken.append(j)
+    if refused:
+        rejected = [refused.get(id(j), j) for j in rejected]
     if taken:
         ids = {id(j) for j in taken}
         rejected = [j for j in rejected if id(j) not in ids]
@@ -675,6 +685,26 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                  replace(j, accepted=True, check="corroborated",
                          reason=f"accepted by corroboration: {j.reason}") for j in joins]
     return asm, joins, rejected
+
+
+def _still_soft(j: Join, data: list, rechecked: dict, refused: dict) -> bool:
+    """Whether `j`, rejected by a soft check only, passes every other test of a join
+    (:func:`refit3d.joins.recheck_soft`: the surfaces continue across its seam, which is
+    not a smooth one that slides along itself). The verdict is remembered in `rechecked`; a join
+    that fails is put in `refused` (by ``id``) with the test it fails."""
+    from refit3d.joins import recheck_soft
+
+    if j.check != "fill":
+        return True  # a rival's: verified in full, only the rival held it back
+    key = _identity(j)
+    if key not in rechecked:
+        rechecked[key] = recheck_soft(data[j.a], data[j.b], j, 0.5 * (data[j.a].h + data[j.b].h))
+    check, why = rechecked[key]
+    if check == "accepted":
+        return True
+    refused[id(j)] = replace(j, check=check, reason=f"{j.reason}; a second seam "
+                             f"corroborates it, but it fails another test: {why}")
+    return False
 
 
 #: A join that is the only link between two parts of the assembly (a bridge of the join
@@ -900,6 +930,7 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
     ``POLISH_ITERATIONS`` of the result. `seen` holds the verdicts of trial merges
     (:func:`_corroborated_merges`) across assemblies of these fragments."""
     seen = {} if seen is None else seen
+    rechecked: dict = {}
     cand = exclusive(cand, names)
     # A join dropped as an uncorroborated bridge (one per pass, _pruned_bridges) may have
     # kept others out (they disagreed with the loop it closed, collided with what it
@@ -920,7 +951,7 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
         reasons = dict(asm.rejected)
         joins = [j for e, j in enumerate(use) if e in used]
         asm, joins, kept_out = _corroborated_merges(asm, joins, soft, data, keys, clouds,
-                                                    seen)
+                                                    seen, rechecked)
         asm, joins, kept_out = _pruned_bridges(asm, joins, kept_out, data, keys, clouds)
         new = {_identity(j): j for j in kept_out if j.check == "uncorroborated"}
         if not new:
