@@ -457,7 +457,7 @@ def _tiles_2x2(wave: float = 0.0) -> list:
     two = np.vstack([bottom, np.column_stack([40.0 + 0 * s, 20.0 + s]),
                      np.column_stack([40.0 - s, 40.0 + 0 * s]),
                      np.column_stack([20.0 + 0 * s, 40.0 - s])])
-    keep = y < 40.0
+    keep = x < 40.0
     return [_square(0, 0),
             _patch(np.column_stack([x, y])[below & keep], one),
             _patch(np.column_stack([x, y])[~below & keep], two), _square(0, 20)]
@@ -540,6 +540,31 @@ def test_a_join_rejected_for_its_fill_is_verified_again_without_it():
     fold[1:3, 1:3] = [[c, -s], [s, c]]  # about the x axis through y = z = 0 ...
     to_seam, back = _moved(y=-20.0), _moved(y=20.0)  # ... moved to the seam, y = 20
     assert recheck(1.0, back @ fold @ to_seam)[0] == "normals"
+
+
+def test_a_join_is_verified_again_in_the_order_it_was_matched_in(monkeypatch):
+    # pairs are matched with the lower content key as fragment a (_pair_task) and swapped
+    # back; the re-check of a fill-rejected join must verify it in that same order
+    from refit3d import assemble
+
+    data, eye = _tiles_2x2(wave=1.0), np.eye(4)
+    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
+    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    seen, real = [], joins.recheck_soft
+
+    def spy(da, db, j, h):
+        at = [next(i for i, d in enumerate(data) if d is x) for x in (da, db)]
+        seen.append((*at, j.a, j.b))
+        return real(da, db, j, h)
+
+    monkeypatch.setattr(joins, "recheck_soft", spy)
+    for keys, order in (([0, 1, 2, 3], (1, 2)), ([0, 3, 2, 1], (2, 1))):
+        seen.clear()
+        got = pipeline._corroborated_merges(asm, strong, [weak], data, keys,
+                                            pipeline._clouds(data, 0.5))
+        assert seen == [(*order, *order)] and len(got[1]) == 3
 
 
 @pytest.mark.parametrize("above", [False, True])

@@ -906,9 +906,9 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
                  h: float, trees: tuple | None = None,
                  thresholds: VerifyThresholds = VERIFY_THRESHOLDS) -> Verification:
     """:func:`refit3d.align.verify_join` of curve `ia` of `da` and curve `ib` of `db`, b
-    moved into a's frame by `T` ``(4, 4)``: with ``VERIFY_THRESHOLDS`` and the jigsaw-fit
-    scale of the two fragments' check points (:func:`check_points`); `h` is the pair's
-    spacing, coordinate units."""
+    moved into a's frame by `T` ``(4, 4)``: with `thresholds` (``VERIFY_THRESHOLDS``) and the
+    jigsaw-fit scale of the two fragments' check points (:func:`check_points`); `h` is the
+    pair's spacing, coordinate units."""
     from refit3d import align
 
     scale, crowding = fill_terms(da, db)
@@ -962,7 +962,7 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
 
 
 def recheck_soft(da: MatchData, db: MatchData, j: Join, h: float) -> tuple[str, str]:
-    """``(check, reason)`` of a join rejected by a soft check, with that check passed over.
+    """``(check, reason)`` of a join rejected for its fill, verified again without that test.
 
     :func:`verify_edges` stops at the first test that fails, and a join rejected for its
     jigsaw fill (``"fill"``) never had the surfaces' continuity tested, nor its seam's
@@ -979,6 +979,11 @@ def recheck_soft(da: MatchData, db: MatchData, j: Join, h: float) -> tuple[str, 
         Its transform maps b into a; ``j.seam`` are its seam stations.
     h : float
         The pair's point spacing, coordinate units.
+
+    Returns
+    -------
+    check, reason : str
+        ``"accepted"`` or the failing test (as ``Join.check``), and why.
     """
     from refit3d import seam
 

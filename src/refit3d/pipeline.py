@@ -627,9 +627,10 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     seam that passes
     :func:`refit3d.align.verify_join` on its own. A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
-    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). The fill
-    is all that corroboration overrules: the join must pass the tests that verification
-    never reached once the fill failed (:func:`_still_soft`). Without that, a 24-piece
+    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
+    tests of verification, corroboration overrules the fill only: the join must pass the
+    tests that verification never reached once the fill failed (:func:`_still_soft`).
+    Without that, a 24-piece
     bowl of 100,000 points (noise 0.1 % of D, seed 2) took a wrong join 0.48 D from the
     truth (along a smooth seam, 0.37 h from a circle; 69 % of its stations filled where
     70 % must be) because a second seam closed by chance. Returns the new assembly, the
@@ -673,7 +674,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         if key not in seen:
             P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
             seen[key] = _second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
-        if seen[key] and _still_soft(j, data, rechecked, refused):
+        if seen[key] and _still_soft(j, data, keys, rechecked, refused):
             asm, joins = new, trial
             taken.append(j)
     if refused:
@@ -687,18 +688,20 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     return asm, joins, rejected
 
 
-def _still_soft(j: Join, data: list, rechecked: dict, refused: dict) -> bool:
+def _still_soft(j: Join, data: list, keys: list, rechecked: dict, refused: dict) -> bool:
     """Whether `j`, rejected by a soft check only, passes every other test of a join
     (:func:`refit3d.joins.recheck_soft`: the surfaces continue across its seam, which is
-    not a smooth one that slides along itself). The verdict is remembered in `rechecked`; a join
-    that fails is put in `refused` (by ``id``) with the test it fails."""
+    not a smooth one that slides along itself), verified in the order it was matched in
+    (:func:`_pair_task`). The verdict is remembered in `rechecked`; a join that fails is
+    put in `refused` (by ``id``) with the test it fails."""
     from refit3d.joins import recheck_soft
 
     if j.check != "fill":
         return True  # a rival's: verified in full, only the rival held it back
     key = _identity(j)
     if key not in rechecked:
-        rechecked[key] = recheck_soft(data[j.a], data[j.b], j, 0.5 * (data[j.a].h + data[j.b].h))
+        m = swap(j) if keys[j.b] < keys[j.a] else j
+        rechecked[key] = recheck_soft(data[m.a], data[m.b], m, 0.5 * (data[m.a].h + data[m.b].h))
     check, why = rechecked[key]
     if check == "accepted":
         return True
