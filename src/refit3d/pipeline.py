@@ -630,11 +630,11 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
     tests of verification, corroboration overrules the fill only: the join must pass the
     tests that verification never reached once the fill failed (:func:`_still_soft`).
-    Without that, a 24-piece
-    bowl of 100,000 points (noise 0.1 % of D, seed 2) took a wrong join 0.48 D from the
-    truth (along a smooth seam, 0.37 h from a circle; 69 % of its stations filled where
-    70 % must be) because a second seam closed by chance. Returns the new assembly, the
-    joins used and the rejected joins (those that failed the other tests with the test).
+    Without that, a 24-piece bowl of 100,000 points (noise 0.1 % of D, seed 2) took a
+    wrong join 0.48 D from the truth (along a smooth seam, 0.37 h from a circle; 69 % of
+    its stations filled where 70 % must be) because a second seam closed by chance
+    (BENCHMARKS.md, twenty-third session's design measurements). Returns the new assembly,
+    the joins used and the rejected joins (those that failed another test with that test).
 
     Only the merged component is polished and searched for the second seam; the verdict,
     a function of its joins, its two sides and its poses, is remembered in `seen`: the
