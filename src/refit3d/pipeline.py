@@ -867,11 +867,13 @@ def assemble_candidates(cand: list[list[Join]], data: list, keys: list, names: l
     rejected : list of Join
         Every other candidate, with its reason, best score first.
     """
-    clouds, seen = _clouds(data, h), {}
-    first = _assembly_of(cand, data, keys, names, clouds, polish=False, seen=seen)
+    clouds, seen, rechecked = _clouds(data, h), {}, {}
+    first = _assembly_of(cand, data, keys, names, clouds, polish=False, seen=seen,
+                         rechecked=rechecked)
     refuted = _refuted(cand, first[0], first[1], data, names, clouds)
     return _assembly_of([[refuted.get((r, c), j) for c, j in enumerate(row)]
-                         for r, row in enumerate(cand)], data, keys, names, clouds, seen=seen)
+                         for r, row in enumerate(cand)], data, keys, names, clouds, seen=seen,
+                        rechecked=rechecked)
 
 
 def _refuted(cand: list[list[Join]], poses: np.ndarray, asm, data: list,
@@ -926,14 +928,16 @@ def _contradiction(j: Join, poses: np.ndarray, asm: Assembly, data: list, names:
 
 
 def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str],
-                 clouds: Clouds, *, polish: bool = True, seen: dict | None = None
+                 clouds: Clouds, *, polish: bool = True, seen: dict | None = None,
+                 rechecked: dict | None = None
                  ) -> tuple[np.ndarray, Assembly, list[Join], list[Join]]:
     """One assembly of the candidates (:func:`assemble_candidates`, which see); without
     `polish`, its poses are those of the pruning (``PRUNING_POLISH`` steps), not the
     ``POLISH_ITERATIONS`` of the result. `seen` holds the verdicts of trial merges
-    (:func:`_corroborated_merges`) across assemblies of these fragments."""
+    (:func:`_corroborated_merges`) across assemblies of these fragments, `rechecked` those
+    of :func:`_still_soft`."""
     seen = {} if seen is None else seen
-    rechecked: dict = {}
+    rechecked = {} if rechecked is None else rechecked
     cand = exclusive(cand, names)
     # A join dropped as an uncorroborated bridge (one per pass, _pruned_bridges) may have
     # kept others out (they disagreed with the loop it closed, collided with what it
