@@ -606,12 +606,53 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     radius run).
     """
     da, db = data[j.a], data[j.b]
+    return (_along_rim(da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
+            and not slide_locked(j, data))
+
+
+def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
+                seam_length: float) -> bool:
+    """Whether edge `ia` of `da` and edge `ib` of `db`, b placed by `T`, meet along the rim.
+
+    The stations test of :func:`rim_seam`, for a contact that no join describes: the
+    second seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verifies`).
+    Its seam stations are those of :func:`_seam_lcs`: each edge's stations within
+    ``SEAM_TOL_H`` h of the other edge. Unlike :func:`rim_seam`, the slide test does not
+    clear it: a sherd flipped over onto another's rim is held by the surfaces beside the
+    seam (flipped, they are no longer one surface of revolution, and they leave
+    themselves when slid along it), and its own rim then runs along a third sherd's.
+
+    Parameters
+    ----------
+    da, db : MatchData
+        The two fragments, with rim labels (:func:`with_rims`); none: never the rim.
+    ia, ib : int
+        Their curves.
+    T : ndarray of shape (4, 4)
+        Maps b's coordinates into a's.
+    seam_length : float
+        The verified seam length (:class:`refit3d.align.Verification`), coordinate units.
+
+    Returns
+    -------
+    bool
+        True when the stations along the contact are mostly rim or smooth and its shaped
+        part is short (:func:`_smooth_seam`).
+    """
+    h = 0.5 * (da.h + db.h)
+    seam_a, seam_b, _ = _seam_stations(da.edges[ia], db.edges[ib], T, SEAM_TOL_H * h)
+    return _along_rim(da, ia, seam_a, db, ib, seam_b, seam_length)
+
+
+def _along_rim(da: MatchData, ia: int, seam_a: np.ndarray, db: MatchData, ib: int,
+               seam_b: np.ndarray, seam_length: float) -> bool:
+    """The smooth-seam test (:func:`_smooth_seam`) of seam stations `seam_a` of curve `ia`
+    and `seam_b` of curve `ib`, the rim counted as smooth; False without rim labels."""
     if not (da.rim and db.rim):
         return False
-    frac = _smooth_fraction(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
-                            db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
-    return (_smooth_seam(frac, j.seam_length, 0.5 * (da.h + db.h))
-            and not slide_locked(j, data))
+    frac = _smooth_fraction(da.smooth[ia] | da.rim[ia], seam_a, db.smooth[ib] | db.rim[ib],
+                            seam_b)
+    return _smooth_seam(frac, seam_length, 0.5 * (da.h + db.h))
 
 
 def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
@@ -749,6 +790,19 @@ def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
     return np.roll(idx, -start)
 
 
+def _seam_stations(ea: np.ndarray, eb: np.ndarray, T: np.ndarray,
+                   tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stations of edge `ea` that edge `eb`, moved by `T` (b -> a), passes within `tol`
+    of, the stations of `eb` within `tol` of `ea`, and the nearest moved station of b to
+    each of a's (int64 arrays)."""
+    from scipy.spatial import cKDTree
+
+    moved = eb @ T[:3, :3].T + T[:3, 3]
+    d_a, j_near = cKDTree(moved).query(ea)
+    d_b, _ = cKDTree(ea).query(moved)
+    return np.flatnonzero(d_a < tol), np.flatnonzero(d_b < tol), j_near
+
+
 def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.ndarray,
               T: np.ndarray, tol: float):
     """The LCS of the two feature strings along the aligned seam (paper eq 14-15).
@@ -758,15 +812,9 @@ def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.nda
     pass within `tol`; its counterpart on b is the stretch of b's stations within `tol` of
     it, in matching direction.
     """
-    from scipy.spatial import cKDTree
-
     from refit3d import match
 
-    moved = eb @ T[:3, :3].T + T[:3, 3]
-    d_a, j_near = cKDTree(moved).query(ea)
-    on_a = np.flatnonzero(d_a < tol)
-    d_b, _ = cKDTree(ea).query(moved)
-    on_b = np.flatnonzero(d_b < tol)
+    on_a, on_b, j_near = _seam_stations(ea, eb, T, tol)
     if len(on_a) < 2 or len(on_b) < 2:
         return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a, on_b
     seg_a = _cyclic_run(on_a, len(ca.s), ca.closed)

@@ -606,12 +606,22 @@ MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
 
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
-    scores at least ``MIN_SECOND_SEAM_SCORE``."""
-    from refit3d.joins import verified_score, verify_edges
+    scores at least ``MIN_SECOND_SEAM_SCORE`` and does not run along the rim.
+
+    A contact along the rim (:func:`refit3d.joins.rim_contact`) corroborates nothing: a
+    rim sherd flipped onto another's rim lays its own rim along a third sherd's. On a
+    6-piece bowl scanned at its own densities (``python -m benchmarks reassemble --scan
+    density``, seed 0) a join 0.71 D off, along the rims of both fragments (score 12.7),
+    was corroborated so by a seam of score 6.0 that ran along the rims of both
+    (twenty-fourth session's design measurements, BENCHMARKS.md).
+    """
+    from refit3d.joins import rim_contact, verified_score, verify_edges
 
     h = 0.5 * (data[i].h + data[k].h)
-    v = verify_edges(data[i], ci, data[k], ck, np.linalg.inv(poses[i]) @ poses[k], h=h)
-    return bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
+    T = np.linalg.inv(poses[i]) @ poses[k]
+    v = verify_edges(data[i], ci, data[k], ck, T, h=h)
+    return (bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
+            and not rim_contact(data[i], ci, data[k], ck, T, v.seam_length))
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
