@@ -131,3 +131,35 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     # the same seam on the fracture lines of both fragments
     assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
                                    range(outl[1][1] + 5, outl[1][1] + 45)), out)
+
+
+def test_rim_contact_tells_a_contact_along_the_rim_from_one_along_the_fracture():
+    from types import SimpleNamespace
+
+    from refit3d import align, joins
+
+    outl = [_sherd_outline(60.0, arc, seed) for seed, arc in enumerate((55, 70, 48))]
+    data = []
+    for pts, _ in outl:
+        c = SimpleNamespace(points=pts, closed=True, step=1.0)
+        half = joins._smooth_half_window(c, 1.0)
+        smooth = seam.smooth_stations(pts, closed=True, half_window=half,
+                                      tol=joins.SMOOTH_DEV_H)
+        data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[pts],
+                                    smooth=[smooth], points=pts, normals=pts))
+    out = joins.with_rims(data)
+    # fragment 1's rim laid along fragment 0's: the first 40 stations of both arcs are
+    # congruent (one circle, one step)
+    (pa, _), (pb, _) = outl[0], outl[1]
+    T = align.kabsch(pb[:40], pa[:40])
+    assert np.allclose(pb[:40] @ T[:3, :3].T + T[:3, 3], pa[:40], atol=1e-6)
+    assert joins.rim_contact(out[0], 0, out[1], 0, T, 40.0)
+    assert not joins.rim_contact(data[0], 0, data[1], 0, T, 40.0)  # no rim labels: never
+    # fragment 0's fracture line along itself: no rim on either side of the contact
+    n0 = outl[0][1]
+    jag = pa[n0 + 3:-3]
+    flat = dataclasses.replace(out[0], curves=[SimpleNamespace(points=jag, closed=False,
+                                                                step=1.0)],
+                               edges=[jag], smooth=[np.zeros(len(jag), bool)],
+                               rim=[np.zeros(len(jag), bool)])
+    assert not joins.rim_contact(out[0], 0, flat, 0, np.eye(4), float(len(jag)))
