@@ -618,9 +618,9 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     second seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verifies`).
     Its seam stations are those of :func:`_seam_lcs`: each edge's stations within
     ``SEAM_TOL_H`` h of the other edge. Unlike :func:`rim_seam`, the slide test does not
-    clear it: a sherd flipped over onto another's rim is held by the surfaces beside the
-    seam (flipped, they are no longer one surface of revolution, and they leave
-    themselves when slid along it), and its own rim then runs along a third sherd's.
+    clear it: the contact that this test was written for (a sherd wrongly joined along
+    its rim to another's rim, its rim then lying along a third sherd's, BENCHMARKS.md,
+    twenty-fourth session's design measurements) was held by it.
 
     Parameters
     ----------
