@@ -163,3 +163,13 @@ def test_rim_contact_tells_a_contact_along_the_rim_from_one_along_the_fracture()
                                edges=[jag], smooth=[np.zeros(len(jag), bool)],
                                rim=[np.zeros(len(jag), bool)])
     assert not joins.rim_contact(out[0], 0, flat, 0, np.eye(4), float(len(jag)))
+    # fragment 0's rim along a fracture line (stations not marked rim): the rim on one side
+    # only is a fracture along an arc of the rim's radius, not a rim on a rim
+    arc = pa[:n0]
+    bare = dataclasses.replace(flat, curves=[SimpleNamespace(points=arc, closed=False,
+                                                              step=1.0)],
+                               edges=[arc], smooth=[np.zeros(n0, bool)],
+                               rim=[np.zeros(n0, bool)])
+    assert not joins.rim_contact(out[0], 0, bare, 0, np.eye(4), float(n0))
+    assert joins.rim_contact(out[0], 0, dataclasses.replace(bare, rim=[np.ones(n0, bool)]),
+                             0, np.eye(4), float(n0))

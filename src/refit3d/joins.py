@@ -585,8 +585,14 @@ def with_rims(data: Sequence[MatchData]) -> list[MatchData]:
 def _smooth_fraction(flags_a: np.ndarray, seam_a: np.ndarray, flags_b: np.ndarray,
                      seam_b: np.ndarray) -> float:
     """The larger fraction of a seam's stations flagged, over its two sides (0 if empty)."""
-    return max(float(flags_a[seam_a].mean()) if len(seam_a) else 0.0,
-               float(flags_b[seam_b].mean()) if len(seam_b) else 0.0)
+    return max(_flag_fractions(flags_a, seam_a, flags_b, seam_b))
+
+
+def _flag_fractions(flags_a: np.ndarray, seam_a: np.ndarray, flags_b: np.ndarray,
+                    seam_b: np.ndarray) -> tuple[float, float]:
+    """The fraction of a seam's stations flagged on each of its two sides (0 if empty)."""
+    return (float(flags_a[seam_a].mean()) if len(seam_a) else 0.0,
+            float(flags_b[seam_b].mean()) if len(seam_b) else 0.0)
 
 
 def _smooth_seam(fraction: float, seam_length: float, h: float) -> bool:
@@ -636,22 +642,27 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     Returns
     -------
     bool
-        True when the stations along the contact are mostly rim or smooth and its shaped
-        part is short (:func:`_smooth_seam`).
+        True when the stations along the contact are mostly rim or smooth on both sides
+        and its shaped part is short (:func:`_smooth_seam`). Both, where :func:`rim_seam`
+        asks for either: on the same bowl (seed 2) two true seams that corroborated joins,
+        scoring 13.6 and 17.5, ran along stations marked rim on one side only (a fracture
+        along an arc of the rim's radius).
     """
     h = 0.5 * (da.h + db.h)
     seam_a, seam_b, _ = _seam_stations(da.edges[ia], db.edges[ib], T, SEAM_TOL_H * h)
-    return _along_rim(da, ia, seam_a, db, ib, seam_b, seam_length)
+    return _along_rim(da, ia, seam_a, db, ib, seam_b, seam_length, both=True)
 
 
 def _along_rim(da: MatchData, ia: int, seam_a: np.ndarray, db: MatchData, ib: int,
-               seam_b: np.ndarray, seam_length: float) -> bool:
+               seam_b: np.ndarray, seam_length: float, *, both: bool = False) -> bool:
     """The smooth-seam test (:func:`_smooth_seam`) of seam stations `seam_a` of curve `ia`
-    and `seam_b` of curve `ib`, the rim counted as smooth; False without rim labels."""
+    and `seam_b` of curve `ib`, the rim counted as smooth, on either side of the seam (on
+    both with `both`); False without rim labels."""
     if not (da.rim and db.rim):
         return False
-    frac = _smooth_fraction(da.smooth[ia] | da.rim[ia], seam_a, db.smooth[ib] | db.rim[ib],
-                            seam_b)
+    fractions = _flag_fractions(da.smooth[ia] | da.rim[ia], seam_a, db.smooth[ib] | db.rim[ib],
+                                seam_b)
+    frac = min(fractions) if both else max(fractions)
     return _smooth_seam(frac, seam_length, 0.5 * (da.h + db.h))
 
 
