@@ -483,6 +483,17 @@ def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted",
                 **extra)
 
 
+def _corroborate(data: list, weak: Join) -> tuple:
+    """``_corroborated_merges`` of the tiles joined 0-1 and 3-2, with the soft join `weak`."""
+    from refit3d import assemble
+
+    strong = [_join(0, 1, np.eye(4), 20.0), _join(3, 2, np.eye(4), 20.0)]
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    return pipeline._corroborated_merges(asm, strong, [weak], data, list(range(4)),
+                                         pipeline._clouds(data, 0.5))
+
+
 @pytest.mark.parametrize("shift, check, score, wave, merged",
                          [(0.0, "rival", 12.0, 0.0, True), (0.0, "fill", 12.0, 1.0, True),
                           (0.0, "fill", 12.0, 0.0, False), (0.0, "fill", 5.0, 1.0, False),
@@ -498,18 +509,10 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
     # verified again without it, fails another test: along the straight seam of two flat
     # tiles (no wave) it would slide (joins.recheck_soft), which corroboration never
     # overrules. A rival's join was verified in full.
-    from refit3d import assemble
-
     data = _tiles_2x2(wave)
     eye = np.eye(4)
-    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
-    weak_T = _moved(y=shift)
-    weak = _join(1, 2, weak_T, score, check, seam=SEAM_1_2)
-    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
-                            clouds=[d.points for d in data], h=0.5)
-    keys = list(range(4))
-    asm2, used, rejected = pipeline._corroborated_merges(asm, strong, [weak], data, keys,
-                                                         pipeline._clouds(data, 0.5))
+    asm2, used, rejected = _corroborate(data, _join(1, 2, _moved(y=shift), score, check,
+                                                    seam=SEAM_1_2))
     assert (len(used) == 3) is merged
     assert (asm2.n_components == 1) is merged
     assert (len(rejected) == 1) is not merged and all((r.a, r.b) == (1, 2) for r in rejected)
@@ -522,6 +525,23 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
         assert r.check == "smooth" and "a second seam corroborates it, but" in r.reason
     else:
         assert rejected[0].check == check
+
+
+@pytest.mark.parametrize("rim_0, rim_3", [(False, False), (True, False), (True, True)])
+def test_a_second_seam_along_the_rim_on_both_sides_corroborates_nothing(rim_0, rim_3):
+    # the weak 1-2 join of the tiles closes the seam 0-3 (tile 0's top side, stations 80-120
+    # of its outline, on tile 3's bottom, 0-40); marked rim on both sides, that contact is a
+    # rim on a rim (a sherd flipped onto another's rim lays its own along a third's), and
+    # it corroborates nothing; on one side only, it is a fracture along an arc of the rim's
+    # radius (joins.rim_contact)
+    data = _tiles_2x2(wave=1.0)
+    for d in data:
+        d.rim = [np.zeros(len(d.edges[0]), dtype=bool)]
+    data[0].rim[0][80:120] = rim_0
+    data[3].rim[0][0:40] = rim_3
+    _, used, rejected = _corroborate(data, _join(1, 2, np.eye(4), 12.0, "fill", SEAM_1_2))
+    assert (len(used) == 3) is not (rim_0 and rim_3)
+    assert (len(rejected) == 1) is (rim_0 and rim_3)
 
 
 def test_a_join_rejected_for_its_fill_is_verified_again_without_it():

@@ -618,15 +618,22 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
 
 def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
                 seam_length: float) -> bool:
-    """Whether edge `ia` of `da` and edge `ib` of `db`, b placed by `T`, meet along the rim.
+    """Whether edge `ia` of `da` and edge `ib` of `db`, b placed by `T`, meet along the rim
+    (or smooth stretches) on both sides.
 
-    The stations test of :func:`rim_seam`, for a contact that no join describes: the
-    second seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verifies`).
-    Its seam stations are those of :func:`_seam_lcs`: each edge's stations within
-    ``SEAM_TOL_H`` h of the other edge. Unlike :func:`rim_seam`, the slide test does not
-    clear it: the contact that this test was written for (a sherd wrongly joined along
-    its rim to another's rim, its rim then lying along a third sherd's, BENCHMARKS.md,
-    twenty-fourth session's design measurements) was held by it.
+    The station test of :func:`rim_seam`, for a contact that no join describes: the second
+    seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verifies`). Its seam
+    stations are those of :func:`_seam_lcs`: each edge's stations within ``SEAM_TOL_H`` h
+    of the other edge. Two differences from :func:`rim_seam`, both measured on a 6-piece
+    bowl scanned at its own densities (``python -m benchmarks reassemble --scan density``;
+    BENCHMARKS.md, twenty-fourth session's design measurements):
+
+    * the slide test does not clear a contact: the one this test was written for (seed 0:
+      a sherd wrongly joined along its rim to another's rim, its rim then lying along a
+      third sherd's) was held by it;
+    * the rim must run along both sides, where :func:`rim_seam` asks for either: in seed
+      2, two true second seams (scores 13.6 and 17.5) ran along stations marked rim on one
+      side only (a fracture along an arc of the rim's radius).
 
     Parameters
     ----------
@@ -642,11 +649,9 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     Returns
     -------
     bool
-        True when the stations along the contact are mostly rim or smooth on both sides
-        and its shaped part is short (:func:`_smooth_seam`). Both, where :func:`rim_seam`
-        asks for either: on the same bowl (seed 2) two true seams that corroborated joins,
-        scoring 13.6 and 17.5, ran along stations marked rim on one side only (a fracture
-        along an arc of the rim's radius).
+        True when, on each side, more than ``MAX_SMOOTH_SEAM`` of the contact's stations
+        are rim or smooth, and its shaped part is shorter than ``MIN_SHAPED_SEAM_H`` h
+        (:func:`_smooth_seam`).
     """
     h = 0.5 * (da.h + db.h)
     seam_a, seam_b, _ = _seam_stations(da.edges[ia], db.edges[ib], T, SEAM_TOL_H * h)
@@ -803,9 +808,10 @@ def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
 
 def _seam_stations(ea: np.ndarray, eb: np.ndarray, T: np.ndarray,
                    tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The stations of edge `ea` that edge `eb`, moved by `T` (b -> a), passes within `tol`
-    of, the stations of `eb` within `tol` of `ea`, and the nearest moved station of b to
-    each of a's (int64 arrays)."""
+    """Where two edges ``(Ma, 3)`` and ``(Mb, 3)``, b moved by `T` ``(4, 4)`` (b -> a),
+    pass within `tol` (coordinate units) of each other: the stations of a near b, the
+    stations of b near a (int64 indices, ascending), and the nearest moved station of b to
+    each of a's, ``(Ma,)`` int64."""
     from scipy.spatial import cKDTree
 
     moved = eb @ T[:3, :3].T + T[:3, 3]

@@ -606,10 +606,11 @@ MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
 
 def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
-    scores at least ``MIN_SECOND_SEAM_SCORE`` and does not run along the rim.
+    scores at least ``MIN_SECOND_SEAM_SCORE`` and is no rim contact.
 
-    A contact along the rim (:func:`refit3d.joins.rim_contact`) corroborates nothing: a
-    rim sherd flipped onto another's rim lays its own rim along a third sherd's. On a
+    A contact along the rim or smooth stretches on both sides
+    (:func:`refit3d.joins.rim_contact`) corroborates nothing: a rim sherd flipped onto
+    another's rim lays its own rim along a third sherd's. On a
     6-piece bowl scanned at its own densities (``python -m benchmarks reassemble --scan
     density``, seed 0) a join 0.71 D off, along the rims of both fragments (score 12.7),
     was corroborated so by a seam of score 6.0 that ran along the rims of both
@@ -634,8 +635,8 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     first, when it links two components: it is kept if the merged assembly does not collide
     (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
     fragments, one from each component, together (:func:`refit3d.joins.contacts`) along a
-    seam that passes
-    :func:`refit3d.align.verify_join` on its own. A wrong pose rarely closes a second
+    seam that passes :func:`refit3d.align.verify_join` on its own and is no rim on a rim
+    (:func:`_seam_verifies`). A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
     tests of verification, corroboration overrules the fill only: the join must pass the
@@ -755,7 +756,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     In an assembly a correctly placed fragment usually meets more of its neighbours than
     the one it was joined to: a loop of joins closes through it, or its other edges run
     along those of fragments placed by other joins (:func:`refit3d.joins.contacts`) and
-    that seam verifies as a join (:func:`refit3d.align.verify_join`). A wrong join rarely
+    that seam verifies as a join (:func:`_seam_verifies`). A wrong join rarely
     does either. So a join that is a bridge of the join graph, with no verified seam
     between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE`` and
     its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
