@@ -610,11 +610,11 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
 
     A contact along the rim or smooth stretches on both sides
     (:func:`refit3d.joins.rim_contact`) corroborates nothing: a rim sherd flipped onto
-    another's rim lays its own rim along a third sherd's. On a
-    6-piece bowl scanned at its own densities (``python -m benchmarks reassemble --scan
-    density``, seed 0) a join 0.71 D off, along the rims of both fragments (score 12.7),
-    was corroborated so by a seam of score 6.0 that ran along the rims of both
-    (twenty-fourth session's design measurements, BENCHMARKS.md).
+    another's rim lays its own rim along a third sherd's. On a 6-piece bowl scanned at its
+    own densities (``python -m benchmarks reassemble --scan density``, seed 0) a join 0.71
+    D off, along the rims of both fragments (score 12.7), was corroborated so by a seam of
+    score 6.0 that ran along the rims of both (twenty-fourth session's design
+    measurements, BENCHMARKS.md).
     """
     from refit3d.joins import rim_contact, verified_score, verify_edges
 
