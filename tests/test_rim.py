@@ -84,7 +84,9 @@ def test_arcs_of_radii_further_apart_than_the_tolerance_are_not_one_circle(tol):
     assert not any(g[0].any() for g in got)
 
 
-def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
+def _rim_sherds() -> tuple:
+    """Three sherd outlines sharing a rim of radius 60 (:func:`_sherd_outline`) and their
+    match data (edge stations = outline points, smooth stations marked, no rim labels)."""
     from types import SimpleNamespace
 
     from refit3d import joins
@@ -96,8 +98,15 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
         half = joins._smooth_half_window(c, 1.0)
         smooth = seam.smooth_stations(pts, closed=True, half_window=half,
                                       tol=joins.SMOOTH_DEV_H)
-        data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[None],
+        data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[pts],
                                     smooth=[smooth], points=pts, normals=pts))
+    return outl, data
+
+
+def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
+    from refit3d import joins
+
+    outl, data = _rim_sherds()
     out = joins.with_rims(data)
     for d, o, (_, n_arc) in zip(data, out, outl, strict=True):
         assert d.rim == [] and np.array_equal(o.smooth[0], d.smooth[0])  # input untouched
@@ -138,15 +147,7 @@ def test_rim_contact_tells_a_contact_along_the_rim_from_one_along_the_fracture()
 
     from refit3d import align, joins
 
-    outl = [_sherd_outline(60.0, arc, seed) for seed, arc in enumerate((55, 70, 48))]
-    data = []
-    for pts, _ in outl:
-        c = SimpleNamespace(points=pts, closed=True, step=1.0)
-        half = joins._smooth_half_window(c, 1.0)
-        smooth = seam.smooth_stations(pts, closed=True, half_window=half,
-                                      tol=joins.SMOOTH_DEV_H)
-        data.append(joins.MatchData(h=1.0, curves=[c], frames=[None], edges=[pts],
-                                    smooth=[smooth], points=pts, normals=pts))
+    outl, data = _rim_sherds()
     out = joins.with_rims(data)
     # fragment 1's rim laid along fragment 0's: the first 40 stations of both arcs are
     # congruent (one circle, one step)
