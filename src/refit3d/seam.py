@@ -754,17 +754,10 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
         rows[k][:, :3] = _cross(src, np.eye(3)[k])
         rows[k][:, 3 + k] = 1.0
     rhs = [dst[:, k] - src[:, k] for k in range(3)]
-    planes = []
-    near_b = np.isfinite(a.edge_tree.query(pb, distance_upper_bound=surface_radius * h)[0])
-    da, ia = a.tree.query(pb[near_b], distance_upper_bound=plane_radius * h)
-    oka = np.isfinite(da)
-    planes.append((pb[near_b][oka], a.points[ia[oka]], a.normals[ia[oka]]))
+    xb, ia = _plane_pairs(a, pb, plane_radius * h, surface_radius * h)
     # a's points in b's frame: the trees on b's own edge and points serve every step
-    qa = (a.points - t) @ R
-    near_a = np.isfinite(b.edge_tree.query(qa, distance_upper_bound=surface_radius * h)[0])
-    db, ib = b.tree.query(qa[near_a], distance_upper_bound=plane_radius * h)
-    okb = np.isfinite(db)
-    planes.append((pb[ib[okb]], a.points[near_a][okb], nb[ib[okb]]))
+    xa, ib = _plane_pairs(b, (a.points - t) @ R, plane_radius * h, surface_radius * h)
+    planes = [(pb[xb], a.points[ia], a.normals[ia]), (pb[ib], a.points[xa], nb[ib])]
     n_plane = sum(len(p[0]) for p in planes)
     ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
     for x, q, n in planes:
@@ -772,6 +765,18 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
             rows.append(ws * np.column_stack([_cross(x, n), n]))
             rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
     return np.vstack(rows), np.concatenate(rhs)
+
+
+def _plane_pairs(side: SeamSide, x: np.ndarray, radius: float,
+                 near: float) -> tuple[np.ndarray, np.ndarray]:
+    """The points `x` (in `side`'s frame) within `radius` of one of `side`'s points and
+    within `near` of its edge stations: their indices into `x`, ascending, and their
+    nearest points' indices into ``side.points``. The nearest-point query comes first: it
+    keeps fewer points than the edge query (`radius` < `near`), and the two tests commute."""
+    d, i = side.tree.query(x, distance_upper_bound=radius)
+    hit = np.flatnonzero(np.isfinite(d))
+    hit = hit[np.isfinite(side.edge_tree.query(x[hit], distance_upper_bound=near)[0])]
+    return hit, i[hit]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
