@@ -665,14 +665,22 @@ def test_weak_bridges_along_the_rim_are_dropped_before_weak_scores():
     assert pick([lower, tie]) is tie
 
 
-@pytest.mark.parametrize("shift, kept", [(0.0, True), (30.0, False)])
-def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept):
+@pytest.mark.parametrize("shift, rim, kept", [(0.0, False, True), (30.0, False, False),
+                                              (0.0, True, False)])
+def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, rim, kept):
     # the same 2 x 2 tiles; 1-2 is accepted but weak (below MIN_UNCORROBORATED_SCORE) and
     # the only link between {0, 1} and {3, 2}. Put right, the seam 0-3 corroborates it;
-    # shifted, nothing does and it goes. The strong joins stay, corroborated or not.
+    # shifted, nothing does and it goes; put right with the 0-3 seam marked rim on both
+    # sides, that seam corroborates nothing and the report says so. The strong joins stay,
+    # corroborated or not.
     from refit3d import assemble
 
     data = _tiles_2x2()
+    if rim:  # as in test_a_second_seam_along_the_rim_on_both_sides_corroborates_nothing
+        for d in data:
+            d.rim = [np.zeros(len(d.edges[0]), dtype=bool)]
+        data[0].rim[0][80:120] = True
+        data[3].rim[0][0:40] = True
     eye = np.eye(4)
     weak_T = _moved(y=shift)
     weak_score = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
@@ -687,6 +695,8 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, kept
     if not kept:
         assert [(j.a, j.b) for j in rejected] == [(1, 2)]
         assert rejected[0].reason.startswith("uncorroborated")
+        assert ("runs along the rim on both sides" in rejected[0].reason) is rim
+        assert ("no second seam between them verifies" in rejected[0].reason) is not rim
         assert rejected[0].check == "uncorroborated"
         assert asm2.placed.all()  # both halves stay assembled
 

@@ -622,7 +622,7 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     (or smooth stretches) on both sides.
 
     The station test of :func:`rim_seam`, for a contact that no join describes: the second
-    seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verifies`). Its seam
+    seams that corroborate a weak join (:func:`refit3d.pipeline._seam_verdict`). Its seam
     stations are those of :func:`_seam_lcs`: each edge's stations within ``SEAM_TOL_H`` h
     of the other edge. Two differences from :func:`rim_seam`, both measured on a 6-piece
     bowl scanned at its own densities (``python -m benchmarks reassemble --scan density``;

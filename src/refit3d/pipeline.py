@@ -575,24 +575,33 @@ def _unused(j: Join, why: str) -> Join:
     return replace(j, accepted=False, check="unused", reason=f"not used by the assembly: {why}")
 
 
+#: Verdicts on a second seam (:func:`_seam_verdict`, :func:`_second_seam`), best first.
+SEAM_VERIFIES, SEAM_ALONG_RIM, SEAM_NONE = "verifies", "along the rim", "none"
+
+
 def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b: set,
-                 verified: dict) -> bool:
-    """Whether a contact in `found` between a fragment of each side verifies as a join.
+                 verified: dict) -> str:
+    """The best verdict (:func:`_seam_verdict`) on a contact in `found` between a fragment
+    of each side: ``SEAM_VERIFIES`` if one verifies as a join, else ``SEAM_ALONG_RIM`` if
+    one would but runs along the rim, else ``SEAM_NONE``.
 
     `found` are the contacts of :func:`refit3d.joins.contacts`; `verified` caches
-    :func:`_seam_verifies` per contact for these poses.
+    :func:`_seam_verdict` per contact for these poses.
     """
+    best = SEAM_NONE
     for c in found:
         if (c[0] in side_a and c[1] in side_b) or (c[0] in side_b and c[1] in side_a):
             if c not in verified:
-                verified[c] = _seam_verifies(poses, data, *c)
-            if verified[c]:
-                return True
-    return False
+                verified[c] = _seam_verdict(poses, data, *c)
+            if verified[c] == SEAM_VERIFIES:
+                return SEAM_VERIFIES
+            if verified[c] == SEAM_ALONG_RIM:
+                best = SEAM_ALONG_RIM
+    return best
 
 
 #: Least score (:func:`refit3d.joins._score`) of a second seam that corroborates a join
-#: (:func:`_seam_verifies`): half of what a join needs on its own. Of the second seams
+#: (:func:`_seam_verdict`): half of what a join needs on its own. Of the second seams
 #: that passed :func:`refit3d.align.verify_join` in replays of 19 cached vessels (10 of 12
 #: pieces, 9 of 24), all 35 that a wrong pose had brought together scored under 6 (7 under
 #: 2), 10 of the 166 true ones under 4; with this bar the 24-piece replays made no false
@@ -604,9 +613,10 @@ def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b
 MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
 
 
-def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> bool:
+def _seam_verdict(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> str:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
-    scores at least ``MIN_SECOND_SEAM_SCORE`` and is no rim contact.
+    scores at least ``MIN_SECOND_SEAM_SCORE`` (``SEAM_VERIFIES``), one that does but is a
+    rim contact (``SEAM_ALONG_RIM``), or neither (``SEAM_NONE``).
 
     A contact along the rim or smooth stretches on both sides
     (:func:`refit3d.joins.rim_contact`) corroborates nothing: a rim sherd flipped onto
@@ -621,8 +631,11 @@ def _seam_verifies(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: i
     h = 0.5 * (data[i].h + data[k].h)
     T = np.linalg.inv(poses[i]) @ poses[k]
     v = verify_edges(data[i], ci, data[k], ck, T, h=h)
-    return (bool(v.accepted) and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE
-            and not rim_contact(data[i], ci, data[k], ck, T, v.seam_length))
+    if not (v.accepted and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE):
+        return SEAM_NONE
+    if rim_contact(data[i], ci, data[k], ck, T, v.seam_length):
+        return SEAM_ALONG_RIM
+    return SEAM_VERIFIES
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
@@ -636,7 +649,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
     fragments, one from each component, together (:func:`refit3d.joins.contacts`) along a
     seam that passes :func:`refit3d.align.verify_join` on its own and is no rim on a rim
-    (:func:`_seam_verifies`). A wrong pose rarely closes a second
+    (:func:`_seam_verdict`). A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
     tests of verification, corroboration overrules the fill only: the join must pass the
@@ -684,7 +697,8 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                new.poses[merged].tobytes())
         if key not in seen:
             P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
-            seen[key] = _second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
+            seen[key] = (_second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
+                         == SEAM_VERIFIES)
         if seen[key] and _still_soft(j, data, keys, rechecked, refused):
             asm, joins = new, trial
             taken.append(j)
@@ -756,7 +770,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     In an assembly a correctly placed fragment usually meets more of its neighbours than
     the one it was joined to: a loop of joins closes through it, or its other edges run
     along those of fragments placed by other joins (:func:`refit3d.joins.contacts`) and
-    that seam verifies as a join (:func:`_seam_verifies`). A wrong join rarely
+    that seam verifies as a join (:func:`_seam_verdict`). A wrong join rarely
     does either. So a join that is a bridge of the join graph, with no verified seam
     between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE`` and
     its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
@@ -783,7 +797,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     """
     from refit3d.joins import contacts
 
-    weak, verified = [], {}
+    weak, verdict, verified = [], {}, {}
     asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
     found = contacts(asm.poses, joins, data)
     for x, j in enumerate(joins):
@@ -794,7 +808,8 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             continue
         side_a = set(np.flatnonzero(label == label[j.a]).tolist())
         side_b = set(np.flatnonzero(label == label[j.b]).tolist())
-        if not _second_seam(asm.poses, found, data, side_a, side_b, verified):
+        verdict[x] = _second_seam(asm.poses, found, data, side_a, side_b, verified)
+        if verdict[x] != SEAM_VERIFIES:
             weak.append(x)
     if not weak:
         return asm, joins, rejected
@@ -802,9 +817,12 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     j = joins[x]
     weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
                 else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
+    seam_why = ("no second seam between them verifies" if verdict[x] == SEAM_NONE else
+                "the only second seam that verifies between them runs along the rim on "
+                "both sides, which corroborates nothing")
     rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
-        f"uncorroborated: the only link between its two parts, no second seam between "
-        f"them verifies, and {weak_why}"))]
+        f"uncorroborated: the only link between its two parts, {seam_why}, and "
+        f"{weak_why}"))]
     joins = joins[:x] + joins[x + 1:]
     asm = _assemble(joins, data, clouds)
     rejected += [_unused(joins[e], why)
