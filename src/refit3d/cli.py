@@ -51,6 +51,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--out", default="refit3d-demo", metavar="DIR")
     _add_common(p)
 
+    p = sub.add_parser("face", help="keep one face of each closed (watertight) sherd scan")
+    p.add_argument("input", metavar="IN", help="a fragment file or a folder of them")
+    p.add_argument("-o", "--out", required=True, metavar="OUT_DIR")
+    p.add_argument("--side", choices=("outer", "inner"), default="outer")
+    p.add_argument("--json", action="store_true")
+    _add_common(p)
+
     p = sub.add_parser("boundary", help="boundary points and contour loops of one fragment")
     p.add_argument("file", metavar="FILE")
     p.add_argument("--json", action="store_true")
@@ -152,6 +159,47 @@ def _cmd_boundary(a: argparse.Namespace) -> int:
               f"{len(out['boundary_indices'])} boundary points, {len(out['loops'])} loop(s)")
         for i, c in enumerate(loops):
             print(f"  loop {i}: {len(c.indices)} points, {'closed' if c.closed else 'open'}")
+    return 0
+
+
+#: Below this margin (h) the sides of a sherd are hard to tell apart (refit3d.faces).
+_FACE_MARGIN_WARN = 0.5
+
+
+def _cmd_face(a: argparse.Namespace) -> int:
+    from refit3d import io, pipeline
+    from refit3d.progress import progress
+
+    src, out_dir = Path(a.input).resolve(), Path(a.out).resolve()
+    if out_dir == src or (src.is_file() and out_dir == src.parent):
+        raise InputError(f"{a.out}: the output folder must not hold the input files")
+    frags = io.read_folder(src) if src.is_dir() else [io.read_fragment(src)]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows, failed = [], []
+    for frag in progress(frags, desc="faces"):
+        try:
+            face, how, margin = pipeline.fragment_face(frag, side=a.side)
+        except InputError as exc:
+            failed.append(str(exc))
+            continue
+        io.write_ply(out_dir / f"{frag.name}.ply", face.points)
+        rows.append({"file": frag.file, "out": f"{frag.name}.ply", "face": how,
+                     "n_points": int(len(frag.points)), "n_face": int(len(face.points)),
+                     "margin": round(margin, 3)})
+        if not a.json:
+            note = ("" if how == "sheet" or margin >= _FACE_MARGIN_WARN else
+                    f"; the sides are hard to tell apart (margin {margin:.2f} h < "
+                    f"{_FACE_MARGIN_WARN}): check it, or choose with --side")
+            kept = ("one open sheet already, kept whole" if how == "sheet" else
+                    f"{how} face, margin {margin:.2f} h")
+            print(f"{frag.file}: {kept}: {len(face.points)} of {len(frag.points)} points"
+                  f"{note}")
+    if a.json:
+        _dump({"side": a.side, "fragments": rows, "failed": failed})
+    if failed:
+        raise InputError("; ".join(failed))
+    if not a.json:
+        print(f"{len(rows)} face(s) in {out_dir}")
     return 0
 
 
@@ -277,6 +325,7 @@ _COMMANDS = {
     "reassemble": _cmd_reassemble,
     "demo": _cmd_demo,
     "boundary": _cmd_boundary,
+    "face": _cmd_face,
     "curve": _cmd_curve,
     "match": _cmd_match,
     "synth": _cmd_synth,

@@ -232,6 +232,42 @@ def surface_fragment(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
     return replace(fragment, points=fragment.points[keep], normals=normals, faces=None), kept
 
 
+def fragment_face(fragment: Fragment, *, side: str = "outer") -> tuple[Fragment, str, float]:
+    """One face of a closed scan of a thick sherd, as a fragment the pipeline can match.
+
+    The points off the surface are dropped first (:func:`surface_fragment`), then the
+    outer (or inner) face is found (:func:`refit3d.faces.sherd_face`). A scan that is one
+    open sheet already comes back with all its surface points.
+
+    Returns
+    -------
+    face : Fragment
+        The same name and file, the face's points (and normals), in file order; no faces.
+    how : str
+        ``"outer"``, ``"inner"`` or ``"sheet"``, and the cue that told the sides apart
+        (``"outer (axis)"``).
+    margin : float
+        :attr:`refit3d.faces.Face.margin`.
+
+    Raises
+    ------
+    InputError
+        Bad points, or no face found; the message names the file.
+    """
+    from refit3d.faces import sherd_face
+
+    surface, kept = surface_fragment(fragment)
+    try:
+        face = sherd_face(surface.points, side=side)
+    except InputError as exc:
+        raise InputError(f"{fragment.file}: {exc}") from None
+    idx = kept[face.indices]
+    normals = None if fragment.normals is None else fragment.normals[idx]
+    how = face.side if not face.cue else f"{face.side} ({face.cue})"
+    return (replace(fragment, points=fragment.points[idx], normals=normals, faces=None), how,
+            face.margin)
+
+
 # --------------------------------------------------------------- the fragments' own frames
 
 def centred(fragment: Fragment) -> tuple[Fragment, np.ndarray]:
@@ -522,9 +558,11 @@ def _no_contour(fragment: Fragment, feats: FragmentFeatures) -> str:
         return (f"its {len(p)} points coincide or lie on one line: not a surface, no "
                 "boundary contour")
     if not len(feats.boundary_indices):
-        return "no boundary points were found (a closed surface: a join needs an open edge)"
+        return ("no boundary points were found (a closed surface: a join needs an open edge; "
+                "for a closed scan of a thick sherd, `refit3d face` keeps one face)")
     return (f"no boundary contour long enough to match was found (every loop is shorter "
-            f"than {MIN_CURVE_LENGTH_H:.0f} spacings h: too few points?)")
+            f"than {MIN_CURVE_LENGTH_H:.0f} spacings h: too few points, or a closed "
+            "surface? For a closed scan of a thick sherd, `refit3d face` keeps one face)")
 
 
 def _clouds(data: list, h: float) -> Clouds:

@@ -43,7 +43,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist, squareform
 
 from refit3d.errors import InputError
-from refit3d.neighbors import knn, point_spacing
+from refit3d.neighbors import knn, plane_normals, point_spacing
 
 __all__ = [
     "BOUNDARY_BAND",
@@ -52,6 +52,7 @@ __all__ = [
     "make_broken_vessel",
     "random_rotation",
     "sample_vessel",
+    "thick_sherds",
     "write_broken_vessel",
 ]
 
@@ -604,6 +605,70 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
         "pieces": recs, "adjacency": adjacency,
     }
     return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
+
+
+def thick_sherds(vessel: BrokenVessel, thickness: float, *, seed: int = 0) -> BrokenVessel:
+    """The pieces of `vessel` as a scanner turned round thick sherds sees them: closed.
+
+    Each piece's points are its outer face. The inner face is the same points moved
+    `thickness` inwards along their normals (the tangent planes of their 12 nearest
+    points, turned away from a point on the vessel's axis at mid-height); the fracture
+    faces (and the rim's lip) are points at depths ``thickness * j / m``, ``j = 1 .. m -
+    1`` (``m`` about ``thickness / h``) below the piece's true boundary points. Inner and
+    fracture faces get noise of the vessel's own deviation; all points are shuffled.
+
+    Parameters
+    ----------
+    vessel : BrokenVessel
+        From :func:`make_broken_vessel`.
+    thickness : float
+        Wall thickness, coordinate units (mm), > 0.
+    seed : int
+        Seed of the noise and the shuffle.
+
+    Returns
+    -------
+    BrokenVessel
+        The same vessel and ground truth, but each piece's points are its closed scan;
+        each ground-truth piece gains ``outer_indices`` (its outer face, sorted indices
+        into the new point order) and ``n_points``, ``boundary_indices``, ``rim_indices``
+        and ``seam_indices`` are given in the new order (all on the outer face).
+    """
+    if not np.isfinite(thickness) or thickness <= 0:
+        raise InputError(f"thickness: expected a positive number, got {thickness!r}")
+    rng = np.random.default_rng(seed)
+    gt = vessel.ground_truth
+    sigma = gt["noise"] * gt["diameter"]
+    h = gt["h"]
+    centre = np.array([0.0, 0.0, float(np.median(vessel.object_points[:, 2]))])
+    m = max(2, int(round(thickness / h)))
+    pieces, recs = [], []
+    for (name, pts), rec in zip(vessel.pieces, gt["pieces"], strict=True):
+        pose = np.asarray(rec["pose"])
+        nrm = plane_normals(pts, pts, 12)
+        out = (pts @ pose[:3, :3].T + pose[:3, 3]) - centre
+        nrm = nrm * np.sign(np.einsum("ij,ij->i", nrm @ pose[:3, :3].T, out))[:, None]
+        inner = pts - thickness * nrm + rng.normal(scale=sigma, size=pts.shape)
+        b = np.asarray(rec["boundary_indices"], dtype=np.int64)
+        depth = thickness * np.arange(1, m) / m
+        wall = (pts[b][:, None, :] - depth[None, :, None] * nrm[b][:, None, :]).reshape(-1, 3)
+        wall = wall + rng.normal(scale=sigma, size=wall.shape)
+        closed = np.vstack([pts, inner, wall])
+        perm = rng.permutation(len(closed))
+        new_of = np.empty_like(perm)
+        new_of[perm] = np.arange(len(perm))  # old position -> new position
+
+        def moved(idx, new_of=new_of):
+            return np.sort(new_of[np.asarray(idx, dtype=np.int64)]).tolist()
+
+        r = dict(rec, n_points=int(len(closed)), outer_indices=moved(np.arange(len(pts))),
+                 boundary_indices=moved(rec["boundary_indices"]),
+                 rim_indices=moved(rec["rim_indices"]),
+                 seam_indices={k: moved(v) for k, v in rec["seam_indices"].items()})
+        pieces.append((name, closed[perm]))
+        recs.append(r)
+    return BrokenVessel(pieces=pieces, ground_truth=dict(gt, pieces=recs, thickness=thickness),
+                        object_points=vessel.object_points, labels=vessel.labels)
 
 
 FRACTURES = ("jagged", "straight")

@@ -1,0 +1,397 @@
+"""One face of a thick sherd: a closed scan split into its smooth faces at the creases.
+
+The paper's method matches the *boundary* of a scanned sheet (2.1.1). A scanner turned
+round a thick sherd gives a closed surface instead: the outer face, the inner face and the
+fracture faces (and the rim's lip) between them, with no boundary at all. Mating sherds
+meet along the edges of their outer faces (and of their inner ones), so one face of each,
+the same one for every sherd, is a sheet the method can reassemble.
+
+A point of the outer or inner face sees the other face across the wall, along its normal
+and parallel to it; a point of a fracture face, or on a crease (where its tangent plane
+turns half way between two faces, and its neighbourhood spreads off that plane), does
+not. The faces are the regions of such points over which the tangent plane turns
+smoothly: two neighbouring points belong to one face when their normals differ by less
+than ``CREASE_DEG`` and each lies on the other's tangent plane (within the noise). Each
+region lies on the side of the wall opposite to the one it sees; the two sides' regions
+together are the outer and the inner face. The outer one is the face whose surface bends
+away from the other (it is convex: its normals, pointing away from the other face,
+diverge).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from refit3d._validate import as_points
+from refit3d.errors import InputError
+from refit3d.neighbors import _plane_fits, knn, point_spacing, surface_noise
+
+__all__ = ["CREASE_DEG", "FACE_GRAPH_K", "MIN_FACE_PART", "SIDES", "Face", "revolution_axis",
+           "sherd_face", "split_faces"]
+
+#: Largest angle (degrees) between the normals of two neighbouring points of one face.
+#: The faces of a sherd meet at 60-120 degrees; a vessel's wall turns by well under a
+#: degree per point spacing.
+CREASE_DEG = 30.0
+#: Neighbours per point in the graph whose connected components are the faces (about one
+#: ring, radius ~1.3 h): a sherd thicker than about 2 h keeps its two faces apart.
+FACE_GRAPH_K = 8
+#: Least share of the points of each of the two largest faces for a closed shell: below
+#: it the scan is one open sheet (or a shape with no two dominant faces).
+MIN_FACE_PART = 0.15
+#: How far (in h) a point looks along its normal for the sherd's other face: the
+#: thickest wall whose faces are told apart.
+MAX_DEPTH_H = 12.0
+#: A face that sees no sided face joins the side it comes within this many h of.
+NEAR_SIDE_H = 4.0
+#: A point is on a crease when its neighbourhood spreads off its plane by more than this
+#: many times the noise variance (:func:`refit3d.neighbors.surface_noise`), floored at
+#: ``(SPREAD_FLOOR_H h)^2`` so that a noise-free face's own curvature is no crease.
+CREASE_SPREAD, SPREAD_FLOOR_H = 2.5, 0.1
+#: Tangent-plane tolerance of the face graph: this many noise deviations, plus 0.1 h.
+PLANE_TOL_NOISE, PLANE_TOL_H = 3.0, 0.1
+#: Faces :func:`sherd_face` can return.
+SIDES = ("outer", "inner")
+
+
+@dataclass(frozen=True)
+class Face:
+    """One face of a scanned sherd (:func:`sherd_face`).
+
+    Attributes
+    ----------
+    indices : ndarray of shape (M,), int64
+        The face's points, ascending indices into the input points.
+    side : str
+        ``"outer"`` or ``"inner"``; ``"sheet"`` when the scan was one open sheet already
+        (all of it is returned).
+    faces : int
+        Sides found with at least ``MIN_FACE_PART`` of the points (1 or 2).
+    cue : str
+        What told outer from inner: ``"axis"`` (the outer face lies farther from the
+        axis of revolution the sherd fits, :func:`revolution_axis`), ``"curvature"``
+        (no axis: the outer face has the larger mean curvature), or ``""`` for a sheet.
+    margin : float
+        How clearly, in h: the difference of the two faces' mean distances to the axis
+        (about the wall's thickness), or the bulge (sagitta) that half the difference of
+        their mean curvatures makes over the sherd's RMS radius. Near zero for a flat
+        sherd, whose sides cannot be told from its shape.
+    """
+
+    indices: np.ndarray
+    side: str
+    faces: int
+    cue: str
+    margin: float
+
+
+def split_faces(points: np.ndarray, *, h: float | None = None,
+                crease_deg: float = CREASE_DEG) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Label the smooth faces of a scanned surface, split at its creases.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    h : float, optional
+        Point spacing (:func:`refit3d.neighbors.point_spacing` by default).
+    crease_deg : float
+        Largest normal turn (degrees) between neighbouring points of one face.
+
+    Returns
+    -------
+    labels : ndarray of shape (N,), int64
+        Face of each point, 0 the largest; -1 for a point in no face of at least 10 points
+        (fracture faces, crease bands, stray points).
+    normals : ndarray of shape (N, 3), float64
+        Unit normals of the points' tangent planes (eq 1-2; sign arbitrary).
+    opposite : ndarray of shape (N,), int64
+        The point of the wall's other face each point sees along its normal; -1 if none.
+    """
+    pts = as_points(points, name="points")
+    n = len(pts)
+    h = point_spacing(pts) if h is None else float(h)
+    tree = cKDTree(pts)
+    sigma = surface_noise(pts, tree=tree)
+    normals, spread = _face_planes(pts, tree, sigma, h)
+    opposite = _opposite_points(pts, normals, tree, h, sigma)
+    face_like = (opposite >= 0) & (spread <= CREASE_SPREAD * (sigma**2 + (SPREAD_FLOOR_H * h) ** 2))
+    _, nbr = knn(pts, FACE_GRAPH_K, tree=tree)
+    i = np.repeat(np.arange(n), nbr.shape[1])
+    j = nbr.ravel()
+    keep = face_like[i] & face_like[j]
+    i, j = i[keep], j[keep]
+    d = pts[j] - pts[i]
+    tol = PLANE_TOL_NOISE * sigma + PLANE_TOL_H * h
+    same = ((np.abs(np.einsum("ij,ij->i", normals[i], normals[j]))
+             >= np.cos(np.radians(crease_deg)))
+            & (np.abs(np.einsum("ij,ij->i", normals[i], d)) <= tol)
+            & (np.abs(np.einsum("ij,ij->i", normals[j], d)) <= tol))
+    graph = coo_matrix((np.ones(int(same.sum())), (i[same], j[same])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    comp[~face_like] = -1
+    labels = np.full(n, -1, dtype=np.int64)
+    on = comp >= 0
+    size = np.bincount(comp[on])
+    # faces by size, largest first; ties by their least point index
+    first = np.full(len(size), n)
+    np.minimum.at(first, comp[on], np.flatnonzero(on))
+    order = np.lexsort((first, -size))
+    rank = np.empty(len(size), dtype=np.int64)
+    rank[order] = np.arange(len(size))
+    labels[on] = np.where(size[comp[on]] >= 10, rank[comp[on]], -1)
+    return labels, normals, opposite
+
+
+def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = None) -> Face:
+    """The outer (or inner) face of a closed scan of a thick sherd.
+
+    The scan is split into faces (:func:`split_faces`). The largest is one side of the
+    wall; every face that sees it across the wall is on the other side, every face that
+    sees one of those on the first (face by face, by most of its points). Each side must
+    hold at least ``MIN_FACE_PART`` of the points. Crease-band points within the noise of
+    the chosen side's tangent planes, next to it and nearer to it than to the other side,
+    are given back to it. The outer side is the one with the larger mean curvature, its
+    normals pointing away from the other side (the curvature from the normals'
+    divergence between neighbours). A scan that is one open sheet already (one side, and
+    most points see no other face) is returned whole.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 3), float64
+    side : {"outer", "inner"}
+    h : float, optional
+        Point spacing (measured by default).
+
+    Returns
+    -------
+    Face
+
+    Raises
+    ------
+    InputError
+        `side` unknown; or a closed scan whose two faces cannot be told apart (the wall too
+        thin, or the scan too noisy, for its point spacing); or no face holds
+        ``MIN_FACE_PART`` of the points.
+    """
+    if side not in SIDES:
+        raise InputError(f"side: expected one of {', '.join(SIDES)}, got {side!r}")
+    pts = as_points(points, name="points")
+    h = point_spacing(pts) if h is None else float(h)
+    labels, normals, opposite = split_faces(pts, h=h)
+    sides = _sides(pts, labels, opposite, h)
+    a, b = np.flatnonzero(sides == 0), np.flatnonzero(sides == 1)
+    if min(len(a), len(b)) < MIN_FACE_PART * len(pts):
+        if np.mean(opposite >= 0) < 0.5:
+            return Face(np.arange(len(pts), dtype=np.int64), "sheet", 1, "", 0.0)
+        raise InputError("a closed surface whose two faces could not be told apart (the "
+                         "wall is too thin, or the scan too noisy, for its point spacing)")
+    both = np.concatenate([a, b])
+    axis = revolution_axis(pts[both], normals[both])
+    if axis is not None:
+        centre, direction = axis
+        far_a, far_b = (float(np.mean(np.linalg.norm(np.cross(pts[x] - centre, direction),
+                                                     axis=1))) for x in (a, b))
+        cue, a_outer, margin = "axis", far_a >= far_b, abs(far_a - far_b) / h
+    else:
+        bend_a = _mean_curvature(pts, normals, a, b)
+        bend_b = _mean_curvature(pts, normals, b, a)
+        # the bulge (sagitta) that the difference bends over the sherd's RMS radius
+        rho2 = float(np.mean(np.sum((pts[both] - pts[both].mean(axis=0)) ** 2, axis=1)))
+        margin = 0.25 * abs(bend_a - bend_b) * rho2 / h
+        cue, a_outer = "curvature", bend_a >= bend_b
+    outer, inner = (a, b) if a_outer else (b, a)
+    face, other = (outer, inner) if side == "outer" else (inner, outer)
+    grown = _grown(pts, normals, labels, face, other, h)
+    return Face(grown, side, 2, cue, float(margin))
+
+
+def revolution_axis(points: np.ndarray, normals: np.ndarray, *,
+                    max_pitch: float = 0.02,
+                    min_spread: float = 0.05) -> tuple[np.ndarray, np.ndarray] | None:
+    """The axis of the surface of revolution that the points and normals best fit.
+
+    Every normal line of a surface of revolution meets its axis. With Pluecker
+    coordinates ``(n, p x n)`` for the normal lines, the linear complex ``(c, c_bar)``
+    minimising ``sum (c . (p x n) + c_bar . n)^2`` with ``|c| = 1`` (Pottmann and
+    Randrup's method; ``c_bar`` eliminated, the least eigenvector of a 3 x 3 matrix) is
+    the axis when its pitch ``c . c_bar`` is about zero: direction ``c``, nearest point
+    to the centroid ``c x c_bar``.
+
+    Parameters
+    ----------
+    points, normals : ndarray of shape (N, 3), float64
+        Normals of any sign.
+    max_pitch : float
+        Largest pitch, as a fraction of the points' RMS radius, of an axis (a helical
+        motion's complex is no axis).
+    min_spread : float
+        Least spread of the normal directions (the two smaller eigenvalues of their
+        scatter, as a fraction of the largest, summed): nearly parallel normals (a flat
+        sherd) fix no axis.
+
+    Returns
+    -------
+    (centre, direction) : two ndarrays of shape (3,), or None
+        A point of the axis and its unit direction; None when no axis is fixed.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    c0 = p.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((p - c0) ** 2, axis=1)))) or 1.0
+    q = (p - c0) / scale
+    m = np.cross(q, n)
+    nn, nm, mm = n.T @ n, n.T @ m, m.T @ m
+    w = np.linalg.eigvalsh(nn)
+    if (w[0] + w[1]) / max(w[2], 1e-300) < min_spread:
+        return None
+    reduced = mm - nm.T @ np.linalg.solve(nn, nm)
+    _, vec = np.linalg.eigh(reduced)
+    c = vec[:, 0]
+    c_bar = -np.linalg.solve(nn, nm @ c)
+    if abs(float(c @ c_bar)) > max_pitch:
+        return None
+    return c0 + scale * np.cross(c, c_bar), c
+
+
+def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) -> np.ndarray:
+    """Side of the wall (0 or 1) of each point of a face, -1 elsewhere.
+
+    Face 0 is side 0, the face it sees most (by points) side 1; then, faces by size, a
+    face goes to the side opposite to the one it sees or is seen by most, until no face
+    is added; then a face left over joins the side it comes nearest
+    (:func:`_nearest_side`), and faces are added again (a face that sees no sided face
+    and lies near none, such as a fracture face seeing another across a notch, stays
+    -1).
+    """
+    out = np.full(len(labels), -1, dtype=np.int64)
+    if not (labels >= 0).any():
+        return out
+    n_faces = int(labels.max()) + 1
+    sees = np.flatnonzero(opposite >= 0)
+    src, dst = labels[sees], labels[opposite[sees]]
+    ok = (src >= 0) & (dst >= 0) & (src != dst)
+    votes = np.zeros((n_faces, n_faces))
+    np.add.at(votes, (src[ok], dst[ok]), 1.0)
+    votes = votes + votes.T
+    side_of = np.full(n_faces, -1, dtype=np.int64)
+    side_of[0] = 0
+    if votes[0].any():
+        side_of[int(np.argmax(votes[0]))] = 1
+    while True:
+        _propagate(side_of, votes)
+        # a face split from its side by a crease of the face itself (a vessel's shoulder)
+        # sees only its own counterpart: it joins the side it lies next to
+        loose = np.flatnonzero(side_of < 0)
+        if len(loose) == 0 or not (side_of == 1).any():
+            break
+        near = [_nearest_side(pts, labels, side_of, f, h) for f in loose]
+        if all(x < 0 for x in near):
+            break
+        f = loose[next(i for i, x in enumerate(near) if x >= 0)]
+        side_of[f] = near[list(loose).index(f)]
+    on = labels >= 0
+    out[on] = side_of[labels[on]]
+    return out
+
+
+def _propagate(side_of: np.ndarray, votes: np.ndarray) -> None:
+    """Give every face that sees (or is seen by) a sided face the opposite side, in
+    place, until no face is added."""
+    changed = True
+    while changed:
+        changed = False
+        for f in np.flatnonzero(side_of < 0):
+            v0, v1 = votes[f, side_of == 0].sum(), votes[f, side_of == 1].sum()
+            if v0 + v1 > 0:
+                side_of[f] = 1 if v0 > v1 else 0
+                changed = True
+
+
+def _nearest_side(pts: np.ndarray, labels: np.ndarray, side_of: np.ndarray, f: int,
+                  h: float) -> int:
+    """The side whose faces face `f` comes nearest (the 5th percentile of its points'
+    distances, within ``NEAR_SIDE_H`` h), or -1."""
+    mine = pts[labels == f]
+    gap = []
+    for side in (0, 1):
+        theirs = pts[np.isin(labels, np.flatnonzero(side_of == side))]
+        gap.append(float(np.percentile(cKDTree(theirs).query(mine)[0], 5)))
+    best = int(np.argmin(gap))
+    return best if gap[best] <= NEAR_SIDE_H * h and gap[best] < gap[1 - best] else -1
+
+
+def _face_planes(pts: np.ndarray, tree: cKDTree, sigma: float,
+                 h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent-plane normals from neighbourhoods grown with the noise
+    (:func:`refit3d.joins.normal_neighbours`, at least 10 points), and the mean square
+    distance of each neighbourhood to its plane (corrected for the fit's 3 degrees of
+    freedom, as :func:`refit3d.neighbors.surface_noise`), squared coordinate units."""
+    from refit3d.joins import normal_neighbours
+
+    k = min(max(10, normal_neighbours(sigma, h)), len(pts))
+    val, vec = _plane_fits(pts, pts, k, tree)
+    spread = np.maximum(val[:, 0], 0.0) / max(k - 3, 1)
+    return np.ascontiguousarray(vec[:, :, 0]), spread
+
+
+def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: float,
+                     sigma: float) -> np.ndarray:
+    """The first point met along each point's normal (either way, from 1.5 h to
+    ``MAX_DEPTH_H`` h in steps of h / 2) if its normal is within ``CREASE_DEG`` of the
+    point's (the nearer of the two ways); -1 if neither way meets such a point first."""
+    hit_r = 0.75 * h + 2.0 * sigma
+    cos = np.cos(np.radians(CREASE_DEG))
+    best = np.full(len(pts), np.inf)
+    opposite = np.full(len(pts), -1, dtype=np.int64)
+    for sign in (1.0, -1.0):
+        open_ = np.ones(len(pts), dtype=bool)  # nothing met yet along this way
+        for depth in np.arange(1.5, MAX_DEPTH_H + 0.25, 0.5) * h:
+            at = np.flatnonzero(open_)
+            if len(at) == 0:
+                break
+            d, j = tree.query(pts[at] + sign * depth * normals[at], distance_upper_bound=hit_r)
+            met = np.isfinite(d)
+            hit, j = at[met], j[met]
+            parallel = np.abs(np.einsum("ij,ij->i", normals[hit], normals[j])) >= cos
+            take = parallel & (depth < best[hit])
+            best[hit[take]], opposite[hit[take]] = depth, j[take]
+            open_[hit] = False
+    return opposite
+
+
+def _mean_curvature(pts: np.ndarray, normals: np.ndarray, face: np.ndarray,
+                    other: np.ndarray) -> float:
+    """Mean curvature of `face` (indices), normals turned away from the `other` face:
+    the mean over neighbouring pairs of ``(n_j - n_i) . (p_j - p_i) / |p_j - p_i|^2``,
+    positive where the face is convex seen from outside."""
+    p = pts[face]
+    away = p - pts[other][cKDTree(pts[other]).query(p)[1]]
+    n = normals[face] * np.sign(np.einsum("ij,ij->i", normals[face], away))[:, None]
+    _, nbr = knn(p, FACE_GRAPH_K)
+    dp = p[nbr] - p[:, None, :]
+    dn = n[nbr] - n[:, None, :]
+    d2 = np.einsum("ikj,ikj->ik", dp, dp)
+    ok = d2 > 0
+    return float(np.mean(np.einsum("ikj,ikj->ik", dn, dp)[ok] / d2[ok]))
+
+
+def _grown(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, face: np.ndarray,
+           other: np.ndarray, h: float) -> np.ndarray:
+    """`face` with the points of no face (crease bands) within 2 h of it and within
+    the noise of its nearest point's tangent plane, and nearer to it than to `other`."""
+    loose = np.flatnonzero(labels < 0)
+    if len(loose) == 0:
+        return np.sort(face)
+    d, k = cKDTree(pts[face]).query(pts[loose], distance_upper_bound=2.0 * h)
+    near = np.isfinite(d)
+    loose, d, k = loose[near], d[near], k[near]
+    off = np.abs(np.einsum("ij,ij->i", normals[face[k]], pts[loose] - pts[face[k]]))
+    tol = PLANE_TOL_NOISE * surface_noise(pts[face]) + PLANE_TOL_H * h
+    d_other = cKDTree(pts[other]).query(pts[loose])[0]
+    take = loose[(off <= tol) & (d < d_other)]
+    return np.sort(np.concatenate([face, take]))
