@@ -31,8 +31,8 @@ from refit3d._validate import as_points
 from refit3d.errors import InputError
 from refit3d.neighbors import _plane_fits, knn, point_spacing, surface_noise
 
-__all__ = ["CREASE_DEG", "FACE_GRAPH_K", "MIN_FACE_PART", "SIDES", "Face", "revolution_axis",
-           "sherd_face", "split_faces"]
+__all__ = ["CREASE_DEG", "FACE_GRAPH_K", "MIN_FACE_PART", "SIDES", "Face", "meridian_deviation",
+           "revolution_axis", "sherd_face", "split_faces"]
 
 #: Largest angle (degrees) between the normals of two neighbouring points of one face.
 #: The faces of a sherd meet at 60-120 degrees; a vessel's wall turns by well under a
@@ -47,6 +47,12 @@ MIN_FACE_PART = 0.15
 #: How far (in h) a point looks along its normal for the sherd's other face: the
 #: thickest wall whose faces are told apart.
 MAX_DEPTH_H = 12.0
+#: Least share of boundary points of a scan that is one open sheet: a closed surface
+#: without two faces (a ball) has none but the noise's strays.
+MIN_SHEET_BOUNDARY = 0.005
+#: Largest median sine of the normals' angle with the meridian planes of an axis of
+#: revolution (:func:`revolution_axis`): 0.26 is 15 degrees.
+MAX_MERIDIAN_DEVIATION = 0.26
 #: A face that sees no sided face joins the side it comes within this many h of.
 NEAR_SIDE_H = 4.0
 #: A point is on a crease when its neighbourhood spreads off its plane by more than this
@@ -186,10 +192,14 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
     sides = _sides(pts, labels, opposite, h)
     a, b = np.flatnonzero(sides == 0), np.flatnonzero(sides == 1)
     if min(len(a), len(b)) < MIN_FACE_PART * len(pts):
-        if np.mean(opposite >= 0) < 0.5:
-            return Face(np.arange(len(pts), dtype=np.int64), "sheet", 1, "", 0.0)
-        raise InputError("a closed surface whose two faces could not be told apart (the "
-                         "wall is too thin, or the scan too noisy, for its point spacing)")
+        if np.mean(opposite >= 0) >= 0.5:
+            raise InputError("a closed surface whose two faces could not be told apart (the "
+                             "wall is too thin, or the scan too noisy, for its point "
+                             "spacing)")
+        if _boundary_share(pts) < MIN_SHEET_BOUNDARY:
+            raise InputError("a closed surface with no two faces across a wall (not a "
+                             "sherd's scan)")
+        return Face(np.arange(len(pts), dtype=np.int64), "sheet", 1, "", 0.0)
     both = np.concatenate([a, b])
     axis = revolution_axis(pts[both], normals[both])
     if axis is not None:
@@ -210,29 +220,34 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
     return Face(grown, side, 2, cue, float(margin))
 
 
-def revolution_axis(points: np.ndarray, normals: np.ndarray, *,
-                    max_pitch: float = 0.02,
-                    min_spread: float = 0.05) -> tuple[np.ndarray, np.ndarray] | None:
+def revolution_axis(points: np.ndarray, normals: np.ndarray, *, min_spread: float = 0.05,
+                    max_deviation: float = MAX_MERIDIAN_DEVIATION
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
     """The axis of the surface of revolution that the points and normals best fit.
 
     Every normal line of a surface of revolution meets its axis. With Pluecker
     coordinates ``(n, p x n)`` for the normal lines, the linear complex ``(c, c_bar)``
     minimising ``sum (c . (p x n) + c_bar . n)^2`` with ``|c| = 1`` (Pottmann and
-    Randrup's method; ``c_bar`` eliminated, the least eigenvector of a 3 x 3 matrix) is
-    the axis when its pitch ``c . c_bar`` is about zero: direction ``c``, nearest point
-    to the centroid ``c x c_bar``.
+    Randrup's method for the axes of surfaces of revolution; ``c_bar`` eliminated, the
+    least eigenvector of a 3 x 3 matrix) has the axis as its own axis: direction ``c``,
+    through ``c x c_bar``. (A cylinder's normals also all meet the axis at right angles,
+    which leaves the complex's pitch free; its axis is the same.) Least squares weighs a
+    normal's miss by its distance to the line, so with noisy normals a line near the
+    points (through the centres of a neck's profile curvature) can beat the far axis:
+    each of the three eigenvectors' axes is judged by the angle the normals make with
+    its meridian planes instead (:func:`meridian_deviation`), and the best kept.
 
     Parameters
     ----------
     points, normals : ndarray of shape (N, 3), float64
         Normals of any sign.
-    max_pitch : float
-        Largest pitch, as a fraction of the points' RMS radius, of an axis (a helical
-        motion's complex is no axis).
     min_spread : float
         Least spread of the normal directions (the two smaller eigenvalues of their
         scatter, as a fraction of the largest, summed): nearly parallel normals (a flat
         sherd) fix no axis.
+    max_deviation : float
+        Largest :func:`meridian_deviation` of an axis (a shape far from one of
+        revolution has none).
 
     Returns
     -------
@@ -243,19 +258,34 @@ def revolution_axis(points: np.ndarray, normals: np.ndarray, *,
     n = np.asarray(normals, dtype=np.float64)
     c0 = p.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((p - c0) ** 2, axis=1)))) or 1.0
-    q = (p - c0) / scale
-    m = np.cross(q, n)
+    m = np.cross((p - c0) / scale, n)
     nn, nm, mm = n.T @ n, n.T @ m, m.T @ m
     w = np.linalg.eigvalsh(nn)
     if (w[0] + w[1]) / max(w[2], 1e-300) < min_spread:
         return None
-    reduced = mm - nm.T @ np.linalg.solve(nn, nm)
-    _, vec = np.linalg.eigh(reduced)
-    c = vec[:, 0]
-    c_bar = -np.linalg.solve(nn, nm @ c)
-    if abs(float(c @ c_bar)) > max_pitch:
-        return None
-    return c0 + scale * np.cross(c, c_bar), c
+    _, vec = np.linalg.eigh(mm - nm.T @ np.linalg.solve(nn, nm))
+    best, out = np.inf, None
+    for c in vec.T:  # least squares favours lines near the points: judge each by angle
+        c_bar = -np.linalg.solve(nn, nm @ c)
+        centre = c0 + scale * np.cross(c, c_bar)
+        dev = meridian_deviation(p, n, centre, c)
+        if dev < best:
+            best, out = dev, (centre, c)
+    return out if best <= max_deviation else None
+
+
+def meridian_deviation(points: np.ndarray, normals: np.ndarray, centre: np.ndarray,
+                       direction: np.ndarray) -> float:
+    """Median sine of the angle between each normal and the plane through its point and
+    the axis (``centre``, unit ``direction``): 0 for every normal of a surface of
+    revolution about that axis."""
+    around = np.cross(direction, points - centre)
+    size = np.linalg.norm(around, axis=1)
+    ok = size > 1e-12 * max(float(size.max()), 1e-300)
+    if not ok.any():
+        return np.inf
+    return float(np.median(np.abs(np.einsum("ij,ij->i", normals[ok], around[ok]))
+                           / size[ok]))
 
 
 def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) -> np.ndarray:
@@ -263,8 +293,8 @@ def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) 
 
     Face 0 is side 0, the face it sees most (by points) side 1; then, faces by size, a
     face goes to the side opposite to the one it sees or is seen by most, until no face
-    is added; then a face left over joins the side it comes nearest
-    (:func:`_nearest_side`), and faces are added again (a face that sees no sided face
+    is added; then a face left over and the face it sees join the two sides they come
+    nearest (:func:`_side_gaps`), and faces are added again (a face that sees no sided face
     and lies near none, such as a fracture face seeing another across a notch, stays
     -1).
     """
@@ -286,14 +316,26 @@ def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) 
         _propagate(side_of, votes)
         # a face split from its side by a crease of the face itself (a vessel's shoulder)
         # sees only its own counterpart: it joins the side it lies next to
+        # sees only its own counterpart: the two join the sides they lie next to, the
+        # way round whose two gaps sum the least
         loose = np.flatnonzero(side_of < 0)
         if len(loose) == 0 or not (side_of == 1).any():
             break
-        near = [_nearest_side(pts, labels, side_of, f, h) for f in loose]
-        if all(x < 0 for x in near):
+        placed = False
+        for f in loose:
+            g = int(np.argmax(votes[f])) if votes[f].any() else -1
+            if g >= 0 and side_of[g] >= 0:
+                continue  # placed by the next propagation
+            gap_f = _side_gaps(pts, labels, side_of, f)
+            gap_g = _side_gaps(pts, labels, side_of, g) if g >= 0 else np.zeros(2)
+            ways = (gap_f[0] + gap_g[1], gap_f[1] + gap_g[0])
+            way = int(np.argmin(ways))
+            if min(gap_f[way], gap_g[1 - way]) <= NEAR_SIDE_H * h and ways[0] != ways[1]:
+                side_of[f] = way
+                placed = True
+                break
+        if not placed:
             break
-        f = loose[next(i for i, x in enumerate(near) if x >= 0)]
-        side_of[f] = near[list(loose).index(f)]
     on = labels >= 0
     out[on] = side_of[labels[on]]
     return out
@@ -312,17 +354,16 @@ def _propagate(side_of: np.ndarray, votes: np.ndarray) -> None:
                 changed = True
 
 
-def _nearest_side(pts: np.ndarray, labels: np.ndarray, side_of: np.ndarray, f: int,
-                  h: float) -> int:
-    """The side whose faces face `f` comes nearest (the 5th percentile of its points'
-    distances, within ``NEAR_SIDE_H`` h), or -1."""
+def _side_gaps(pts: np.ndarray, labels: np.ndarray, side_of: np.ndarray,
+               f: int) -> np.ndarray:
+    """How near face `f` comes to the faces of side 0 and of side 1: the 5th percentile of
+    its points' distances to each (shape (2,))."""
     mine = pts[labels == f]
-    gap = []
+    gap = np.empty(2)
     for side in (0, 1):
         theirs = pts[np.isin(labels, np.flatnonzero(side_of == side))]
-        gap.append(float(np.percentile(cKDTree(theirs).query(mine)[0], 5)))
-    best = int(np.argmin(gap))
-    return best if gap[best] <= NEAR_SIDE_H * h and gap[best] < gap[1 - best] else -1
+        gap[side] = np.percentile(cKDTree(theirs).query(mine)[0], 5)
+    return gap
 
 
 def _face_planes(pts: np.ndarray, tree: cKDTree, sigma: float,
@@ -362,6 +403,14 @@ def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: flo
             best[hit[take]], opposite[hit[take]] = depth, j[take]
             open_[hit] = False
     return opposite
+
+
+def _boundary_share(pts: np.ndarray) -> float:
+    """Share of the points that are boundary points (paper 2.1.1,
+    :func:`refit3d.boundary.detect_boundary`)."""
+    from refit3d.boundary import detect_boundary
+
+    return float(np.mean(detect_boundary(pts).mask))
 
 
 def _mean_curvature(pts: np.ndarray, normals: np.ndarray, face: np.ndarray,
