@@ -436,3 +436,29 @@ def test_break_scan_of_a_flat_sheet_and_bad_arguments(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "p"), "--from", str(tmp_path / "scan.npy"),
                  "--pieces", "20"]) == 2
     assert "scan.npy" in capsys.readouterr().err
+
+
+def test_thick_sherds_close_each_piece_with_an_inner_face_and_walls():
+    v = synth.make_broken_vessel(shape="bowl", pieces=4, points=N, seed=2)
+    t = 3.0 * v.ground_truth["h"]
+    tv = synth.thick_sherds(v, t, seed=1)
+    assert tv.ground_truth["thickness"] == t
+    for (name, thin), (name2, pts), g in zip(v.pieces, tv.pieces, tv.ground_truth["pieces"],
+                                             strict=True):
+        assert name == name2 and g["n_points"] == len(pts)
+        outer = np.asarray(g["outer_indices"])
+        # the outer face is the piece's own points, in a new order
+        assert np.array_equal(np.sort(pts[outer], axis=0), np.sort(thin, axis=0))
+        assert set(g["boundary_indices"]) <= set(outer.tolist())
+        rest = np.setdiff1d(np.arange(len(pts)), outer)
+        depth = cKDTree(thin).query(pts[rest])[0]
+        # inner points lie the thickness below the outer face (to the curvature), the
+        # walls' between the faces
+        assert np.percentile(depth, 90) == pytest.approx(t, rel=0.05)
+        assert depth.min() > 0.2 * t and depth.max() < 1.1 * t
+        # inwards: nearer the bowl's axis
+        radius = [np.median(np.linalg.norm(_to_object(g, p)[:, :2], axis=1))
+                  for p in (pts[rest], thin)]
+        assert radius[0] < radius[1]
+    with pytest.raises(InputError, match="thickness"):
+        synth.thick_sherds(v, 0.0)

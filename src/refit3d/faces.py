@@ -53,6 +53,10 @@ MIN_SHEET_BOUNDARY = 0.005
 #: Largest median sine of the normals' angle with the meridian planes of an axis of
 #: revolution (:func:`revolution_axis`): 0.26 is 15 degrees.
 MAX_MERIDIAN_DEVIATION = 0.26
+#: Passes of the growth of a face into its crease bands (each reaches 2 h further), and
+#: its tolerance off the face's plane: this many noise deviations, plus 0.1 h (a
+#: fracture face's first row, a spacing below, stays out up to a noise of 0.4 h).
+GROW_PASSES, GROW_TOL_NOISE = 3, 2.0
 #: A face that sees no sided face joins the side it comes within this many h of.
 NEAR_SIDE_H = 4.0
 #: A point is on a crease when its neighbourhood spreads off its plane by more than this
@@ -431,16 +435,32 @@ def _mean_curvature(pts: np.ndarray, normals: np.ndarray, face: np.ndarray,
 
 def _grown(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, face: np.ndarray,
            other: np.ndarray, h: float) -> np.ndarray:
-    """`face` with the points of no face (crease bands) within 2 h of it and within
-    the noise of its nearest point's tangent plane, and nearer to it than to `other`."""
+    """`face` grown into the points of no face (the crease bands), ``GROW_PASSES`` times:
+    each pass takes those within 2 h of it, nearer to it than to `other`, and within
+    ``GROW_TOL_NOISE`` noise deviations of the plane of the face's own 10 points nearest to each (one-sided at the
+    edge, but of the face alone: the tangent planes of points near a crease lean
+    towards the fracture face)."""
+    tol = GROW_TOL_NOISE * surface_noise(pts[face]) + PLANE_TOL_H * h
+    other_tree = cKDTree(pts[other])
     loose = np.flatnonzero(labels < 0)
-    if len(loose) == 0:
-        return np.sort(face)
-    d, k = cKDTree(pts[face]).query(pts[loose], distance_upper_bound=2.0 * h)
-    near = np.isfinite(d)
-    loose, d, k = loose[near], d[near], k[near]
-    off = np.abs(np.einsum("ij,ij->i", normals[face[k]], pts[loose] - pts[face[k]]))
-    tol = PLANE_TOL_NOISE * surface_noise(pts[face]) + PLANE_TOL_H * h
-    d_other = cKDTree(pts[other]).query(pts[loose])[0]
-    take = loose[(off <= tol) & (d < d_other)]
-    return np.sort(np.concatenate([face, take]))
+    face = np.sort(face)
+    for _ in range(GROW_PASSES):
+        if len(loose) == 0 or len(face) < 3:
+            break
+        tree = cKDTree(pts[face])
+        d, _ = tree.query(pts[loose], distance_upper_bound=2.0 * h)
+        near = np.isfinite(d)
+        cand, d = loose[near], d[near]
+        k = min(10, len(face))
+        _, idx = tree.query(pts[cand], k=k)
+        nb = pts[face][idx.reshape(len(cand), k)]
+        centre = nb.mean(axis=1)
+        spread = nb - centre[:, None]
+        _, vec = np.linalg.eigh(np.einsum("qki,qkj->qij", spread, spread))
+        off = np.abs(np.einsum("ij,ij->i", vec[:, :, 0], pts[cand] - centre))
+        take = cand[(off <= tol) & (d < other_tree.query(pts[cand])[0])]
+        if len(take) == 0:
+            break
+        face = np.sort(np.concatenate([face, take]))
+        loose = np.setdiff1d(loose, take)
+    return face
