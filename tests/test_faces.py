@@ -18,14 +18,15 @@ THICKNESS = 3.0
 
 
 def _shell(r, dr, z0: float, z1: float, theta1: float, *, noise: float = 0.0,
-           seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+           seed: int = 0, thickness: float = THICKNESS,
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
     """A thick shell of the surface of revolution ``r(z)`` (axis z) over ``[z0, z1]`` and
     angles ``[0, theta1]``, moved by a rigid motion: its closed scan, which points are on
     the outer face and which on the inner one, and the axis (point, direction) moved.
 
     The outer face is a jittered grid at spacing H; the inner face the same points moved
-    THICKNESS inwards along their exact normals; the four fracture faces are points at
-    depths H, 2H below the outer face's border rows."""
+    `thickness` inwards along their exact normals; the four fracture faces are points at
+    depths H, 2H, ... below the outer face's border rows."""
     rng = np.random.default_rng(seed)
     rows, zs = [], np.arange(z0, z1 + 1e-9, H)
     for z in zs:
@@ -40,8 +41,8 @@ def _shell(r, dr, z0: float, z1: float, theta1: float, *, noise: float = 0.0,
     outer = np.column_stack([rad * np.cos(th), rad * np.sin(th), z])
     n = np.column_stack([np.cos(th), np.sin(th), -dr(z)])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    inner = outer - THICKNESS * n
-    depths = np.arange(1, int(THICKNESS / H)) * H
+    inner = outer - thickness * n
+    depths = np.arange(1, int(round(thickness / H))) * H
     wall = outer[border][:, None, :] - depths[None, :, None] * n[border][:, None, :]
     wall = wall.reshape(-1, 3)
     pts = np.vstack([outer, inner, wall])
@@ -55,8 +56,9 @@ def _shell(r, dr, z0: float, z1: float, theta1: float, *, noise: float = 0.0,
     return moved, is_outer, is_inner, (T[:3, 3], T[:3, 2])
 
 
-def cylinder(**kw):
-    return _shell(lambda z: np.full_like(z, 30.0), np.zeros_like, 0.0, 25.0, 1.0, **kw)
+def cylinder(*, width: float = 30.0, height: float = 25.0, **kw):
+    return _shell(lambda z: np.full_like(z, 30.0), np.zeros_like, 0.0, height, width / 30.0,
+                  **kw)
 
 
 def neck(**kw):
@@ -172,3 +174,62 @@ def test_refit3d_face_names_the_file_it_cannot_split(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "ball.npy" in err and "closed surface" in err and "Traceback" not in err
     assert main(["face", str(tmp_path / "missing.ply"), "-o", str(tmp_path / "out")]) == 2
+
+
+def test_an_exact_cylinder_fixes_its_axis():
+    # normals exactly perpendicular to the axis span a plane: the complex's pitch is free
+    th = np.linspace(0.0, 1.0, 40)
+    z = np.linspace(0.0, 20.0, 30)
+    tt, zz = np.meshgrid(th, z)
+    p = np.column_stack([30 * np.cos(tt.ravel()), 30 * np.sin(tt.ravel()), zz.ravel()])
+    n = np.column_stack([np.cos(tt.ravel()), np.sin(tt.ravel()), np.zeros(tt.size)])
+    centre, d = faces.revolution_axis(p, n)
+    assert abs(abs(d[2]) - 1.0) < 1e-9 and np.linalg.norm(centre[:2]) < 1e-6
+
+
+def test_the_mean_curvature_of_a_spherical_shell():
+    # outer face radius 20, inner 17, each with normals turned away from the other
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(3000, 3))
+    u = u[u[:, 2] > 0.8]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pts = np.vstack([20.0 * u, 17.0 * u])
+    a, b = np.arange(len(u)), np.arange(len(u), 2 * len(u))
+    nrm = np.vstack([u, u])
+    assert faces._mean_curvature(pts, nrm, a, b) == pytest.approx(1 / 20.0, rel=0.02)
+    assert faces._mean_curvature(pts, nrm, b, a) == pytest.approx(-1 / 17.0, rel=0.02)
+
+
+@pytest.mark.parametrize("width, thickness", [(20.0, 8.0), (24.0, 10.0)])
+def test_the_fracture_faces_of_a_small_sherd_stay_out(width, thickness):
+    # its opposite fracture faces see each other across it; they join neither side (a
+    # sherd only about 10 h across, whose crease bands hold half its points, is refused)
+    pts, is_outer, _, _ = cylinder(width=width, height=width, thickness=thickness)
+    p, r = _precision_recall(faces.sherd_face(pts).indices, is_outer)
+    assert p >= 0.97 and r >= 0.9
+
+
+def test_a_thick_wall_far_beyond_the_point_spacing():
+    pts, is_outer, _, _ = cylinder(width=60.0, height=40.0, thickness=22.0)
+    p, r = _precision_recall(faces.sherd_face(pts).indices, is_outer)
+    assert p >= 0.99 and r >= 0.95
+
+
+def test_refit3d_face_keeps_going_past_a_bad_file_and_says_which(tmp_path, capsys):
+    src = tmp_path / "scans"
+    src.mkdir()
+    pts, _, is_inner, _ = cylinder()
+    io.write_ply(src / "good.ply", pts)
+    np.save(src / "ball.npy", _ball())
+    out = tmp_path / "faces"
+    assert main(["face", str(src), "-o", str(out), "--side", "inner", "--json"]) == 2
+    got = capsys.readouterr()
+    report = json.loads(got.out)
+    assert [f["file"] for f in report["failed"]] == ["ball.npy"]
+    assert [r["face"] for r in report["fragments"]] == ["inner (axis)"]
+    assert "ball.npy" in got.err
+    kept = io.read_fragment(out / "good.ply").points
+    assert np.max(cKDTree(pts[is_inner]).query(kept)[0]) < 0.5 * THICKNESS
+    (tmp_path / "a_file").write_text("x")
+    assert main(["face", str(src / "good.ply"), "-o", str(tmp_path / "a_file")]) == 2
+    assert "not a folder" in capsys.readouterr().err

@@ -443,6 +443,7 @@ def test_thick_sherds_close_each_piece_with_an_inner_face_and_walls():
     t = 3.0 * v.ground_truth["h"]
     tv = synth.thick_sherds(v, t, seed=1)
     assert tv.ground_truth["thickness"] == t
+    outward = synth._outward_normals(v.object_points)
     for (name, thin), (name2, pts), g in zip(v.pieces, tv.pieces, tv.ground_truth["pieces"],
                                              strict=True):
         assert name == name2 and g["n_points"] == len(pts)
@@ -456,9 +457,21 @@ def test_thick_sherds_close_each_piece_with_an_inner_face_and_walls():
         # walls' between the faces
         assert np.percentile(depth, 90) == pytest.approx(t, rel=0.05)
         assert depth.min() > 0.2 * t and depth.max() < 1.1 * t
-        # inwards: nearer the bowl's axis
-        radius = [np.median(np.linalg.norm(_to_object(g, p)[:, :2], axis=1))
-                  for p in (pts[rest], thin)]
-        assert radius[0] < radius[1]
+        # every one inwards, on the inside of the outer face (signed, object frame)
+        ob = _to_object(g, pts[rest])
+        k = cKDTree(v.object_points).query(ob)[1]
+        assert np.all(np.einsum("ij,ij->i", ob - v.object_points[k], outward[k]) < 0)
     with pytest.raises(InputError, match="thickness"):
         synth.thick_sherds(v, 0.0)
+
+
+@pytest.mark.parametrize("shape", synth.SHAPES)
+def test_outward_normals_point_out_of_every_shape(shape):
+    # every shape stands on its base: the base's normals point down, the wall's away from
+    # the axis (the plate's flat well too, where a point on the axis gives no direction)
+    v = synth.make_broken_vessel(shape=shape, pieces=1, points=N, seed=0)
+    o, n = v.object_points, synth._outward_normals(v.object_points)
+    r = np.linalg.norm(o[:, :2], axis=1)
+    assert np.all(n[r < 0.2 * r.max(), 2] < 0)
+    wall = r > 0.5 * r.max()
+    assert np.all(np.einsum("ij,ij->i", n[wall, :2], o[wall, :2] / r[wall, None]) > -0.05)

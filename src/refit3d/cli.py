@@ -173,6 +173,8 @@ def _cmd_face(a: argparse.Namespace) -> int:
     src, out_dir = Path(a.input).resolve(), Path(a.out).resolve()
     if out_dir == src or (src.is_file() and out_dir == src.parent):
         raise InputError(f"{a.out}: the output folder must not hold the input files")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"{a.out}: exists and is not a folder")
     frags = io.read_folder(src) if src.is_dir() else [io.read_fragment(src)]
     out_dir.mkdir(parents=True, exist_ok=True)
     rows, failed = [], []
@@ -180,24 +182,24 @@ def _cmd_face(a: argparse.Namespace) -> int:
         try:
             face, how, margin = pipeline.fragment_face(frag, side=a.side)
         except InputError as exc:
-            failed.append(str(exc))
+            failed.append({"file": frag.file, "error": str(exc)})
             continue
         io.write_ply(out_dir / f"{frag.name}.ply", face.points)
         rows.append({"file": frag.file, "out": f"{frag.name}.ply", "face": how,
                      "n_points": int(len(frag.points)), "n_face": int(len(face.points)),
                      "margin": round(margin, 3)})
+        if how != "sheet" and margin < _FACE_MARGIN_WARN:
+            print(f"refit3d face: warning: {frag.file}: the sides are hard to tell apart "
+                  f"(margin {margin:.2f} h < {_FACE_MARGIN_WARN}): check its face, or "
+                  "choose with --side", file=sys.stderr)
         if not a.json:
-            note = ("" if how == "sheet" or margin >= _FACE_MARGIN_WARN else
-                    f"; the sides are hard to tell apart (margin {margin:.2f} h < "
-                    f"{_FACE_MARGIN_WARN}): check it, or choose with --side")
             kept = ("one open sheet already, kept whole" if how == "sheet" else
                     f"{how} face, margin {margin:.2f} h")
-            print(f"{frag.file}: {kept}: {len(face.points)} of {len(frag.points)} points"
-                  f"{note}")
+            print(f"{frag.file}: {kept}: {len(face.points)} of {len(frag.points)} points")
     if a.json:
         _dump({"side": a.side, "fragments": rows, "failed": failed})
     if failed:
-        raise InputError("; ".join(failed))
+        raise InputError("; ".join(f["error"] for f in failed))
     if not a.json:
         print(f"{len(rows)} face(s) in {out_dir}")
     return 0

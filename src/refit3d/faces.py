@@ -44,9 +44,9 @@ FACE_GRAPH_K = 8
 #: Least share of the points of each of the two largest faces for a closed shell: below
 #: it the scan is one open sheet (or a shape with no two dominant faces).
 MIN_FACE_PART = 0.15
-#: How far (in h) a point looks along its normal for the sherd's other face: the
-#: thickest wall whose faces are told apart.
-MAX_DEPTH_H = 12.0
+#: A point looks along its normal for the sherd's other face in steps of h / 2, or this
+#: share of the depth reached, whichever is longer (walls of any thickness, in few steps).
+RAY_STEP = 0.1
 #: Least share of boundary points of a scan that is one open sheet: a closed surface
 #: without two faces (a ball) has none but the noise's strays.
 MIN_SHEET_BOUNDARY = 0.005
@@ -54,9 +54,10 @@ MIN_SHEET_BOUNDARY = 0.005
 #: revolution (:func:`revolution_axis`): 0.26 is 15 degrees.
 MAX_MERIDIAN_DEVIATION = 0.26
 #: Passes of the growth of a face into its crease bands (each reaches 2 h further), and
-#: its tolerance off the face's plane: this many noise deviations, plus 0.1 h (a
-#: fracture face's first row, a spacing below, stays out up to a noise of 0.4 h).
-GROW_PASSES, GROW_TOL_NOISE = 3, 2.0
+#: its tolerance off the face's plane, away from the other side and towards it: this many
+#: noise deviations, plus 0.1 h. A fracture face's rows lie towards the other side, the
+#: first a spacing or so below the face: it stays out up to a noise of about 0.6 h.
+GROW_PASSES, GROW_TOL_NOISE, GROW_TOL_IN_NOISE = 3, 2.0, 1.0
 #: A face that sees no sided face joins the side it comes within this many h of.
 NEAR_SIDE_H = 4.0
 #: A point is on a crease when its neighbourhood spreads off its plane by more than this
@@ -163,12 +164,14 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
     The scan is split into faces (:func:`split_faces`). The largest is one side of the
     wall; every face that sees it across the wall is on the other side, every face that
     sees one of those on the first (face by face, by most of its points). Each side must
-    hold at least ``MIN_FACE_PART`` of the points. Crease-band points within the noise of
-    the chosen side's tangent planes, next to it and nearer to it than to the other side,
-    are given back to it. The outer side is the one with the larger mean curvature, its
-    normals pointing away from the other side (the curvature from the normals'
-    divergence between neighbours). A scan that is one open sheet already (one side, and
-    most points see no other face) is returned whole.
+    hold at least ``MIN_FACE_PART`` of the points. The outer side is the one farther
+    from the axis of revolution that the two sides' normals fit
+    (:func:`revolution_axis`); without an axis (a flat sherd, or a shape far from one of
+    revolution), the one with the larger mean curvature, its normals pointing away from
+    the other side (the curvature from the normals' divergence between neighbours). The
+    chosen side then grows into its crease bands (:func:`_grown`). A scan that is one
+    open sheet already (one side, most points see no other face, and it has a boundary)
+    is returned whole.
 
     Parameters
     ----------
@@ -192,8 +195,10 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
         raise InputError(f"side: expected one of {', '.join(SIDES)}, got {side!r}")
     pts = as_points(points, name="points")
     h = point_spacing(pts) if h is None else float(h)
+    if not np.isfinite(h) or h <= 0:
+        raise InputError(f"h: expected a positive point spacing, got {h!r}")
     labels, normals, opposite = split_faces(pts, h=h)
-    sides = _sides(pts, labels, opposite, h)
+    sides = _sides(pts, normals, labels, opposite, h)
     a, b = np.flatnonzero(sides == 0), np.flatnonzero(sides == 1)
     if min(len(a), len(b)) < MIN_FACE_PART * len(pts):
         if np.mean(opposite >= 0) >= 0.5:
@@ -258,8 +263,10 @@ def revolution_axis(points: np.ndarray, normals: np.ndarray, *, min_spread: floa
     (centre, direction) : two ndarrays of shape (3,), or None
         A point of the axis and its unit direction; None when no axis is fixed.
     """
-    p = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
+    p = as_points(points, name="points")
+    n = as_points(normals, name="normals")
+    if n.shape != p.shape:
+        raise InputError(f"normals: expected shape {p.shape}, got {n.shape}")
     c0 = p.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((p - c0) ** 2, axis=1)))) or 1.0
     m = np.cross((p - c0) / scale, n)
@@ -267,10 +274,13 @@ def revolution_axis(points: np.ndarray, normals: np.ndarray, *, min_spread: floa
     w = np.linalg.eigvalsh(nn)
     if (w[0] + w[1]) / max(w[2], 1e-300) < min_spread:
         return None
-    _, vec = np.linalg.eigh(mm - nm.T @ np.linalg.solve(nn, nm))
+    # an exact cylinder's normals span a plane only: the least-norm c_bar (pinv) is its
+    # complex of pitch zero
+    nn_inv = np.linalg.pinv(nn, rcond=1e-10)
+    _, vec = np.linalg.eigh(mm - nm.T @ nn_inv @ nm)
     best, out = np.inf, None
     for c in vec.T:  # least squares favours lines near the points: judge each by angle
-        c_bar = -np.linalg.solve(nn, nm @ c)
+        c_bar = -nn_inv @ (nm @ c)
         centre = c0 + scale * np.cross(c, c_bar)
         dev = meridian_deviation(p, n, centre, c)
         if dev < best:
@@ -280,9 +290,22 @@ def revolution_axis(points: np.ndarray, normals: np.ndarray, *, min_spread: floa
 
 def meridian_deviation(points: np.ndarray, normals: np.ndarray, centre: np.ndarray,
                        direction: np.ndarray) -> float:
-    """Median sine of the angle between each normal and the plane through its point and
-    the axis (``centre``, unit ``direction``): 0 for every normal of a surface of
-    revolution about that axis."""
+    """How far normals are from those of a surface of revolution about an axis.
+
+    Parameters
+    ----------
+    points, normals : ndarray of shape (N, 3), float64
+        Unit normals, any sign.
+    centre, direction : ndarray of shape (3,)
+        A point of the axis and its unit direction.
+
+    Returns
+    -------
+    deviation : float
+        The median sine of the angle between each normal and the plane through its point
+        and the axis (its meridian plane); 0 for a surface of revolution about the axis,
+        ``inf`` if every point lies on the axis.
+    """
     around = np.cross(direction, points - centre)
     size = np.linalg.norm(around, axis=1)
     ok = size > 1e-12 * max(float(size.max()), 1e-300)
@@ -292,13 +315,15 @@ def meridian_deviation(points: np.ndarray, normals: np.ndarray, centre: np.ndarr
                            / size[ok]))
 
 
-def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) -> np.ndarray:
+def _sides(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, opposite: np.ndarray,
+           h: float) -> np.ndarray:
     """Side of the wall (0 or 1) of each point of a face, -1 elsewhere.
 
     Face 0 is side 0, the face it sees most (by points) side 1; then, faces by size, a
     face goes to the side opposite to the one it sees or is seen by most, until no face
     is added; then a face left over and the face it sees join the two sides they come
-    nearest (:func:`_side_gaps`), and faces are added again (a face that sees no sided face
+    nearest, if their normals agree with those sides' there (:func:`_side_gaps`), and
+    faces are added again (a face that sees no sided face
     and lies near none, such as a fracture face seeing another across a notch, stays
     -1).
     """
@@ -319,9 +344,9 @@ def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) 
     while True:
         _propagate(side_of, votes)
         # a face split from its side by a crease of the face itself (a vessel's shoulder)
-        # sees only its own counterpart: it joins the side it lies next to
         # sees only its own counterpart: the two join the sides they lie next to, the
-        # way round whose two gaps sum the least
+        # way round whose two gaps sum the least, if their planes continue those sides'
+        # (two fracture faces that see each other across a small sherd do not)
         loose = np.flatnonzero(side_of < 0)
         if len(loose) == 0 or not (side_of == 1).any():
             break
@@ -330,11 +355,13 @@ def _sides(pts: np.ndarray, labels: np.ndarray, opposite: np.ndarray, h: float) 
             g = int(np.argmax(votes[f])) if votes[f].any() else -1
             if g >= 0 and side_of[g] >= 0:
                 continue  # placed by the next propagation
-            gap_f = _side_gaps(pts, labels, side_of, f)
-            gap_g = _side_gaps(pts, labels, side_of, g) if g >= 0 else np.zeros(2)
+            gap_f, turn_f = _side_gaps(pts, normals, labels, side_of, f)
+            gap_g, turn_g = (_side_gaps(pts, normals, labels, side_of, g) if g >= 0
+                             else (np.zeros(2), np.ones(2)))
             ways = (gap_f[0] + gap_g[1], gap_f[1] + gap_g[0])
             way = int(np.argmin(ways))
-            if min(gap_f[way], gap_g[1 - way]) <= NEAR_SIDE_H * h and ways[0] != ways[1]:
+            if (max(gap_f[way], gap_g[1 - way]) <= NEAR_SIDE_H * h and ways[0] != ways[1]
+                    and min(turn_f[way], turn_g[1 - way]) >= np.cos(np.radians(CREASE_DEG))):
                 side_of[f] = way
                 placed = True
                 break
@@ -358,16 +385,22 @@ def _propagate(side_of: np.ndarray, votes: np.ndarray) -> None:
                 changed = True
 
 
-def _side_gaps(pts: np.ndarray, labels: np.ndarray, side_of: np.ndarray,
-               f: int) -> np.ndarray:
-    """How near face `f` comes to the faces of side 0 and of side 1: the 5th percentile of
-    its points' distances to each (shape (2,))."""
-    mine = pts[labels == f]
-    gap = np.empty(2)
+def _side_gaps(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray,
+               side_of: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+    """How near face `f` comes to the faces of side 0 and of side 1 (the 5th percentile of
+    its points' distances to each), and how well its normals agree with theirs there (the
+    median ``|n . n'|`` over its points nearest to each side, the nearest tenth); both of
+    shape (2,)."""
+    mine = np.flatnonzero(labels == f)
+    gap, turn = np.empty(2), np.empty(2)
     for side in (0, 1):
-        theirs = pts[np.isin(labels, np.flatnonzero(side_of == side))]
-        gap[side] = np.percentile(cKDTree(theirs).query(mine)[0], 5)
-    return gap
+        theirs = np.flatnonzero(np.isin(labels, np.flatnonzero(side_of == side)))
+        d, j = cKDTree(pts[theirs]).query(pts[mine])
+        gap[side] = np.percentile(d, 5)
+        close = d <= np.percentile(d, 10)
+        turn[side] = np.median(np.abs(np.einsum("ij,ij->i", normals[mine[close]],
+                                                normals[theirs[j[close]]])))
+    return gap, turn
 
 
 def _face_planes(pts: np.ndarray, tree: cKDTree, sigma: float,
@@ -386,19 +419,25 @@ def _face_planes(pts: np.ndarray, tree: cKDTree, sigma: float,
 
 def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: float,
                      sigma: float) -> np.ndarray:
-    """The first point met along each point's normal (either way, from 1.5 h to
-    ``MAX_DEPTH_H`` h in steps of h / 2) if its normal is within ``CREASE_DEG`` of the
-    point's (the nearer of the two ways); -1 if neither way meets such a point first."""
-    hit_r = 0.75 * h + 2.0 * sigma
+    """The first point met along each point's normal (either way, from 1.5 h out to half
+    the cloud's extent, in steps of h / 2 or ``RAY_STEP`` of the depth, whichever is
+    longer) if its normal is within ``CREASE_DEG`` of the point's (the nearer of the two
+    ways); -1 if neither way meets such a point first."""
     cos = np.cos(np.radians(CREASE_DEG))
     best = np.full(len(pts), np.inf)
     opposite = np.full(len(pts), -1, dtype=np.int64)
+    reach = 0.5 * float(np.linalg.norm(np.ptp(pts, axis=0)))
+    depths = [1.5 * h]
+    while depths[-1] < reach:
+        depths.append(depths[-1] + max(0.5 * h, RAY_STEP * depths[-1]))
     for sign in (1.0, -1.0):
         open_ = np.ones(len(pts), dtype=bool)  # nothing met yet along this way
-        for depth in np.arange(1.5, MAX_DEPTH_H + 0.25, 0.5) * h:
+        for depth, step in zip(depths, np.diff(depths, prepend=depths[0] - 0.5 * h),
+                               strict=True):
             at = np.flatnonzero(open_)
             if len(at) == 0:
                 break
+            hit_r = 0.75 * h + 2.0 * sigma + 0.5 * step
             d, j = tree.query(pts[at] + sign * depth * normals[at], distance_upper_bound=hit_r)
             met = np.isfinite(d)
             hit, j = at[met], j[met]
@@ -437,10 +476,13 @@ def _grown(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, face: np.nd
            other: np.ndarray, h: float) -> np.ndarray:
     """`face` grown into the points of no face (the crease bands), ``GROW_PASSES`` times:
     each pass takes those within 2 h of it, nearer to it than to `other`, and within
-    ``GROW_TOL_NOISE`` noise deviations of the plane of the face's own 10 points nearest to each (one-sided at the
+    ``GROW_TOL_NOISE`` noise deviations of the plane (``GROW_TOL_IN_NOISE`` towards the
+    other side) of the face's own 10 points nearest to each (one-sided at the
     edge, but of the face alone: the tangent planes of points near a crease lean
     towards the fracture face)."""
-    tol = GROW_TOL_NOISE * surface_noise(pts[face]) + PLANE_TOL_H * h
+    sigma = surface_noise(pts[face])
+    tol_out = GROW_TOL_NOISE * sigma + PLANE_TOL_H * h
+    tol_in = GROW_TOL_IN_NOISE * sigma + PLANE_TOL_H * h
     other_tree = cKDTree(pts[other])
     loose = np.flatnonzero(labels < 0)
     face = np.sort(face)
@@ -457,8 +499,13 @@ def _grown(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, face: np.nd
         centre = nb.mean(axis=1)
         spread = nb - centre[:, None]
         _, vec = np.linalg.eigh(np.einsum("qki,qkj->qij", spread, spread))
-        off = np.abs(np.einsum("ij,ij->i", vec[:, :, 0], pts[cand] - centre))
-        take = cand[(off <= tol) & (d < other_tree.query(pts[cand])[0])]
+        d_other, j = other_tree.query(pts[cand])
+        # the offset off the face's plane, positive away from the other side: a fracture
+        # face's rows lie towards the other side
+        n = vec[:, :, 0]
+        n *= np.sign(np.einsum("ij,ij->i", n, centre - pts[other][j]))[:, None]
+        off = np.einsum("ij,ij->i", n, pts[cand] - centre)
+        take = cand[(off <= tol_out) & (off >= -tol_in) & (d < d_other)]
         if len(take) == 0:
             break
         face = np.sort(np.concatenate([face, take]))

@@ -856,8 +856,8 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     weak_why = ("its seam runs along the rim" if j.score >= MIN_UNCORROBORATED_SCORE
                 else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
     seam_why = ("no second seam between them verifies" if verdict[x] == SEAM_NONE else
-                "the only second seam that verifies between them runs along the rim on "
-                "both sides, which corroborates nothing")
+                "every second seam between them that verifies runs along the rim on both "
+                "sides, which corroborates nothing")
     rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
         f"uncorroborated: the only link between its two parts, {seam_why}, and "
         f"{weak_why}"))]

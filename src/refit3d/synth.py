@@ -607,12 +607,35 @@ def make_broken_vessel(*, shape: str = "bowl", pieces: int = 6, noise: float = 0
     return BrokenVessel(pieces=out_pieces, ground_truth=gt, object_points=obj, labels=labels)
 
 
+def _outward_normals(obj: np.ndarray) -> np.ndarray:
+    """Unit normals of the object's surface (planes of 12 neighbours), turned outwards: the
+    lowest point's down (every shape stands on its base at z = 0, the inside above), and
+    every other's as its parent's along a minimum spanning tree of the 8-neighbour graph
+    weighted by the normals' turn (Hoppe et al. 1992)."""
+    from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
+
+    n = plane_normals(obj, obj, 12)
+    dist, nbr = knn(obj, 8)
+    i = np.repeat(np.arange(len(obj)), nbr.shape[1])
+    w = 1.0 + 1e-9 - np.abs(np.einsum("ij,ij->i", n[i], n[nbr.ravel()]))
+    graph = coo_matrix((w, (i, nbr.ravel())), shape=(len(obj), len(obj))).tocsr()
+    tree = minimum_spanning_tree(graph + graph.T)
+    root = int(np.argmin(obj[:, 2] + 1e-3 * np.linalg.norm(obj[:, :2], axis=1)))
+    if n[root, 2] > 0:
+        n[root] = -n[root]
+    order, parent = breadth_first_order(tree, root, directed=False)
+    for v in order[1:]:
+        if n[v] @ n[parent[v]] < 0:
+            n[v] = -n[v]
+    return n
+
+
 def thick_sherds(vessel: BrokenVessel, thickness: float, *, seed: int = 0) -> BrokenVessel:
     """The pieces of `vessel` as a scanner turned round thick sherds sees them: closed.
 
     Each piece's points are its outer face. The inner face is the same points moved
     `thickness` inwards along their normals (the tangent planes of their 12 nearest
-    points, turned away from a point on the vessel's axis at mid-height); the fracture
+    points, turned as the object's outward normals, :func:`_outward_normals`); the fracture
     faces (and the rim's lip) are points at depths ``thickness * j / m``, ``j = 1 .. m -
     1`` (``m`` about ``thickness / h``) below the piece's true boundary points. Inner and
     fracture faces get noise of the vessel's own deviation; all points are shuffled.
@@ -640,14 +663,17 @@ def thick_sherds(vessel: BrokenVessel, thickness: float, *, seed: int = 0) -> Br
     gt = vessel.ground_truth
     sigma = gt["noise"] * gt["diameter"]
     h = gt["h"]
-    centre = np.array([0.0, 0.0, float(np.median(vessel.object_points[:, 2]))])
+    obj = vessel.object_points
+    outward = _outward_normals(obj)
+    tree = cKDTree(obj)
     m = max(2, int(round(thickness / h)))
     pieces, recs = [], []
     for (name, pts), rec in zip(vessel.pieces, gt["pieces"], strict=True):
         pose = np.asarray(rec["pose"])
         nrm = plane_normals(pts, pts, 12)
-        out = (pts @ pose[:3, :3].T + pose[:3, 3]) - centre
-        nrm = nrm * np.sign(np.einsum("ij,ij->i", nrm @ pose[:3, :3].T, out))[:, None]
+        # turned as the object's outward normal at the nearest object point
+        ref = outward[tree.query(pts @ pose[:3, :3].T + pose[:3, 3])[1]] @ pose[:3, :3]
+        nrm = nrm * np.where(np.einsum("ij,ij->i", nrm, ref) < 0, -1.0, 1.0)[:, None]
         inner = pts - thickness * nrm + rng.normal(scale=sigma, size=pts.shape)
         b = np.asarray(rec["boundary_indices"], dtype=np.int64)
         depth = thickness * np.arange(1, m) / m
