@@ -47,6 +47,9 @@ MIN_FACE_PART = 0.15
 #: A point looks along its normal for the sherd's other face in steps of h / 2, or this
 #: share of the depth reached, whichever is longer (walls of any thickness, in few steps).
 RAY_STEP = 0.1
+#: A face sees the other across the wall no farther than this times the wall's thickness
+#: (the median depth at which points see a parallel surface), plus 2 h: real walls vary.
+WALL_SPREAD = 1.5
 #: Least share of boundary points of a scan that is one open sheet: a closed surface
 #: without two faces (a ball) has none but the noise's strays.
 MIN_SHEET_BOUNDARY = 0.005
@@ -58,8 +61,11 @@ MAX_MERIDIAN_DEVIATION = 0.26
 #: noise deviations, plus 0.1 h. A fracture face's rows lie towards the other side, the
 #: first a spacing or so below the face: it stays out up to a noise of about 0.6 h.
 GROW_PASSES, GROW_TOL_NOISE, GROW_TOL_IN_NOISE = 3, 2.0, 1.0
-#: A face that sees no sided face joins the side it comes within this many h of.
-NEAR_SIDE_H = 4.0
+#: A face that sees no sided face joins the side it comes within this many h of (and the
+#: face it sees the other side), if the normals of one of the two turn from those of its
+#: side by less than this many degrees: a vessel's shoulder bends its outer face by
+#: less, a fracture face meets both faces at about 90.
+NEAR_SIDE_H, SIDE_TURN_DEG = 4.0, 60.0
 #: A point is on a crease when its neighbourhood spreads off its plane by more than this
 #: many times the noise variance (:func:`refit3d.neighbors.surface_noise`), floored at
 #: ``(SPREAD_FLOOR_H h)^2`` so that a noise-free face's own curvature is no crease.
@@ -345,8 +351,9 @@ def _sides(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, opposite: n
         _propagate(side_of, votes)
         # a face split from its side by a crease of the face itself (a vessel's shoulder)
         # sees only its own counterpart: the two join the sides they lie next to, the
-        # way round whose two gaps sum the least, if their planes continue those sides'
-        # (two fracture faces that see each other across a small sherd do not)
+        # way round whose two gaps sum the least, if the planes of one of them continue
+        # its side's (two fracture faces that see each other across a small sherd meet
+        # both sides at about 90 degrees)
         loose = np.flatnonzero(side_of < 0)
         if len(loose) == 0 or not (side_of == 1).any():
             break
@@ -361,7 +368,7 @@ def _sides(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, opposite: n
             ways = (gap_f[0] + gap_g[1], gap_f[1] + gap_g[0])
             way = int(np.argmin(ways))
             if (max(gap_f[way], gap_g[1 - way]) <= NEAR_SIDE_H * h and ways[0] != ways[1]
-                    and min(turn_f[way], turn_g[1 - way]) >= np.cos(np.radians(CREASE_DEG))):
+                    and max(turn_f[way], turn_g[1 - way]) >= np.cos(np.radians(SIDE_TURN_DEG))):
                 side_of[f] = way
                 placed = True
                 break
@@ -422,7 +429,8 @@ def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: flo
     """The first point met along each point's normal (either way, from 1.5 h out to half
     the cloud's extent, in steps of h / 2 or ``RAY_STEP`` of the depth, whichever is
     longer) if its normal is within ``CREASE_DEG`` of the point's (the nearer of the two
-    ways); -1 if neither way meets such a point first."""
+    ways), and no farther than ``WALL_SPREAD`` times the median such depth (the wall's
+    thickness) plus 2 h; -1 otherwise."""
     cos = np.cos(np.radians(CREASE_DEG))
     best = np.full(len(pts), np.inf)
     opposite = np.full(len(pts), -1, dtype=np.int64)
@@ -437,7 +445,7 @@ def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: flo
             at = np.flatnonzero(open_)
             if len(at) == 0:
                 break
-            hit_r = 0.75 * h + 2.0 * sigma + 0.5 * step
+            hit_r = 0.75 * h + 2.0 * sigma + 0.5 * (step - 0.5 * h)  # the gap between steps
             d, j = tree.query(pts[at] + sign * depth * normals[at], distance_upper_bound=hit_r)
             met = np.isfinite(d)
             hit, j = at[met], j[met]
@@ -445,6 +453,13 @@ def _opposite_points(pts: np.ndarray, normals: np.ndarray, tree: cKDTree, h: flo
             take = parallel & (depth < best[hit])
             best[hit[take]], opposite[hit[take]] = depth, j[take]
             open_[hit] = False
+    # most points lie on the two faces and see each other across the wall: the median
+    # depth is its thickness; what is seen much farther (a fracture face across the
+    # sherd, a crease across it) is no other face
+    seen = np.isfinite(best)
+    if seen.any():
+        wall = float(np.median(best[seen]))
+        opposite[best > WALL_SPREAD * wall + 2.0 * h] = -1
     return opposite
 
 
