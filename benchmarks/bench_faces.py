@@ -29,9 +29,16 @@ from refit3d.io import Fragment
 
 
 def _reassembled(pieces: list, gt: dict) -> tuple[float, int]:
+    """Part accuracy and false joins of `pieces` reassembled; a piece of `gt` missing
+    from them (its face refused) counts as unplaced."""
     frags = [Fragment(name=n, file=f"{n}.ply", points=p) for n, p in pieces]
     res = pipeline.reassemble(frags, params=pipeline.Params(jobs=1))
-    sc = metrics.score_assembly(gt, res.transforms_dict(), source="benchmark")
+    out = res.transforms_dict()
+    have = {f["name"] for f in out["fragments"]}
+    out["fragments"] += [{"name": g["name"], "transform": np.eye(4).tolist(), "placed": False,
+                          "component": -1 - k} for k, g in enumerate(gt["pieces"])
+                         if g["name"] not in have]
+    sc = metrics.score_assembly(gt, out, source="benchmark")
     return float(sc.part_accuracy), false_joins(res, gt)
 
 
