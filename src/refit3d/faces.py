@@ -13,9 +13,11 @@ not. The faces are the regions of such points over which the tangent plane turns
 smoothly: two neighbouring points belong to one face when their normals differ by less
 than ``CREASE_DEG`` and each lies on the other's tangent plane (within the noise). Each
 region lies on the side of the wall opposite to the one it sees; the two sides' regions
-together are the outer and the inner face. The outer one is the face whose surface bends
-away from the other (it is convex: its normals, pointing away from the other face,
-diverge).
+together are the outer and the inner face. The outer one lies farther from the axis of
+revolution that the sherd's normals fit (every normal of a surface of revolution meets
+its axis); with no axis (a flat sherd), it is the face that bends away from the other
+(its normals, pointing away from the other face, diverge). The face kept then grows into
+the crease bands along its edge, so that its boundary is the fracture line.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ MAX_MERIDIAN_DEVIATION = 0.26
 #: Passes of the growth of a face into its crease bands (each reaches 2 h further), and
 #: its tolerance off the face's plane, away from the other side and towards it: this many
 #: noise deviations, plus 0.1 h. A fracture face's rows lie towards the other side, the
-#: first a spacing or so below the face: it stays out up to a noise of about 0.6 h.
+#: first a spacing or so below the face: it stays out while the noise is well under h.
 GROW_PASSES, GROW_TOL_NOISE, GROW_TOL_IN_NOISE = 3, 2.0, 1.0
 #: A face that sees no sided face joins the side it comes within this many h of (and the
 #: face it sees the other side), if the normals of one of the two turn from those of its
