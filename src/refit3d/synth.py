@@ -615,7 +615,7 @@ def _outward_normals(obj: np.ndarray) -> np.ndarray:
     from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 
     n = plane_normals(obj, obj, 12)
-    dist, nbr = knn(obj, 8)
+    _, nbr = knn(obj, 8)
     i = np.repeat(np.arange(len(obj)), nbr.shape[1])
     w = 1.0 + 1e-9 - np.abs(np.einsum("ij,ij->i", n[i], n[nbr.ravel()]))
     graph = coo_matrix((w, (i, nbr.ravel())), shape=(len(obj), len(obj))).tocsr()
