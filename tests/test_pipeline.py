@@ -611,6 +611,48 @@ def test_a_second_seam_corroborates_only_with_enough_evidence(monkeypatch, above
     assert len(got[1]) == (2 if above else 3)
 
 
+def _tile_seam_0_3() -> float:
+    """The score of the seam 0-3 of the 2 x 2 tiles, put right (verified on its own)."""
+    from refit3d import align
+    from refit3d.joins import VERIFY_THRESHOLDS, verified_score
+
+    data = _tiles_2x2(wave=1.0)
+    v = align.verify_join(data[0].points, data[0].normals, data[0].edges[0], data[3].points,
+                          data[3].normals, data[3].edges[0], np.eye(4), h=0.5,
+                          thresholds=VERIFY_THRESHOLDS)
+    assert v.accepted
+    return verified_score(v, 0.5)
+
+
+@pytest.mark.parametrize("enough", [False, True])
+def test_a_weak_join_and_its_second_seams_must_together_score_what_a_join_needs(
+        monkeypatch, enough):
+    # the weak join 1-2 of the tiles (score 12) closes the verified seam 0-3: it merges, or
+    # stays as a bridge, only if the two together score MIN_UNCORROBORATED_SCORE (a wrong
+    # pose closes a short seam by chance; a true one, the seams of all its neighbours)
+    from refit3d import assemble
+
+    seam, weak_score = _tile_seam_0_3(), 12.0
+    assert seam > pipeline.MIN_SECOND_SEAM_SCORE
+    total = weak_score + seam
+    monkeypatch.setattr(pipeline, "MIN_UNCORROBORATED_SCORE", total * (0.95 if enough else 1.05))
+    data, eye = _tiles_2x2(wave=1.0), np.eye(4)
+    _, used, rejected = _corroborate(data, _join(1, 2, eye, weak_score, "fill", SEAM_1_2))
+    assert len(used) == (3 if enough else 2)
+    strong = [_join(0, 1, eye, 40.0), _join(3, 2, eye, 40.0)]
+    bridge = _join(1, 2, eye, weak_score)
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong + [bridge]],
+                            clouds=[d.points for d in data], h=0.5)
+    _, out, rejected = pipeline._pruned_bridges(asm, strong + [bridge], [], data,
+                                                list(range(4)), pipeline._clouds(data, 0.5))
+    assert len(out) == (3 if enough else 2)
+    if not enough:
+        (r,) = rejected
+        assert r.check == "uncorroborated"
+        got = float(r.reason.split("the second seams between them score ")[1].split()[0])
+        assert got == pytest.approx(seam, rel=0.05)  # at the polished poses
+
+
 def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     # the pruning repeats the same trial merges after each drop: the verdict of a trial is
     # remembered, keyed by the merged component's joins, its two sides and its poses

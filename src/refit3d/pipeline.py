@@ -618,24 +618,46 @@ SEAM_VERIFIES, SEAM_ALONG_RIM, SEAM_NONE = "verifies", "along the rim", "none"
 
 
 def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b: set,
-                 verified: dict) -> str:
-    """The best verdict (:func:`_seam_verdict`) on a contact in `found` between a fragment
-    of each side: ``SEAM_VERIFIES`` if one verifies as a join, else ``SEAM_ALONG_RIM`` if
-    one would but runs along the rim, else ``SEAM_NONE``.
+                 verified: dict, need: float = 0.0) -> tuple[str, float]:
+    """The best verdict (:func:`_seam_verdict`) on the contacts in `found` between a
+    fragment of each side, and the total score of those that verify (second seams).
 
-    `found` are the contacts of :func:`refit3d.joins.contacts`; `verified` caches
-    :func:`_seam_verdict` per contact for these poses.
+    The verdict is ``SEAM_VERIFIES`` if a contact verifies as a join, else
+    ``SEAM_ALONG_RIM`` if one would but runs along the rim, else ``SEAM_NONE``. The search
+    stops once verified seams score `need` in all. `found` are the contacts of
+    :func:`refit3d.joins.contacts`; `verified` caches :func:`_seam_verdict` per contact for
+    these poses.
     """
-    best = SEAM_NONE
+    best, total = SEAM_NONE, 0.0
     for c in found:
         if (c[0] in side_a and c[1] in side_b) or (c[0] in side_b and c[1] in side_a):
             if c not in verified:
                 verified[c] = _seam_verdict(poses, data, *c)
-            if verified[c] == SEAM_VERIFIES:
-                return SEAM_VERIFIES
-            if verified[c] == SEAM_ALONG_RIM:
+            verdict, score = verified[c]
+            if verdict == SEAM_VERIFIES:
+                best, total = SEAM_VERIFIES, total + score
+                if total >= need:
+                    break
+            elif verdict == SEAM_ALONG_RIM and best == SEAM_NONE:
                 best = SEAM_ALONG_RIM
-    return best
+    return best, total
+
+
+def _support_needed(j: Join) -> float:
+    """How much verified second seam (:func:`_second_seam`, total score) corroborates `j`:
+    with its own score, ``MIN_UNCORROBORATED_SCORE``, what a join needs to stand alone.
+
+    A weak join and the seams that corroborate it are independent evidence of one
+    placement, so their scores add up; a join that scores enough on its own but runs along
+    the rim (:func:`_pruned_bridges`) needs one verified second seam. On the 24-piece
+    vessels of 100,000 points that made false joins, two weak wrong joins (11.3 each, 0.20
+    and 0.52 D off) had been corroborated by single second seams of 7.8 and 5.7, closed by
+    chance at the wrong poses; of the 10 weak true bridges kept in the same four
+    assemblies, the weakest total was 24.1 (10.8 + 13.3), and on 30 replayed 12-piece
+    vessels (5 shapes, noise 0.05 / 0.1 / 0.2 % of D, seeds 0-1) nothing changed
+    (BENCHMARKS.md, twenty-sixth session's design measurements).
+    """
+    return max(MIN_UNCORROBORATED_SCORE - j.score, 0.0)
 
 
 #: Least score (:func:`refit3d.joins._score`) of a second seam that corroborates a join
@@ -651,7 +673,8 @@ def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b
 MIN_SECOND_SEAM_SCORE = 0.5 * MIN_SCORE
 
 
-def _seam_verdict(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int) -> str:
+def _seam_verdict(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: int
+                  ) -> tuple[str, float]:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
     scores at least ``MIN_SECOND_SEAM_SCORE`` (``SEAM_VERIFIES``), one that does but is a
     rim contact (``SEAM_ALONG_RIM``), or neither (``SEAM_NONE``).
@@ -669,11 +692,12 @@ def _seam_verdict(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: in
     h = 0.5 * (data[i].h + data[k].h)
     T = np.linalg.inv(poses[i]) @ poses[k]
     v = verify_edges(data[i], ci, data[k], ck, T, h=h)
-    if not (v.accepted and verified_score(v, h) >= MIN_SECOND_SEAM_SCORE):
-        return SEAM_NONE
+    score = verified_score(v, h) if v.accepted else 0.0
+    if score < MIN_SECOND_SEAM_SCORE:
+        return SEAM_NONE, 0.0
     if rim_contact(data[i], ci, data[k], ck, T, v.seam_length):
-        return SEAM_ALONG_RIM
-    return SEAM_VERIFIES
+        return SEAM_ALONG_RIM, score
+    return SEAM_VERIFIES, score
 
 
 def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: list,
@@ -685,9 +709,10 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     as good (``SOFT_CHECKS``), and scoring at least ``MIN_SCORE``, is tried, best score
     first, when it links two components: it is kept if the merged assembly does not collide
     (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
-    fragments, one from each component, together (:func:`refit3d.joins.contacts`) along a
-    seam that passes :func:`refit3d.align.verify_join` on its own and is no rim on a rim
-    (:func:`_seam_verdict`). A wrong pose rarely closes a second
+    fragments, one from each component, together (:func:`refit3d.joins.contacts`) along
+    seams that pass :func:`refit3d.align.verify_join` on their own, are no rim on a rim
+    (:func:`_seam_verdict`) and score, with the join, what a join needs to stand alone
+    (:func:`_support_needed`). A wrong pose rarely closes a second
     verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
     gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
     tests of verification, corroboration overrules the fill only: the join must pass the
@@ -735,8 +760,9 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                new.poses[merged].tobytes())
         if key not in seen:
             P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
-            seen[key] = (_second_seam(P, contacts(P, sub, data), data, side_a, side_b, {})
-                         == SEAM_VERIFIES)
+            verdict, support = _second_seam(P, contacts(P, sub, data), data, side_a,
+                                            side_b, {}, _support_needed(j))
+            seen[key] = verdict == SEAM_VERIFIES and support >= _support_needed(j)
         if seen[key] and _still_soft(j, data, keys, rechecked, refused):
             asm, joins = new, trial
             taken.append(j)
@@ -809,8 +835,9 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     the one it was joined to: a loop of joins closes through it, or its other edges run
     along those of fragments placed by other joins (:func:`refit3d.joins.contacts`) and
     that seam verifies as a join (:func:`_seam_verdict`). A wrong join rarely
-    does either. So a join that is a bridge of the join graph, with no verified seam
-    between the two parts it links, must score at least ``MIN_UNCORROBORATED_SCORE`` and
+    does either. So a join that is a bridge of the join graph, without verified seams
+    between the two parts it links that score, with its own, ``MIN_UNCORROBORATED_SCORE``
+    (:func:`_support_needed`), must score at least ``MIN_UNCORROBORATED_SCORE`` and
     its seam must not run along the vessel's rim (:func:`refit3d.joins.rim_seam`: a rim
     sherd fits the rim of another flipped over; on replayed candidates of 40 12-piece
     vessels this took false joins from 4 to 0, part accuracy 0.721 -> 0.717, BENCHMARKS.md,
@@ -835,7 +862,7 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     """
     from refit3d.joins import contacts
 
-    weak, verdict, verified = [], {}, {}
+    weak, verdict, support, verified = [], {}, {}, {}
     asm = _polished(asm, joins, data, keys, PRUNING_POLISH)
     found = contacts(asm.poses, joins, data)
     for x, j in enumerate(joins):
@@ -846,8 +873,9 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             continue
         side_a = set(np.flatnonzero(label == label[j.a]).tolist())
         side_b = set(np.flatnonzero(label == label[j.b]).tolist())
-        verdict[x] = _second_seam(asm.poses, found, data, side_a, side_b, verified)
-        if verdict[x] != SEAM_VERIFIES:
+        verdict[x], support[x] = _second_seam(asm.poses, found, data, side_a, side_b,
+                                              verified, _support_needed(j))
+        if verdict[x] != SEAM_VERIFIES or support[x] < _support_needed(j):
             weak.append(x)
     if not weak:
         return asm, joins, rejected
@@ -857,7 +885,10 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
                 else f"its score {j.score:.1f} < {MIN_UNCORROBORATED_SCORE:.0f}")
     seam_why = ("no second seam between them verifies" if verdict[x] == SEAM_NONE else
                 "every second seam between them that verifies runs along the rim on both "
-                "sides, which corroborates nothing")
+                "sides, which corroborates nothing" if verdict[x] == SEAM_ALONG_RIM else
+                f"the second seams between them score {support[x]:.1f} in all "
+                f"({support[x] + j.score:.1f} with its own, < "
+                f"{MIN_UNCORROBORATED_SCORE:.0f})")
     rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
         f"uncorroborated: the only link between its two parts, {seam_why}, and "
         f"{weak_why}"))]
