@@ -639,18 +639,48 @@ def test_a_weak_join_and_its_second_seams_must_together_score_what_a_join_needs(
     data, eye = _tiles_2x2(wave=1.0), np.eye(4)
     _, used, rejected = _corroborate(data, _join(1, 2, eye, weak_score, "fill", SEAM_1_2))
     assert len(used) == (3 if enough else 2)
-    strong = [_join(0, 1, eye, 40.0), _join(3, 2, eye, 40.0)]
+    strong = [_join(0, 1, eye, 1000.0), _join(3, 2, eye, 1000.0)]
     bridge = _join(1, 2, eye, weak_score)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong + [bridge]],
                             clouds=[d.points for d in data], h=0.5)
     _, out, rejected = pipeline._pruned_bridges(asm, strong + [bridge], [], data,
                                                 list(range(4)), pipeline._clouds(data, 0.5))
     assert len(out) == (3 if enough else 2)
+    assert len(rejected) == (0 if enough else 1)
     if not enough:
         (r,) = rejected
         assert r.check == "uncorroborated"
-        got = float(r.reason.split("the second seams between them score ")[1].split()[0])
+        got = float(r.reason.split("between them that verify score ")[1].split()[0])
         assert got == pytest.approx(seam, rel=0.05)  # at the polished poses
+
+
+def test_second_seams_add_up_until_they_score_what_is_needed(monkeypatch):
+    # _second_seam sums the scores of the verified contacts across the two sides (a rim
+    # on a rim adds nothing), stops once they reach `need`, and caches each verdict
+    verdicts = {(0, 2, 0, 0): (pipeline.SEAM_VERIFIES, 6.0),
+                (1, 2, 0, 0): (pipeline.SEAM_ALONG_RIM, 9.0),
+                (1, 3, 0, 0): (pipeline.SEAM_VERIFIES, 5.0),
+                (0, 1, 0, 0): (pipeline.SEAM_VERIFIES, 50.0),  # both on one side
+                (0, 3, 0, 0): (pipeline.SEAM_NONE, 0.0)}
+    asked = []
+
+    def verdict(poses, data, *c):
+        asked.append(c)
+        return verdicts[c]
+
+    monkeypatch.setattr(pipeline, "_seam_verdict", verdict)
+    found, sides = list(verdicts), ({0, 1}, {2, 3})
+    cache: dict = {}
+    assert pipeline._second_seam(None, found, [], *sides, cache, 10.0) == (
+        pipeline.SEAM_VERIFIES, 11.0)
+    assert asked == [(0, 2, 0, 0), (1, 2, 0, 0), (1, 3, 0, 0)]
+    assert pipeline._second_seam(None, found, [], *sides, cache, 100.0) == (
+        pipeline.SEAM_VERIFIES, 11.0)
+    assert asked[3:] == [(0, 3, 0, 0)]  # the others came from the cache
+    assert pipeline._second_seam(None, found[1:2], [], *sides, {}, 0.0) == (
+        pipeline.SEAM_ALONG_RIM, 0.0)
+    assert pipeline._second_seam(None, found[:1], [], *sides, {}, 0.0) == (
+        pipeline.SEAM_VERIFIES, 6.0)
 
 
 def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():

@@ -620,7 +620,8 @@ SEAM_VERIFIES, SEAM_ALONG_RIM, SEAM_NONE = "verifies", "along the rim", "none"
 def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b: set,
                  verified: dict, need: float = 0.0) -> tuple[str, float]:
     """The best verdict (:func:`_seam_verdict`) on the contacts in `found` between a
-    fragment of each side, and the total score of those that verify (second seams).
+    fragment of each side, and the total score of those that verify (second seams),
+    summed until it reaches `need`.
 
     The verdict is ``SEAM_VERIFIES`` if a contact verifies as a join, else
     ``SEAM_ALONG_RIM`` if one would but runs along the rim, else ``SEAM_NONE``. The search
@@ -644,18 +645,19 @@ def _second_seam(poses: np.ndarray, found: list, data: list, side_a: set, side_b
 
 
 def _support_needed(j: Join) -> float:
-    """How much verified second seam (:func:`_second_seam`, total score) corroborates `j`:
-    with its own score, ``MIN_UNCORROBORATED_SCORE``, what a join needs to stand alone.
+    """The total score of verified second seams (:func:`_second_seam`) needed to
+    corroborate `j`: with its own score, ``MIN_UNCORROBORATED_SCORE``, what a join needs
+    to stand alone.
 
-    A weak join and the seams that corroborate it are independent evidence of one
-    placement, so their scores add up; a join that scores enough on its own but runs along
-    the rim (:func:`_pruned_bridges`) needs one verified second seam. On the 24-piece
-    vessels of 100,000 points that made false joins, two weak wrong joins (11.3 each, 0.20
-    and 0.52 D off) had been corroborated by single second seams of 7.8 and 5.7, closed by
-    chance at the wrong poses; of the 10 weak true bridges kept in the same four
-    assemblies, the weakest total was 24.1 (10.8 + 13.3), and on 30 replayed 12-piece
-    vessels (5 shapes, noise 0.05 / 0.1 / 0.2 % of D, seeds 0-1) nothing changed
-    (BENCHMARKS.md, twenty-sixth session's design measurements).
+    A weak join and the seams that corroborate it are taken as separate evidence of one
+    placement, so their scores add up (they are lengths of closely fitting seam); a join
+    that scores enough on its own but runs along the rim (:func:`_pruned_bridges`) needs one
+    verified second seam. On the 24-piece vessels of 100,000 points that made false joins,
+    two weak wrong joins (11.3 each, 0.20 and 0.52 D off) had been corroborated by single
+    second seams of 7.8 and 5.7, closed by chance at the wrong poses; of the 10 weak true
+    bridges kept in the same four assemblies, the weakest total was 24.1 (10.8 + 13.3), and
+    on 30 replayed 12-piece vessels (5 shapes, noise 0.05 / 0.1 / 0.2 % of D, seeds 0-1)
+    nothing changed (BENCHMARKS.md, twenty-sixth session's design measurements).
     """
     return max(MIN_UNCORROBORATED_SCORE - j.score, 0.0)
 
@@ -705,16 +707,16 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                          rechecked: dict | None = None):
     """Merge components with weakly verified joins that a second seam corroborates.
 
-    A join rejected only for outlines that do not quite fill each other or a rival about
-    as good (``SOFT_CHECKS``), and scoring at least ``MIN_SCORE``, is tried, best score
-    first, when it links two components: it is kept if the merged assembly does not collide
+    A join rejected only for outlines that do not quite fill each other or a rival about as
+    good (``SOFT_CHECKS``), and scoring at least ``MIN_SCORE``, is tried, best score first,
+    when it links two components: it is kept if the merged assembly does not collide
     (:func:`refit3d.assemble.assemble`) and it brings the edges of some *other* pair of
     fragments, one from each component, together (:func:`refit3d.joins.contacts`) along
     seams that pass :func:`refit3d.align.verify_join` on their own, are no rim on a rim
     (:func:`_seam_verdict`) and score, with the join, what a join needs to stand alone
-    (:func:`_support_needed`). A wrong pose rarely closes a second
-    verified seam by chance (with unverified contacts as corroboration, 12-piece vessels
-    gained part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
+    (:func:`_support_needed`). A wrong pose rarely closes a second verified seam by chance,
+    and then a short one (with unverified contacts as corroboration, 12-piece vessels gained
+    part accuracy but made 9 more false joins in 20 runs; BENCHMARKS.md). Of the
     tests of verification, corroboration overrules the fill only: the join must pass the
     tests that verification never reached once the fill failed (:func:`_still_soft`).
     Without that, a 24-piece bowl of 100,000 points (noise 0.1 % of D, seed 2) took a
@@ -811,7 +813,9 @@ def _still_soft(j: Join, data: list, keys: list, rechecked: dict, refused: dict)
 #: (5 shapes x 4 seeds each), 0.750 -> 0.733 (5 -> 4) at noise 0, 0.742 -> 0.717 (4 -> 3)
 #: at 0.1 % (2 seeds each), and on 24 pieces (10 runs) 0.108 -> 0.079 (11 -> 7): a wrong
 #: join is worse than a missing one (one-off A/B runs, BENCHMARKS.md, fourth and sixth
-#: sessions' design measurements).
+#: sessions' design measurements; one verified second seam then corroborated any join,
+#: where since the twenty-sixth session the second seams must score, with the join, this
+#: much: :func:`_support_needed`).
 MIN_UNCORROBORATED_SCORE = 20.0
 
 
@@ -886,9 +890,8 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
     seam_why = ("no second seam between them verifies" if verdict[x] == SEAM_NONE else
                 "every second seam between them that verifies runs along the rim on both "
                 "sides, which corroborates nothing" if verdict[x] == SEAM_ALONG_RIM else
-                f"the second seams between them score {support[x]:.1f} in all "
-                f"({support[x] + j.score:.1f} with its own, < "
-                f"{MIN_UNCORROBORATED_SCORE:.0f})")
+                f"the second seams between them that verify score {support[x]:.1f} in all, "
+                f"less than the {_support_needed(j):.1f} that its score needs")
     rejected = rejected + [replace(j, accepted=False, check="uncorroborated", reason=(
         f"uncorroborated: the only link between its two parts, {seam_why}, and "
         f"{weak_why}"))]
