@@ -651,13 +651,20 @@ def _support_needed(j: Join) -> float:
 
     A weak join and the seams that corroborate it are taken as separate evidence of one
     placement, so their scores add up (they are lengths of closely fitting seam); a join
-    that scores enough on its own but runs along the rim (:func:`_pruned_bridges`) needs one
-    verified second seam. On the 24-piece vessels of 100,000 points that made false joins,
-    two weak wrong joins (11.3 each, 0.20 and 0.52 D off) had been corroborated by single
-    second seams of 7.8 and 5.7, closed by chance at the wrong poses; of the 10 weak true
-    bridges kept in the same four assemblies, the weakest total was 24.1 (10.8 + 13.3), and
-    on 30 replayed 12-piece vessels (5 shapes, noise 0.05 / 0.1 / 0.2 % of D, seeds 0-1)
-    nothing changed (BENCHMARKS.md, twenty-sixth session's design measurements).
+    that scores enough on its own but runs along the rim (:func:`_pruned_bridges`) needs
+    one verified second seam. On the 24-piece vessels of 100,000 points that made false
+    joins, two weak wrong joins (11.3 each, 0.20 and 0.52 D off) had been corroborated by
+    single second seams of 7.8 and 5.7, closed by chance at the wrong poses; of the 10 weak
+    true bridges kept in the same four assemblies, the weakest total was 24.1 (10.8 +
+    13.3). Replayed, those two vessels went from 0.958 and 0.625 part accuracy (one false
+    join each) to 1.000 and 1.000. It has a cost: of 31 replayed 12-piece vessels (5
+    shapes, noise 0.05 / 0.1 / 0.2 % of D, seeds 0-1, and the plate at 0.2 % seed 2) 30
+    came out the same, but in the plate at 0.2 % (seed 2) a true join of 11.5 with a
+    second seam of 7.2 (18.7 together) was dropped, and three fragments with it (0.917 ->
+    0.333, no false join either way). No bar on a join's score, its margin over its best
+    rival (:func:`_rank`) and its second seams tells these apart: that true join's rival
+    beat it (margin -1.4) where the wrong ones' had margins of 0.7 and -3.4 (BENCHMARKS.md,
+    twenty-sixth session's design measurements). A wrong join is worse than a missing one.
     """
     return max(MIN_UNCORROBORATED_SCORE - j.score, 0.0)
 
