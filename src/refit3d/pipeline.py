@@ -686,7 +686,8 @@ def _seam_verdict(poses: np.ndarray, data: list, i: int, k: int, ci: int, ck: in
                   ) -> tuple[str, float]:
     """Whether the edges ci of fragment i and ck of fragment k, as placed, form a join that
     scores at least ``MIN_SECOND_SEAM_SCORE`` (``SEAM_VERIFIES``), one that does but is a
-    rim contact (``SEAM_ALONG_RIM``), or neither (``SEAM_NONE``).
+    rim contact (``SEAM_ALONG_RIM``), or neither (``SEAM_NONE``); with that score
+    (:func:`refit3d.joins.verified_score`; 0 for ``SEAM_NONE``).
 
     A contact along the rim or smooth stretches on both sides
     (:func:`refit3d.joins.rim_contact`) corroborates nothing: a rim sherd flipped onto
