@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 
 from refit3d._validate import as_points
 from refit3d.errors import InputError
-from refit3d.neighbors import _plane_fits, knn, point_spacing, surface_noise
+from refit3d.neighbors import _local_planes, _plane_fits, knn, point_spacing, surface_noise
 
 __all__ = ["CREASE_DEG", "FACE_GRAPH_K", "MIN_FACE_PART", "SIDES", "Face", "meridian_deviation",
            "revolution_axis", "sherd_face", "split_faces"]
@@ -89,8 +89,6 @@ class Face:
     side : str
         ``"outer"`` or ``"inner"``; ``"sheet"`` when the scan was one open sheet already
         (all of it is returned).
-    faces : int
-        Sides found with at least ``MIN_FACE_PART`` of the points (1 or 2).
     cue : str
         What told outer from inner: ``"axis"`` (the outer face lies farther from the
         axis of revolution the sherd fits, :func:`revolution_axis`), ``"curvature"``
@@ -104,9 +102,14 @@ class Face:
 
     indices: np.ndarray
     side: str
-    faces: int
     cue: str
     margin: float
+
+    @property
+    def faces(self) -> int:
+        """Sides found with at least ``MIN_FACE_PART`` of the points: 1 for a sheet, else
+        2."""
+        return 1 if self.side == "sheet" else 2
 
 
 def split_faces(points: np.ndarray, *, h: float | None = None,
@@ -216,7 +219,7 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
         if _boundary_share(pts) < MIN_SHEET_BOUNDARY:
             raise InputError("a closed surface with no two faces across a wall (not a "
                              "sherd's scan)")
-        return Face(np.arange(len(pts), dtype=np.int64), "sheet", 1, "", 0.0)
+        return Face(np.arange(len(pts), dtype=np.int64), "sheet", "", 0.0)
     both = np.concatenate([a, b])
     axis = revolution_axis(pts[both], normals[both])
     if axis is not None:
@@ -234,7 +237,7 @@ def sherd_face(points: np.ndarray, *, side: str = "outer", h: float | None = Non
     outer, inner = (a, b) if a_outer else (b, a)
     face, other = (outer, inner) if side == "outer" else (inner, outer)
     grown = _grown(pts, normals, labels, face, other, h)
-    return Face(grown, side, 2, cue, float(margin))
+    return Face(grown, side, cue, float(margin))
 
 
 def revolution_axis(points: np.ndarray, normals: np.ndarray, *, min_spread: float = 0.05,
@@ -510,12 +513,7 @@ def _grown(pts: np.ndarray, normals: np.ndarray, labels: np.ndarray, face: np.nd
         d, _ = tree.query(pts[loose], distance_upper_bound=2.0 * h)
         near = np.isfinite(d)
         cand, d = loose[near], d[near]
-        k = min(10, len(face))
-        _, idx = tree.query(pts[cand], k=k)
-        nb = pts[face][idx.reshape(len(cand), k)]
-        centre = nb.mean(axis=1)
-        spread = nb - centre[:, None]
-        _, vec = np.linalg.eigh(np.einsum("qki,qkj->qij", spread, spread))
+        centre, _, vec = _local_planes(pts[face], pts[cand], 10, tree)
         d_other, j = other_tree.query(pts[cand])
         # the offset off the face's plane, positive away from the other side: a fracture
         # face's rows lie towards the other side

@@ -170,14 +170,22 @@ def plane_normals(points: np.ndarray, query: np.ndarray, k: int, *,
 def _plane_fits(points: np.ndarray, query: np.ndarray, k: int,
                 tree: cKDTree | None) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues (ascending) and eigenvectors of the scatter of each query's k nearest."""
+    return _local_planes(points, query, k, tree)[1:]
+
+
+def _local_planes(points: np.ndarray, query: np.ndarray, k: int, tree: cKDTree | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid ``(Q, 3)``, and eigenvalues (ascending) and eigenvectors of the scatter, of
+    each query's k nearest `points` (`tree` is built on `points`)."""
     pts = np.asarray(points, dtype=np.float64)
     q = np.asarray(query, dtype=np.float64).reshape(-1, 3)
     k = int(min(k, len(pts)))
     tree = cKDTree(pts) if tree is None else tree
     _, idx = tree.query(q, k=k, workers=-1)
     nb = pts[idx.reshape(len(q), k)]
-    nb = nb - nb.mean(axis=1, keepdims=True)
-    return np.linalg.eigh(np.einsum("qki,qkj->qij", nb, nb))
+    centre = nb.mean(axis=1)
+    nb = nb - centre[:, None]
+    return (centre, *np.linalg.eigh(np.einsum("qki,qkj->qij", nb, nb)))
 
 
 def surface_noise(points: np.ndarray, *, k: int = 12, tree: cKDTree | None = None) -> float:

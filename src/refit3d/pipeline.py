@@ -770,9 +770,10 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
                new.poses[merged].tobytes())
         if key not in seen:
             P = _polished(new, sub, data, keys, CORROBORATION_POLISH).poses
+            need = _support_needed(j)
             verdict, support = _second_seam(P, contacts(P, sub, data), data, side_a,
-                                            side_b, {}, _support_needed(j))
-            seen[key] = verdict == SEAM_VERIFIES and support >= _support_needed(j)
+                                            side_b, {}, need)
+            seen[key] = verdict == SEAM_VERIFIES and support >= need
         if seen[key] and _still_soft(j, data, keys, rechecked, refused):
             asm, joins = new, trial
             taken.append(j)
@@ -885,9 +886,10 @@ def _pruned_bridges(asm, joins: list[Join], rejected: list[Join], data: list, ke
             continue
         side_a = set(np.flatnonzero(label == label[j.a]).tolist())
         side_b = set(np.flatnonzero(label == label[j.b]).tolist())
+        need = _support_needed(j)
         verdict[x], support[x] = _second_seam(asm.poses, found, data, side_a, side_b,
-                                              verified, _support_needed(j))
-        if verdict[x] != SEAM_VERIFIES or support[x] < _support_needed(j):
+                                              verified, need)
+        if verdict[x] != SEAM_VERIFIES or support[x] < need:
             weak.append(x)
     if not weak:
         return asm, joins, rejected
