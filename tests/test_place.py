@@ -225,3 +225,85 @@ def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
                                         joins.POLISH_ITERATIONS)
     assert err(off) > 0.004 * jar.D
     assert err(polished) < 0.5 * err(off)  # 0.98 -> 0.37, 0.2 % of D
+
+
+def _lifted(jar) -> np.ndarray:
+    """The jar's true poses, but for piece `jar.b` lifted 1.5 D above the rest (it meets
+    nothing there)."""
+    lift = np.eye(4)
+    lift[2, 3] = 1.5 * jar.D
+    poses = jar.poses.copy()
+    poses[jar.b] = lift @ poses[jar.b]
+    return poses
+
+
+def _rest(jar) -> list[int]:
+    return sorted((i for i in range(len(jar.data)) if i != jar.b), key=jar.keys.__getitem__,
+                  reverse=True)
+
+
+def test_a_fragment_fits_elsewhere_only_away_from_where_it_is(jar):
+    # at its true pose the placement against the rest of the jar stands where it already is
+    assert place.elsewhere(jar.poses, _rest(jar), jar.b, jar.data, h=jar.h) is None
+    # lifted away from its neighbours, it is placed back into the hole they leave
+    p = place.elsewhere(_lifted(jar), _rest(jar), jar.b, jar.data, h=jar.h)
+    assert place.stands(p)
+    rel = p.transform - jar.poses[jar.b]
+    pts = jar.data[jar.b].points
+    assert np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))) < 0.01 * jar.D
+
+
+def _true_joins(jar, poses: np.ndarray) -> list[joins.Join]:
+    """Joins at the relative poses of `poses` between the true neighbours other than piece
+    `jar.b` whose edges meet, each scored 30."""
+    edges = [[e @ p[:3, :3].T + p[:3, 3] for e in d.edges]
+             for d, p in zip(jar.data, poses, strict=True)]
+    out = []
+    for i, k, _ in jar.v.ground_truth["adjacency"]:
+        contact = joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
+        if jar.b not in (i, k) and contact:
+            out.append(_join(i, k, np.linalg.inv(poses[i]) @ poses[k], 30.0, contact[1:]))
+    return out
+
+
+def _join(a: int, b: int, T: np.ndarray, score: float, curves: tuple = (0, 0)) -> joins.Join:
+    return joins.Join(a=a, b=b, curve_a=curves[0], curve_b=curves[1], transform=T, score=score,
+                      lcs_length=0, similarity=0.0, m=0, n=0,
+                      pairs=np.empty((0, 2), dtype=np.int64), rms=0.0, seam_length=0.0,
+                      accepted=True, reason="accepted", check="accepted")
+
+
+@pytest.mark.parametrize("outscored", [True, False])
+def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(jar, outscored):
+    # piece b held 1.5 D above the jar by one join with a piece of it: it meets nothing
+    # there, and the hole its neighbours leave fits it with score p.score
+    n = len(jar.data)
+    poses = _lifted(jar)
+    p = place.elsewhere(poses, _rest(jar), jar.b, jar.data, h=jar.h)
+    y = next(i for i in _rest(jar))
+    leaf = _join(y, jar.b, np.linalg.inv(poses[y]) @ poses[jar.b],
+                 p.score - 1.0 if outscored else p.score + 1.0)
+    used = _true_joins(jar, poses) + [leaf]
+    asm = SimpleNamespace(placed=np.ones(n, dtype=bool), component=np.zeros(n, dtype=np.int64))
+    names = [f"piece_{i}" for i in range(n)]
+    out, placed, kept, rejected = pipeline._displaced_leaves(poses, asm, used, [], jar.data,
+                                                             jar.keys, names, jar.h)
+    assert asm.placed.all()  # the input is not modified
+    if not outscored:
+        assert placed.all() and kept == used and rejected == []
+        np.testing.assert_array_equal(out, poses)
+        return
+    assert placed.tolist() == [i != jar.b for i in range(n)]
+    assert kept == used[:-1]
+    (r,) = rejected
+    assert (r.a, r.b, r.check, r.accepted) == (y, jar.b, "displaced", False)
+    assert f"piece_{jar.b} meets no fragment of its component but piece_{y}" in r.reason
+    np.testing.assert_array_equal(out[jar.b], np.eye(4))
+    np.testing.assert_array_equal(out[placed], poses[placed])
+    # left out, it is placed back where it belongs
+    final, now, _, found = place.place_left_out(out, placed, asm.component, jar.data,
+                                                jar.keys, h=jar.h)
+    assert now.all() and [m for m, _, _ in found] == [[jar.b]]
+    rel = final[jar.b] - jar.poses[jar.b]
+    pts = jar.data[jar.b].points
+    assert np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))) < 0.01 * jar.D

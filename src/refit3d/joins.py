@@ -97,9 +97,12 @@ class Join:
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
         because a second seam corroborates it), ``"uncorroborated"``, ``"refuted"`` (it
         contradicts a first assembly of the candidates: it would move a fragment that
-        assembly placed, or lay one it left out over a placed one), ``"unused"`` and
-        ``"placed"`` (a fragment, or a component, that the assembly left apart, placed
-        against a component's free outline: :func:`refit3d.place.place_left_out`);
+        assembly placed, or lay one it left out over a placed one), ``"displaced"`` (the
+        only join of a fragment that meets nothing else there, which fits the rest of its
+        component better elsewhere: :func:`refit3d.pipeline._displaced_leaves`),
+        ``"unused"`` and ``"placed"`` (a fragment, or a component, that the assembly left
+        apart, placed against a component's free outline:
+        :func:`refit3d.place.place_left_out`);
         ``"rejected"`` for a rejected join built without a code.
     """
 

@@ -36,8 +36,8 @@ from refit3d.joins import (
 )
 from refit3d.joins import parameters as join_parameters
 from refit3d.neighbors import OUTLIER_PART, OUTLIER_RATIO, outlier_mask
+from refit3d.place import elsewhere, place_left_out
 from refit3d.place import parameters as place_parameters
-from refit3d.place import place_left_out
 from refit3d.progress import progress
 
 if TYPE_CHECKING:
@@ -1136,6 +1136,57 @@ def _identity(j: Join) -> tuple:
     return (j.a, j.b, j.curve_a, j.curve_b, np.asarray(j.transform).tobytes())
 
 
+def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
+                      rejected: list[Join], data: list, keys: list, names: list[str],
+                      h: float) -> tuple[np.ndarray, np.ndarray, list[Join], list[Join]]:
+    """Take out the leaves of the assembly that fit the rest of their component better
+    elsewhere.
+
+    A leaf is a fragment that one join holds in a component of three or more and whose
+    edges meet no other fragment of it (:func:`refit3d.joins.contacts`): nothing but that
+    join says it is there. It is placed against the free outline of the rest of its
+    component as if it had been left out (:func:`refit3d.place.elsewhere`); when a
+    placement away from where the join put it stands and outscores the join, the join is
+    rejected (``"displaced"``) and the fragment left out, to be placed again with the
+    others (:func:`refit3d.place.place_left_out`). A wrong pose that closes one long seam
+    by chance leaves the fragment's true neighbours apart from it, and their hole fits it
+    along all its outline. Leaves taken in the order of their content keys; one already
+    taken out is not part of the rest of the next one's component. Returns the poses (the
+    identity for a leaf taken out), which fragments are still placed, the joins and the
+    rejected joins.
+    """
+    from refit3d.joins import contacts
+
+    poses = np.array(poses, dtype=np.float64, copy=True)
+    placed = np.array(asm.placed, dtype=bool, copy=True)
+    degree = np.zeros(len(poses), dtype=np.int64)
+    for j in joins:
+        degree[[j.a, j.b]] += 1
+    touching = {i for c in contacts(poses, joins, data) for i in c[:2]}
+    leaves = sorted(((x, j) for j in joins for x in (j.a, j.b)
+                     if degree[x] == 1 and x not in touching), key=lambda t: keys[t[0]])
+    out = set()
+    for x, j in leaves:
+        rest = [i for i in np.flatnonzero(placed & (asm.component == asm.component[x]))
+                if i != x]
+        if len(rest) < 2:
+            continue
+        p = elsewhere(poses, sorted(rest, key=keys.__getitem__, reverse=True), x, data, h=h)
+        if p is None or p.score <= j.score:
+            continue
+        y = j.b if x == j.a else j.a
+        out.add(id(j))
+        placed[x] = False
+        poses[x] = np.eye(4)
+        rejected = rejected + [replace(j, accepted=False, check="displaced", reason=(
+            f"displaced: {names[x]} meets no fragment of its component but {names[y]}, and "
+            f"placed against the rest of it, it fits elsewhere (score {p.score:.1f} > "
+            f"{j.score:.1f})"))]
+    if out:
+        rejected = sorted(rejected, key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+    return poses, placed, [j for j in joins if id(j) not in out], rejected
+
+
 def _placement_joins(poses: np.ndarray, found: list, data: list, keys: list,
                      scale: np.ndarray, h: float) -> list[Join]:
     """One join per placement of :func:`refit3d.place.place_left_out`, in order.
@@ -1253,7 +1304,9 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
 
     h = float(np.median([f.h for f in feats]))
     poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
-    poses, placed, component, found = place_left_out(poses, asm.placed, asm.component, data,
+    poses, placed, joins, rejected = _displaced_leaves(poses, asm, joins, rejected, data, keys,
+                                                       names, h)
+    poses, placed, component, found = place_left_out(poses, placed, asm.component, data,
                                                      keys, h=h)
     placement = _placement_joins(poses, found, data, keys, scale, h)
     if placement:

@@ -26,8 +26,8 @@ from scipy.spatial import cKDTree
 
 from refit3d.align import Verification, apply_transform
 
-__all__ = ["Outline", "Placement", "Target", "free_outline", "outline_support", "parameters",
-           "place", "place_left_out", "stands", "target"]
+__all__ = ["Outline", "Placement", "Target", "elsewhere", "free_outline", "outline_support",
+           "parameters", "place", "place_left_out", "stands", "target"]
 
 #: Proposals from every 3rd shaped station of the outline against every 2nd of the fragment
 #: (stations are about h apart; the pairwise matching takes the same steps).
@@ -334,6 +334,48 @@ def stands(p: Placement | None) -> bool:
     None."""
     return p is not None and p.score >= MIN_PLACE_SCORE and \
         p.runner_up < PLACE_AMBIGUITY * p.score
+
+
+def elsewhere(poses: np.ndarray, members: Sequence[int], x: int, data: Sequence, *,
+              h: float) -> Placement | None:
+    """A placement of fragment `x` against the rest of its component that stands
+    (:func:`stands`) away from where the component put it, or None.
+
+    `x` is placed (:func:`place`) against the free outline of `members` (the component's
+    other fragments, in content-key order, at least two) as if it had been left out; the
+    placement counts when it moves `x`'s edge stations by more than
+    ``MOTION_SEPARATION_H`` h on average (:data:`refit3d.joins.MOTION_SEPARATION_H`, the
+    distinct-placement test of :func:`place`) from ``poses[x]``.
+
+    Parameters
+    ----------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> component frame.
+    members : sequence of int
+        The fragments `x` is placed against.
+    x : int
+        The fragment to place.
+    data : sequence of MatchData
+        Per fragment (:func:`refit3d.joins.match_data`, :func:`refit3d.joins.with_rims`).
+    h : float
+        Typical point spacing, coordinate units.
+
+    Returns
+    -------
+    Placement or None
+        Its transform maps `x`'s frame into the component's.
+    """
+    from refit3d import joins
+
+    sep = joins.MOTION_SEPARATION_H * h
+    outline = free_outline(poses, members, data, tol=joins.SEAM_TOL_H * h)
+    p = place(target(outline, h=h), data[x], h=h, separation=sep)
+    if not stands(p):
+        return None
+    eb = np.vstack(data[x].edges)
+    moved = np.linalg.norm(apply_transform(p.transform, eb) - apply_transform(poses[x], eb),
+                           axis=1)
+    return p if float(np.mean(moved)) > sep else None
 
 
 @dataclass(frozen=True, eq=False)
