@@ -47,3 +47,17 @@ def noisy_sheet(height, sigma: float = 0.02, seed: int = 0, side: int = 1):
     row = np.full_like(g, 0.25 * side)
     edge = np.column_stack([g, row, height(g, row)])
     return pts, n / np.linalg.norm(n, axis=1, keepdims=True), edge
+
+
+def make_join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted",
+              seam: tuple = (), *, curves: tuple = (0, 0)):
+    """A :class:`refit3d.joins.Join` of fragments a and b (curves `curves`) with motion `T`
+    (b -> a), `score`, `check` (accepted when ``"accepted"``) and `seam` (the stations of
+    the two curves on it, when given); no LCS, no seam length."""
+    from refit3d.joins import Join
+
+    extra = {"seam": seam} if seam else {}
+    return Join(a=a, b=b, curve_a=curves[0], curve_b=curves[1], transform=T, score=score,
+                lcs_length=0, similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64),
+                rms=0.0, seam_length=0.0, accepted=check == "accepted", reason=check,
+                check=check, **extra)

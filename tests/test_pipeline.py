@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from _helpers import debris
+from _helpers import debris, make_join
 from refit3d import cli, io, joins, neighbors, pipeline, report, synth
 from refit3d.errors import InputError
 from refit3d.io import Fragment
@@ -474,20 +474,11 @@ def _moved(x: float = 0.0, y: float = 0.0) -> np.ndarray:
     return T
 
 
-def _join(a: int, b: int, T: np.ndarray, score: float, check: str = "accepted",
-          seam: tuple = ()) -> Join:
-    extra = {"seam": seam} if seam else {}
-    return Join(a=a, b=b, curve_a=0, curve_b=0, transform=T, score=score, lcs_length=0,
-                similarity=0.0, m=0, n=0, pairs=np.empty((0, 2), dtype=np.int64), rms=0.0,
-                seam_length=0.0, accepted=check == "accepted", reason=check, check=check,
-                **extra)
-
-
 def _corroborate(data: list, weak: Join) -> tuple:
     """``_corroborated_merges`` of the tiles joined 0-1 and 3-2, with the soft join `weak`."""
     from refit3d import assemble
 
-    strong = [_join(0, 1, np.eye(4), 20.0), _join(3, 2, np.eye(4), 20.0)]
+    strong = [make_join(0, 1, np.eye(4), 20.0), make_join(3, 2, np.eye(4), 20.0)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     return pipeline._corroborated_merges(asm, strong, [weak], data, list(range(4)),
@@ -511,7 +502,7 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
     # overrules. A rival's join was verified in full.
     data = _tiles_2x2(wave)
     eye = np.eye(4)
-    asm2, used, rejected = _corroborate(data, _join(1, 2, _moved(y=shift), score, check,
+    asm2, used, rejected = _corroborate(data, make_join(1, 2, _moved(y=shift), score, check,
                                                     seam=SEAM_1_2))
     assert (len(used) == 3) is merged
     assert (asm2.n_components == 1) is merged
@@ -539,7 +530,7 @@ def test_a_second_seam_along_the_rim_on_both_sides_corroborates_nothing(rim_0, r
         d.rim = [np.zeros(len(d.edges[0]), dtype=bool)]
     data[0].rim[0][80:120] = rim_0
     data[3].rim[0][0:40] = rim_3
-    _, used, rejected = _corroborate(data, _join(1, 2, np.eye(4), 12.0, "fill", SEAM_1_2))
+    _, used, rejected = _corroborate(data, make_join(1, 2, np.eye(4), 12.0, "fill", SEAM_1_2))
     assert (len(used) == 3) is not (rim_0 and rim_3)
     assert (len(rejected) == 1) is (rim_0 and rim_3)
 
@@ -550,7 +541,7 @@ def test_a_join_rejected_for_its_fill_is_verified_again_without_it():
     # 60 degrees, the surfaces no longer continue
     def recheck(wave: float, T: np.ndarray) -> tuple:
         data = _tiles_2x2(wave)
-        return joins.recheck_soft(data[1], data[2], _join(1, 2, T, 12.0, "fill", SEAM_1_2), 0.5)
+        return joins.recheck_soft(data[1], data[2], make_join(1, 2, T, 12.0, "fill", SEAM_1_2), 0.5)
 
     assert recheck(1.0, np.eye(4))[0] == "accepted"
     check, why = recheck(0.0, np.eye(4))
@@ -568,8 +559,8 @@ def test_a_join_is_verified_again_in_the_order_it_was_matched_in(monkeypatch):
     from refit3d import assemble
 
     data, eye = _tiles_2x2(wave=1.0), np.eye(4)
-    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
-    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
+    strong = [make_join(0, 1, eye, 20.0), make_join(3, 2, eye, 20.0)]
+    weak = make_join(1, 2, eye, 12.0, "fill", SEAM_1_2)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     seen, real = [], joins.recheck_soft
@@ -602,10 +593,10 @@ def test_a_second_seam_corroborates_only_with_enough_evidence(monkeypatch, above
     assert v.accepted and seam > pipeline.MIN_SECOND_SEAM_SCORE == 0.5 * joins.MIN_SCORE
     # (polished, the trial poses fit that seam to within a few per cent of its exact score)
     monkeypatch.setattr(pipeline, "MIN_SECOND_SEAM_SCORE", seam * (1.05 if above else 0.95))
-    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
+    strong = [make_join(0, 1, eye, 20.0), make_join(3, 2, eye, 20.0)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
-    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
+    weak = make_join(1, 2, eye, 12.0, "fill", SEAM_1_2)
     got = pipeline._corroborated_merges(asm, strong, [weak], data, list(range(4)),
                                         pipeline._clouds(data, 0.5))
     assert len(got[1]) == (2 if above else 3)
@@ -637,10 +628,10 @@ def test_a_weak_join_and_its_second_seams_must_together_score_what_a_join_needs(
     total = weak_score + seam
     monkeypatch.setattr(pipeline, "MIN_UNCORROBORATED_SCORE", total * (0.95 if enough else 1.05))
     data, eye = _tiles_2x2(wave=1.0), np.eye(4)
-    _, used, rejected = _corroborate(data, _join(1, 2, eye, weak_score, "fill", SEAM_1_2))
+    _, used, rejected = _corroborate(data, make_join(1, 2, eye, weak_score, "fill", SEAM_1_2))
     assert len(used) == (3 if enough else 2)
-    strong = [_join(0, 1, eye, 1000.0), _join(3, 2, eye, 1000.0)]
-    bridge = _join(1, 2, eye, weak_score)
+    strong = [make_join(0, 1, eye, 1000.0), make_join(3, 2, eye, 1000.0)]
+    bridge = make_join(1, 2, eye, weak_score)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong + [bridge]],
                             clouds=[d.points for d in data], h=0.5)
     _, out, rejected = pipeline._pruned_bridges(asm, strong + [bridge], [], data,
@@ -689,8 +680,8 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     from refit3d import assemble
 
     data, eye = _tiles_2x2(wave=1.0), np.eye(4)
-    strong = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0)]
-    weak = _join(1, 2, eye, 12.0, "fill", SEAM_1_2)
+    strong = [make_join(0, 1, eye, 20.0), make_join(3, 2, eye, 20.0)]
+    weak = make_join(1, 2, eye, 12.0, "fill", SEAM_1_2)
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
                             clouds=[d.points for d in data], h=0.5)
     clouds, seen = pipeline._clouds(data, 0.5), {}
@@ -705,7 +696,7 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     seen[next(iter(seen))] = False
     assert len(pipeline._corroborated_merges(*args, seen)[1]) == 2
     # another pose of the merged component is another trial
-    moved = [strong[0], _join(3, 2, _moved(x=1e-3), 20.0)]
+    moved = [strong[0], make_join(3, 2, _moved(x=1e-3), 20.0)]
     pipeline._corroborated_merges(asm, moved, [weak], data, list(range(4)), clouds, seen)
     assert len(seen) == 2
     # but a join elsewhere in the assembly is not part of it: two more tiles far off,
@@ -713,7 +704,7 @@ def test_a_trial_merge_is_judged_once_per_component_joins_and_poses():
     data6 = data + [_square(200, 0), _square(220, 0)]
     seen6: dict = {}
     for shift in (0.0, 1e-3):
-        far = _join(4, 5, _moved(y=shift), 20.0)
+        far = make_join(4, 5, _moved(y=shift), 20.0)
         asm6 = assemble.assemble(6, [(j.a, j.b, j.transform, j.score) for j in [*strong, far]],
                                  clouds=[d.points for d in data6], h=0.5)
         got = pipeline._corroborated_merges(asm6, [*strong, far], [weak], data6,
@@ -726,14 +717,14 @@ def test_weak_bridges_along_the_rim_are_dropped_before_weak_scores():
     # those go first, the weakest of them first; then the others by score, ties by key
     eye = np.eye(4)
     bar = pipeline.MIN_UNCORROBORATED_SCORE
-    rim_strong, rim_weaker = _join(0, 1, eye, bar + 8.0), _join(2, 3, eye, bar + 1.0)
-    low, lower = _join(4, 5, eye, bar - 3.0), _join(6, 7, eye, bar - 9.0)
+    rim_strong, rim_weaker = make_join(0, 1, eye, bar + 8.0), make_join(2, 3, eye, bar + 1.0)
+    low, lower = make_join(4, 5, eye, bar - 3.0), make_join(6, 7, eye, bar - 9.0)
     keys = list(range(8))
     pick = lambda js: min(js, key=lambda j: pipeline._drop_order(j, keys))  # noqa: E731
     assert pick([lower, low, rim_strong, rim_weaker]) is rim_weaker
     assert pick([lower, low, rim_strong]) is rim_strong
     assert pick([low, lower]) is lower
-    tie = _join(1, 0, eye, bar - 9.0)  # same score as `lower`: the smaller keys go first
+    tie = make_join(1, 0, eye, bar - 9.0)  # same score as `lower`: the smaller keys go first
     assert pick([lower, tie]) is tie
 
 
@@ -756,7 +747,8 @@ def test_a_weak_bridge_stays_only_when_a_second_seam_corroborates_it(shift, rim,
     eye = np.eye(4)
     weak_T = _moved(y=shift)
     weak_score = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    used = [_join(0, 1, eye, 20.0), _join(3, 2, eye, 20.0), _join(1, 2, weak_T, weak_score)]
+    used = [make_join(0, 1, eye, 20.0), make_join(3, 2, eye, 20.0),
+            make_join(1, 2, weak_T, weak_score)]
     asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in used],
                             clouds=[d.points for d in data], h=0.5)
     assert asm.n_components == 1
@@ -783,8 +775,8 @@ def test_a_join_kept_out_by_a_dropped_bridge_gets_another_chance():
     eye = np.eye(4)
     wrong = _moved(y=30.0)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    cand = [[_join(0, 1, eye, 20.0)], [_join(3, 2, eye, 20.0)], [_join(1, 2, wrong, weak)],
-            [_join(0, 3, eye, weak - 3.0)]]
+    cand = [[make_join(0, 1, eye, 20.0)], [make_join(3, 2, eye, 20.0)],
+            [make_join(1, 2, wrong, weak)], [make_join(0, 3, eye, weak - 3.0)]]
     names = [f"tile_{k}" for k in range(4)]
     poses, asm, joins, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
                                                                names, 0.5)
@@ -807,8 +799,8 @@ def test_a_pair_whose_best_join_fails_offers_its_next_one(wrong_y):
     data = _tiles_2x2()
     eye = np.eye(4)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    cand = [[_join(0, 1, eye, 20.0)], [_join(3, 2, eye, 20.0)],
-            [_join(1, 2, _moved(y=wrong_y), weak), _join(1, 2, eye, weak - 1.0)]]
+    cand = [[make_join(0, 1, eye, 20.0)], [make_join(3, 2, eye, 20.0)],
+            [make_join(1, 2, _moved(y=wrong_y), weak), make_join(1, 2, eye, weak - 1.0)]]
     names = [f"tile_{k}" for k in range(4)]
     poses, asm, joins, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
                                                                names, 0.5)
@@ -834,9 +826,9 @@ def test_a_join_made_ambiguous_by_a_candidate_the_assembly_refutes_counts_again(
     other = _moved(y=shift)
     stretch = np.arange(80, 120, dtype=np.int64)  # the top side of 2's outline
     seam = (np.arange(40, dtype=np.int64), stretch)
-    cand = [[_join(0, 1, eye, 30.0)], [_join(1, 2, eye, 30.0)],
-            [replace(_join(3, 2, eye, 20.0), seam=seam)],
-            [replace(_join(0, 2, other, 19.5), seam=seam)]]
+    cand = [[make_join(0, 1, eye, 30.0)], [make_join(1, 2, eye, 30.0)],
+            [replace(make_join(3, 2, eye, 20.0), seam=seam)],
+            [replace(make_join(0, 2, other, 19.5), seam=seam)]]
     names = [f"tile_{k}" for k in range(4)]
     assert [j[0].check for j in joins.exclusive(cand, names)][2:] == ["rival", "rival"]
     poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
@@ -866,10 +858,10 @@ def test_a_candidate_that_would_lay_a_free_fragment_over_the_assembly_is_refuted
     wrong = _moved(-20.0) if lands_on_1 else _moved(-40.0, 20.0)
     left_of_2 = np.arange(120, 160, dtype=np.int64)
     right_side = np.arange(40, 80, dtype=np.int64)
-    cand = [[_join(0, 1, eye, 30.0)],
-            [replace(_join(1, 2, eye, pipeline.MIN_UNCORROBORATED_SCORE),
+    cand = [[make_join(0, 1, eye, 30.0)],
+            [replace(make_join(1, 2, eye, pipeline.MIN_UNCORROBORATED_SCORE),
                      seam=(right_side, left_of_2))],
-            [replace(_join(0, 2, wrong, 25.0), seam=(right_side, left_of_2))]]
+            [replace(make_join(0, 2, wrong, 25.0), seam=(right_side, left_of_2))]]
     names = [f"tile_{k}" for k in range(3)]
     assert [row[0].check for row in joins.exclusive(cand, names)] == [
         "accepted", "rival", "accepted"]
@@ -901,8 +893,8 @@ def test_weak_bridges_are_dropped_one_at_a_time():
     eye = np.eye(4)
     far = _moved(100.0)
     weak = pipeline.MIN_UNCORROBORATED_SCORE - 2.0
-    cand = [[_join(3, 2, eye, 30.0)], [_join(0, 3, eye, weak)],
-            [_join(1, 2, eye, 25.0, "fill", SEAM_1_2)], [_join(3, 1, far, 12.0)]]
+    cand = [[make_join(3, 2, eye, 30.0)], [make_join(0, 3, eye, weak)],
+            [make_join(1, 2, eye, 25.0, "fill", SEAM_1_2)], [make_join(3, 1, far, 12.0)]]
     names = [f"tile_{k}" for k in range(4)]
     poses, asm, used, rejected = pipeline.assemble_candidates(cand, data, list(range(4)),
                                                               names, 0.5)

@@ -7,7 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from _helpers import make_join
 from refit3d import joins, pipeline, place, synth
+from refit3d.assemble import pose_disagreement
 from refit3d.io import Fragment
 
 
@@ -111,10 +113,7 @@ def test_a_left_out_fragment_is_placed_where_its_neighbours_leave_room(jar):
     moved, target, p = found[0]
     assert sorted(target) == [i for i in range(n) if i != jar.b]
     assert place.stands(p) and p.score >= place.MIN_PLACE_SCORE
-    pts = jar.data[jar.b].points
-    err = np.linalg.norm(pts @ (poses[jar.b] - jar.poses[jar.b])[:3, :3].T
-                         + (poses[jar.b] - jar.poses[jar.b])[:3, 3], axis=1)
-    assert np.sqrt(np.mean(err**2)) < 0.01 * jar.D
+    assert pose_disagreement(poses[jar.b], jar.poses[jar.b], jar.data[jar.b].points) < 0.01 * jar.D
     # the inputs are not modified, and the others do not move
     assert not placed[jar.b]
     np.testing.assert_array_equal(poses[placed], jar.poses[placed])
@@ -169,9 +168,7 @@ def test_two_components_are_placed_as_one_against_the_other(jar):
     for i in range(n):
         rel = np.linalg.inv(poses[ref]) @ poses[i]
         true = np.linalg.inv(jar.poses[ref]) @ jar.poses[i]
-        pts = jar.data[i].points
-        err = np.linalg.norm(pts @ (rel - true)[:3, :3].T + (rel - true)[:3, 3], axis=1)
-        assert np.sqrt(np.mean(err**2)) < 0.01 * jar.D
+        assert pose_disagreement(rel, true, jar.data[i].points) < 0.01 * jar.D
 
 
 def test_placement_does_not_depend_on_the_order_of_the_fragments(jar):
@@ -216,10 +213,9 @@ def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
                                      curve_b=contact[2]))
 
     def err(P: np.ndarray) -> float:  # RMS over the piece, relative to the others
-        rel = (np.linalg.inv(P[placement.a]) @ P[jar.b]
-               - np.linalg.inv(jar.poses[placement.a]) @ jar.poses[jar.b])
-        pts = jar.data[jar.b].points
-        return float(np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))))
+        return pose_disagreement(np.linalg.inv(P[placement.a]) @ P[jar.b],
+                                 np.linalg.inv(jar.poses[placement.a]) @ jar.poses[jar.b],
+                                 jar.data[jar.b].points)
 
     polished = pipeline._polished_poses(off, component + [placement], jar.data, jar.keys,
                                         joins.POLISH_ITERATIONS)
@@ -248,9 +244,7 @@ def test_a_fragment_fits_elsewhere_only_away_from_where_it_is(jar):
     # lifted away from its neighbours, it is placed back into the hole they leave
     p = place.elsewhere(_lifted(jar), _rest(jar), jar.b, jar.data, h=jar.h)
     assert place.stands(p)
-    rel = p.transform - jar.poses[jar.b]
-    pts = jar.data[jar.b].points
-    assert np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))) < 0.01 * jar.D
+    assert pose_disagreement(p.transform, jar.poses[jar.b], jar.data[jar.b].points) < 0.01 * jar.D
 
 
 def _true_joins(jar, poses: np.ndarray) -> list[joins.Join]:
@@ -262,34 +256,36 @@ def _true_joins(jar, poses: np.ndarray) -> list[joins.Join]:
     for i, k, _ in jar.v.ground_truth["adjacency"]:
         contact = joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
         if jar.b not in (i, k) and contact:
-            out.append(_join(i, k, np.linalg.inv(poses[i]) @ poses[k], 30.0, contact[1:]))
+            out.append(make_join(i, k, np.linalg.inv(poses[i]) @ poses[k], 30.0,
+                                  curves=contact[1:]))
     return out
 
 
-def _join(a: int, b: int, T: np.ndarray, score: float, curves: tuple = (0, 0)) -> joins.Join:
-    return joins.Join(a=a, b=b, curve_a=curves[0], curve_b=curves[1], transform=T, score=score,
-                      lcs_length=0, similarity=0.0, m=0, n=0,
-                      pairs=np.empty((0, 2), dtype=np.int64), rms=0.0, seam_length=0.0,
-                      accepted=True, reason="accepted", check="accepted")
-
-
-@pytest.mark.parametrize("outscored", [True, False])
-def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(jar, outscored):
-    # piece b held 1.5 D above the jar by one join with a piece of it: it meets nothing
+@pytest.mark.parametrize("case", ["outscored", "outscores", "meets another", "two joins"])
+def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(
+        jar, monkeypatch, case):
+    # piece b held 1.5 D above the jar by one join with a piece y of it: it meets nothing
     # there, and the hole its neighbours leave fits it with score p.score
     n = len(jar.data)
     poses = _lifted(jar)
     p = place.elsewhere(poses, _rest(jar), jar.b, jar.data, h=jar.h)
-    y = next(i for i in _rest(jar))
-    leaf = _join(y, jar.b, np.linalg.inv(poses[y]) @ poses[jar.b],
-                 p.score - 1.0 if outscored else p.score + 1.0)
+    y, z = _rest(jar)[:2]
+    lifted = np.linalg.inv(poses[y]) @ poses[jar.b]
+    leaf = make_join(y, jar.b, lifted, p.score + (1.0 if case == "outscores" else -1.0))
     used = _true_joins(jar, poses) + [leaf]
+    if case == "two joins":  # a second join holds b there: it is no leaf
+        used.append(make_join(z, jar.b, np.linalg.inv(poses[z]) @ poses[jar.b], 5.0))
+    if case == "meets another":  # b's edge runs along z's: something else says it is there
+        contacts = joins.contacts
+        monkeypatch.setattr(joins, "contacts", lambda *a: contacts(*a) + [(z, jar.b, 0, 0)])
     asm = SimpleNamespace(placed=np.ones(n, dtype=bool), component=np.zeros(n, dtype=np.int64))
     names = [f"piece_{i}" for i in range(n)]
+    before = poses.copy()
     out, placed, kept, rejected = pipeline._displaced_leaves(poses, asm, used, [], jar.data,
                                                              jar.keys, names, jar.h)
-    assert asm.placed.all()  # the input is not modified
-    if not outscored:
+    assert asm.placed.all()  # the inputs are not modified
+    np.testing.assert_array_equal(poses, before)
+    if case != "outscored":
         assert placed.all() and kept == used and rejected == []
         np.testing.assert_array_equal(out, poses)
         return
@@ -304,6 +300,4 @@ def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(j
     final, now, _, found = place.place_left_out(out, placed, asm.component, jar.data,
                                                 jar.keys, h=jar.h)
     assert now.all() and [m for m, _, _ in found] == [[jar.b]]
-    rel = final[jar.b] - jar.poses[jar.b]
-    pts = jar.data[jar.b].points
-    assert np.sqrt(np.mean(np.sum((pts @ rel[:3, :3].T + rel[:3, 3])**2, axis=1))) < 0.01 * jar.D
+    assert pose_disagreement(final[jar.b], jar.poses[jar.b], jar.data[jar.b].points) < 0.01 * jar.D

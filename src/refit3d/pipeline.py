@@ -1081,8 +1081,14 @@ def _assembly_of(cand: list[list[Join]], data: list, keys: list, names: list[str
         if e not in used:
             why = reasons.get(e, "redundant")
             rejected.append(_unused(j, why))
-    rejected.sort(key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+    rejected.sort(key=_best_first(keys))
     return poses, asm, joins, rejected
+
+
+def _best_first(keys: list) -> Callable[[Join], tuple]:
+    """The order of a list of rejected joins: best score first, ties by the fragments'
+    content `keys`."""
+    return lambda j: (-j.score, keys[j.a], keys[j.b])
 
 
 def _pair_edges(cand: list[list[Join]], dropped: dict, keys: list
@@ -1183,7 +1189,7 @@ def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
             f"placed against the rest of it, it fits elsewhere (score {p.score:.1f} > "
             f"{j.score:.1f})"))]
     if out:
-        rejected = sorted(rejected, key=lambda j: (-j.score, keys[j.a], keys[j.b]))
+        rejected = sorted(rejected, key=_best_first(keys))
     return poses, placed, [j for j in joins if id(j) not in out], rejected
 
 

@@ -14,6 +14,10 @@ component's surfaces (:func:`refit3d.seam.polish_sides`) and verified against th
 its fragments (:func:`refit3d.align.verify_join`: one seam, no overlap with any of them,
 jigsaw fill, continuity). A placement stands only when it scores as much as a join that
 needs no corroboration and no distinct placement nearly as good remains.
+
+The same search audits a fragment that one join holds in a component where it meets
+nothing else (:func:`elsewhere`): placed against the rest of its component, does it fit
+better away from where the join put it?
 """
 
 from __future__ import annotations
@@ -298,11 +302,16 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
         return None
     found.sort(key=lambda f: -f[0])
     best = found[0]
-    p = apply_transform(best[1], eb)
-    rivals = [s for s, T, _ in found[1:]
-              if np.mean(np.linalg.norm(apply_transform(T, eb) - p, axis=1)) > separation]
+    rivals = [s for s, T, _ in found[1:] if _edge_motion(T, best[1], eb) > separation]
     return Placement(transform=best[1], score=float(best[0]), verification=best[2],
                      runner_up=float(max(rivals, default=0.0)))
+
+
+def _edge_motion(T1: np.ndarray, T2: np.ndarray, edge: np.ndarray) -> float:
+    """How far apart two poses ``(4, 4)`` put a fragment's edge stations `edge` ``(M, 3)``:
+    their mean distance, coordinate units."""
+    return float(np.mean(np.linalg.norm(apply_transform(T1, edge) - apply_transform(T2, edge),
+                                        axis=1)))
 
 
 def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float) -> int:
@@ -342,15 +351,16 @@ def elsewhere(poses: np.ndarray, members: Sequence[int], x: int, data: Sequence,
     (:func:`stands`) away from where the component put it, or None.
 
     `x` is placed (:func:`place`) against the free outline of `members` (the component's
-    other fragments, in content-key order, at least two) as if it had been left out; the
-    placement counts when it moves `x`'s edge stations by more than
-    ``MOTION_SEPARATION_H`` h on average (:data:`refit3d.joins.MOTION_SEPARATION_H`, the
-    distinct-placement test of :func:`place`) from ``poses[x]``.
+    other fragments, at least two, largest content key first as :func:`place_left_out`
+    takes them) as if it had been left out; the placement counts when it moves `x`'s edge
+    stations by more than ``MOTION_SEPARATION_H`` h on average
+    (:data:`refit3d.joins.MOTION_SEPARATION_H`, the distinct-placement test of
+    :func:`place`) from where ``poses[x]`` puts them.
 
     Parameters
     ----------
     poses : ndarray of shape (F, 4, 4)
-        Fragment -> component frame.
+        Fragment -> component frame; ``poses[x]`` is where the component put `x`.
     members : sequence of int
         The fragments `x` is placed against.
     x : int
@@ -365,17 +375,20 @@ def elsewhere(poses: np.ndarray, members: Sequence[int], x: int, data: Sequence,
     Placement or None
         Its transform maps `x`'s frame into the component's.
     """
+    tol, sep = _tolerances(h)
+    p = place(target(free_outline(poses, members, data, tol=tol), h=h), data[x], h=h,
+              separation=sep)
+    if not stands(p) or _edge_motion(p.transform, poses[x], np.vstack(data[x].edges)) <= sep:
+        return None
+    return p
+
+
+def _tolerances(h: float) -> tuple[float, float]:
+    """The seam tolerance (a station is covered by another's edge within it) and the
+    separation of two distinct placements, coordinate units, at spacing `h`."""
     from refit3d import joins
 
-    sep = joins.MOTION_SEPARATION_H * h
-    outline = free_outline(poses, members, data, tol=joins.SEAM_TOL_H * h)
-    p = place(target(outline, h=h), data[x], h=h, separation=sep)
-    if not stands(p):
-        return None
-    eb = np.vstack(data[x].edges)
-    moved = np.linalg.norm(apply_transform(p.transform, eb) - apply_transform(poses[x], eb),
-                           axis=1)
-    return p if float(np.mean(moved)) > sep else None
+    return joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
 
 
 @dataclass(frozen=True, eq=False)
@@ -438,13 +451,12 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
         they were placed against, and the placement (its transform maps the moved
         component's frame into the other's).
     """
-    from refit3d import joins
 
     poses = np.array(poses, dtype=np.float64, copy=True)
     placed = np.array(placed, dtype=bool, copy=True)
     component = np.array(component, dtype=np.int64, copy=True)
     component[~placed] = component.max(initial=-1) + 1 + np.arange(int((~placed).sum()))
-    tol, sep = joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
+    tol, sep = _tolerances(h)
     cache: dict[tuple, Placement | None] = {}
     outlines: dict[tuple, Outline] = {}
     targets: dict[tuple, Target] = {}
