@@ -1156,7 +1156,13 @@ def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
     rejected (``"displaced"``) and the fragment left out, to be placed again with the
     others (:func:`refit3d.place.place_left_out`). A wrong pose that closes one long seam
     by chance leaves the fragment's true neighbours apart from it, and their hole fits it
-    along all its outline. Leaves taken in the order of their content keys; one already
+    along all its outline. Replayed on cached candidates, the lobed 24-piece vessel of
+    100,000 points at noise 0.2 % of D (seed 1) went from 0.958 to 1.000 part accuracy,
+    its false join gone (the leaf placed 58 h away with score 49.6 against the join's
+    24.3, then placed there); 31 12-piece vessels came out the same, and of their 64
+    leaves none fits elsewhere (56 meet another fragment, so only 8 are searched;
+    BENCHMARKS.md, twenty-seventh session's design measurements). Leaves taken in the
+    order of their content keys; one already
     taken out is not part of the rest of the next one's component. Returns the poses (the
     identity for a leaf taken out), which fragments are still placed, the joins and the
     rejected joins.

@@ -451,7 +451,6 @@ def place_left_out(poses: np.ndarray, placed: np.ndarray, component: np.ndarray,
         they were placed against, and the placement (its transform maps the moved
         component's frame into the other's).
     """
-
     poses = np.array(poses, dtype=np.float64, copy=True)
     placed = np.array(placed, dtype=bool, copy=True)
     component = np.array(component, dtype=np.int64, copy=True)
