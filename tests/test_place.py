@@ -184,6 +184,19 @@ def test_placement_does_not_depend_on_the_order_of_the_fragments(jar):
     np.testing.assert_allclose(shuffled[np.argsort(perm)], poses, atol=1e-9)
 
 
+def _seams_but_b(jar, poses: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """``(i, k, curve of i, curve of k)`` of the true neighbours other than piece `jar.b`
+    whose edges meet (within 2 h) at `poses`."""
+    edges = [[e @ p[:3, :3].T + p[:3, 3] for e in d.edges]
+             for d, p in zip(jar.data, poses, strict=True)]
+    out = []
+    for i, k, _ in jar.v.ground_truth["adjacency"]:
+        contact = joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
+        if jar.b not in (i, k) and contact:
+            out.append((i, k, *contact[1:]))
+    return out
+
+
 def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
     # reassemble polishes every seam once more after the placements (each placement was
     # polished against its component alone, and chains of them drift): a placement's join
@@ -203,14 +216,8 @@ def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
     off[jar.b] = poses[jar.b] @ knock
     (placement,) = pipeline._placement_joins(off, found, jar.data, jar.keys,
                                              joins.feature_scale(jar.data), jar.h)
-    edges = [[e @ p[:3, :3].T + p[:3, 3] for e in d.edges]
-             for d, p in zip(jar.data, jar.poses, strict=True)]
-    component = []
-    for i, k, _ in jar.v.ground_truth["adjacency"]:
-        contact = edges and joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
-        if jar.b not in (i, k) and contact:
-            component.append(replace(placement, a=i, b=k, curve_a=contact[1],
-                                     curve_b=contact[2]))
+    component = [replace(placement, a=i, b=k, curve_a=ci, curve_b=ck)
+                 for i, k, ci, ck in _seams_but_b(jar, jar.poses)]
 
     def err(P: np.ndarray) -> float:  # RMS over the piece, relative to the others
         return pose_disagreement(np.linalg.inv(P[placement.a]) @ P[jar.b],
@@ -250,15 +257,8 @@ def test_a_fragment_fits_elsewhere_only_away_from_where_it_is(jar):
 def _true_joins(jar, poses: np.ndarray) -> list[joins.Join]:
     """Joins at the relative poses of `poses` between the true neighbours other than piece
     `jar.b` whose edges meet, each scored 30."""
-    edges = [[e @ p[:3, :3].T + p[:3, 3] for e in d.edges]
-             for d, p in zip(jar.data, poses, strict=True)]
-    out = []
-    for i, k, _ in jar.v.ground_truth["adjacency"]:
-        contact = joins.edge_contact(edges[i], edges[k], 2.0 * jar.h)
-        if jar.b not in (i, k) and contact:
-            out.append(make_join(i, k, np.linalg.inv(poses[i]) @ poses[k], 30.0,
-                                  curves=contact[1:]))
-    return out
+    return [make_join(i, k, np.linalg.inv(poses[i]) @ poses[k], 30.0, curves=(ci, ck))
+            for i, k, ci, ck in _seams_but_b(jar, poses)]
 
 
 @pytest.mark.parametrize("case", ["outscored", "outscores", "meets another", "two joins"])
