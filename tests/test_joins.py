@@ -106,6 +106,19 @@ def test_exclusive_does_not_depend_on_the_order_of_the_candidates():
     assert _verdicts(cand) == _verdicts(cand[::-1]) == _verdicts(shuffled)
 
 
+def test_claimed_by_finds_a_join_of_another_pair_on_the_same_stretch():
+    j = _claim(0, 1, 12.0, range(0, 40), range(100, 140))
+    same_stretch = _claim(0, 2, 20.0, range(30, 70))       # 10 of 40 stations of f0's
+    other_stretch = _claim(0, 3, 20.0, range(45, 95))      # f0's contour, further on
+    other_curve = _claim(0, 4, 20.0, range(0, 40), curve_a=1)
+    same_pair = _claim(0, 1, 20.0, range(0, 40), range(100, 140))
+    on_b = _claim(4, 1, 20.0, range(0, 30), range(120, 150))  # f1's 120-150 of 100-140
+    assert joins.claimed_by(j, [other_stretch, same_stretch]) is same_stretch
+    assert joins.claimed_by(j, [other_stretch, other_curve, same_pair]) is None
+    assert joins.claimed_by(j, [on_b]) is on_b
+    assert joins.claimed_by(j, []) is None
+
+
 def test_a_rejected_join_without_a_check_code_is_not_called_accepted():
     j = _claim(0, 1, 20.0, range(0, 50))
     assert j.check == "accepted"

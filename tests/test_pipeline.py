@@ -518,6 +518,27 @@ def test_a_weak_join_merges_only_when_a_second_seam_corroborates_it(shift, check
         assert rejected[0].check == check
 
 
+@pytest.mark.parametrize("claimed, merged", [(range(120, 160), True), (range(90, 130), False)])
+def test_a_weak_join_never_merges_on_a_stretch_that_a_used_join_claims(claimed, merged):
+    # the weak 1-2 join of the tiles lies along tile 1's top side (stations 80-120 of its
+    # outline). When the used join 0-1 claims its left side (120-160), the second seam 0-3
+    # corroborates 1-2 as above; when it claims most of the top side, that stretch of
+    # tile 1's contour already mates with tile 0 and a fracture edge has one mate
+    # (joins.claimed_by): the weak join stays out, however its second seam fits
+    from refit3d import assemble
+
+    data, eye = _tiles_2x2(wave=1.0), np.eye(4)
+    strong = [make_join(0, 1, eye, 20.0, seam=(np.arange(40, 80), np.array(claimed))),
+              make_join(3, 2, eye, 20.0)]
+    asm = assemble.assemble(4, [(j.a, j.b, j.transform, j.score) for j in strong],
+                            clouds=[d.points for d in data], h=0.5)
+    weak = make_join(1, 2, eye, 12.0, "rival", SEAM_1_2)
+    _, used, rejected = pipeline._corroborated_merges(asm, strong, [weak], data,
+                                                      list(range(4)), pipeline._clouds(data, 0.5))
+    assert (len(used) == 3) is merged
+    assert [r.check for r in rejected] == ([] if merged else ["rival"])
+
+
 @pytest.mark.parametrize("rim_0, rim_3", [(False, False), (True, False), (True, True)])
 def test_a_second_seam_along_the_rim_on_both_sides_corroborates_nothing(rim_0, rim_3):
     # the weak 1-2 join of the tiles closes the seam 0-3 (tile 0's top side, stations 80-120

@@ -1186,8 +1186,7 @@ def exclusive(cand: list[list[Join]], names: list[str]) -> list[list[Join]]:
             rivals = [(score2, names[other2], frag, other2)
                       for frag, ci, st, other in _sides(j)
                       for st2, other2, score2 in claims[(frag, ci)]
-                      if other2 != other and st and st2
-                      and len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2))]
+                      if other2 != other and _same_stretch(st, st2)]
             # The best rival; on a tie, the first by name (independent of input order).
             best, _, *where = min(rivals, key=lambda r: (-r[0], r[1]), default=(0.0, "", None))
             ev = dict(j.evidence, rival_score=best, margin=j.score - best)
@@ -1210,6 +1209,28 @@ def _sides(j: Join) -> tuple:
     """``(fragment, curve, seam stations, other fragment)`` of both sides of a join."""
     return ((j.a, j.curve_a, set(j.seam[0].tolist()), j.b),
             (j.b, j.curve_b, set(j.seam[1].tolist()), j.a))
+
+
+def _same_stretch(st: set, st2: set) -> bool:
+    """Whether two claims (station sets of one contour) share ``CLAIM_OVERLAP`` of the
+    shorter one."""
+    return bool(st) and bool(st2) and len(st & st2) >= CLAIM_OVERLAP * min(len(st), len(st2))
+
+
+def claimed_by(j: Join, others: Sequence[Join]) -> Join | None:
+    """The first of `others`, joins of other fragment pairs, that claims the same stretch
+    of one of `j`'s two contours (``CLAIM_OVERLAP`` of the shorter claim's stations, as
+    :func:`exclusive` compares rivals), or None.
+
+    A fracture edge has one mate: of two joins that claim one stretch, at most one is true.
+    """
+    mine = {(frag, ci): (st, other) for frag, ci, st, other in _sides(j)}
+    for k in others:
+        for frag, ci, st2, other2 in _sides(k):
+            st, other = mine.get((frag, ci), (set(), other2))
+            if other2 != other and _same_stretch(st, st2):
+                return k
+    return None
 
 
 def parameters() -> dict:

@@ -730,7 +730,17 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     Without that, a 24-piece bowl of 100,000 points (noise 0.1 % of D, seed 2) took a
     wrong join 0.48 D from the truth (along a smooth seam, 0.37 h from a circle; 69 % of
     its stations filled where 70 % must be) because a second seam closed by chance
-    (BENCHMARKS.md, twenty-third session's design measurements). Returns the new assembly,
+    (BENCHMARKS.md, twenty-third session's design measurements). A join that claims the
+    same stretch of a contour as a join the assembly uses (:func:`refit3d.joins.claimed_by`)
+    is not tried: a fracture edge has one mate. On a sphere cap (``python -m benchmarks
+    heldout``: the dome, 6 pieces, no noise, seed 1), whose surfaces continue each other
+    in any pose that keeps them on the sphere, a join rejected as the rival of a used one
+    (11 of its 37 stations on that one's stretch) was corroborated by a second seam of 7.6
+    that its wrong pose (0.78 D off) had closed by chance; without it the replay went from
+    0.500 part accuracy with that false join to 0.667 with none. No two true joins that
+    the assembly used on 31 replayed 12-piece vessels shared that much of a stretch (at
+    most 12 %), and those replays came out the same (twenty-eighth session's design
+    measurements). Returns the new assembly,
     the joins used and the rejected joins (those that failed another test with that test).
 
     Only the merged component is polished and searched for the second seam; the verdict,
@@ -738,7 +748,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     pruning (:func:`_assembly_of`) repeats most trial merges after each join it drops; the
     verdicts of :func:`_still_soft` are remembered in `rechecked`, by join.
     """
-    from refit3d.joins import contacts
+    from refit3d.joins import claimed_by, contacts
 
     seen = {} if seen is None else seen
     rechecked = {} if rechecked is None else rechecked
@@ -755,6 +765,8 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         comp = asm.component
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
+        if claimed_by(j, joins) is not None:
+            continue  # that stretch of contour mates with a fragment the assembly joined
         trial = joins + [j]
         new = _assemble(trial, data, clouds)
         if len(new.used) != len(trial):
