@@ -317,6 +317,35 @@ def test_slide_motions_move_a_circle_along_itself():
     assert shifts == pytest.approx([-1.5, 1.5])
 
 
+def test_self_slides_keep_a_sphere_on_itself_where_the_seams_circle_misses_its_axis():
+    # a clean break of a sphere (radius 30) along a circle of latitude, its stations
+    # jittered by 0.15: fitted to a short arc (a quarter of a radian), the circle's axis
+    # tilts, and sliding about it moves the sphere off itself; the screw fitted to the
+    # seam and the surface together is a rotation about an axis through the centre
+    rng = np.random.default_rng(0)
+    polar, azimuth = np.radians(rng.uniform(40, 55, 3000)), rng.uniform(0.0, 0.5, 3000)
+    band = 30.0 * np.column_stack([np.sin(polar) * np.cos(azimuth),
+                                   np.sin(polar) * np.sin(azimuth), np.cos(polar)])
+    a = np.linspace(0.0, 0.5, 40)
+    ring = 30.0 * np.sin(np.radians(40.0))
+    arc = np.column_stack([ring * np.cos(a), ring * np.sin(a),
+                           30.0 * np.cos(np.radians(40.0)) + 0 * a])
+    jittered = arc + rng.normal(scale=0.15, size=arc.shape)
+
+    def off_sphere(motions):
+        return max(np.max(np.abs(np.linalg.norm(band @ M[:3, :3].T + M[:3, 3], axis=1) - 30.0))
+                   for M in motions)
+
+    screws = seam.self_slides(jittered, band, band / 30.0, 2.5,
+                              seam_scale=seam.circle_deviation(jittered), surface_scale=0.01)
+    assert off_sphere(screws) < 0.01 < 0.3 < off_sphere(seam.slide_motions(jittered, 2.5))
+    moved = [arc @ M[:3, :3].T + M[:3, 3] for M in screws]
+    for m in moved:  # along the seam's circle, by about the slide
+        np.testing.assert_allclose(np.hypot(m[:, 0], m[:, 1]), ring, atol=0.3)
+        assert 2.0 < np.mean(np.linalg.norm(m - arc, axis=1)) < 3.5
+    assert np.mean(moved[0][:, 1] - arc[:, 1]) * np.mean(moved[1][:, 1] - arc[:, 1]) < 0
+
+
 def test_slide_return_tells_a_locked_seam_from_a_sliding_one():
     # seams that map onto themselves slid along them, across surfaces that do too: a
     # straight cut across a cylinder-like sheet, a circular cut of a sphere (the rim of a
@@ -348,10 +377,13 @@ def test_slide_departure_tells_a_surface_that_slides_onto_itself_from_one_that_d
         pts, nrm, edge = noisy_sheet(height)
         d = seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0)
         assert 0.7 < d < 1.5
-    # a twisted sheet cut along a straight line: its slope across the seam changes along
-    # it by 0.05 per unit, so 2.5 units along, the surface 1-5 units from the seam stands
-    # 0.1-0.6 off itself, against a noise of 0.02
-    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)
+    # a sheet cut along a straight line, its slope across the seam changing along it by
+    # 0.02 x per unit (not at an even rate, which a screw would follow: a helicoid): 2.5
+    # units along, the surface 1-5 units from the seam stands off itself by several times
+    # its noise of 0.02, however it is slid
+    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.01 * x**2 * y)
     assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) > 5.0
+    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)  # a helicoid, nearly
+    assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) < 2.0
     # a seam too short to slide along: nothing stays on the fragment
     assert np.isnan(seam.slide_departure(pts[:5], nrm[:5], edge, h=0.5, slide=2.5, radius=5.0))

@@ -41,6 +41,7 @@ __all__ = [
     "seam_rows",
     "seam_side",
     "seam_support",
+    "self_slides",
     "smooth_stations",
     "station_frames",
 ]
@@ -573,6 +574,73 @@ def slide_motions(seam_points: np.ndarray, slide: float) -> np.ndarray:
     return out
 
 
+def self_slides(seam_points: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                slide: float, *, seam_scale: float, surface_scale: float) -> np.ndarray:
+    """The two rigid motions, one either way, that best slide a seam along itself while
+    keeping the surface beside it on itself.
+
+    :func:`slide_motions` guesses the slide from the seam alone, as a rotation about its
+    best-fitting circle's axis. A short, smooth arc fixes that axis poorly, and on a surface
+    with motions of its own (a plane, a sphere, a cylinder: the primitives of machined
+    parts) the true ambiguity of a clean break is a motion of the surface, which the guessed
+    axis misses: the surface then seems to depart when slid. Here the slide is the
+    infinitesimal rigid motion ``v(x) = w x x + c`` (a screw) that best keeps the velocity
+    of the surface points within their tangent planes (``n . v = 0``) and that of the seam
+    stations along the seam's tangent, in least squares, each kind of point weighted by
+    ``1 / scale^2`` and averaged over its kind, at unit mean speed along the seam (a
+    generalised eigenproblem of the 6 x 6 normal matrices; the kinematic fit of Pottmann and
+    Randrup's rotational and helical surface approximation). It is integrated exactly (the
+    exponential of the twist) over arc length `slide`.
+
+    Parameters
+    ----------
+    seam_points : ndarray of shape (M, 3)
+        The seam's stations in order along it (M >= 3).
+    points, normals : ndarray of shape (P, 3)
+        The surface beside the seam and its unit normals (P >= 1).
+    slide : float
+        Arc length of each slide, coordinate units.
+    seam_scale, surface_scale : float
+        How far the seam may leave itself and the surface itself (coordinate units, > 0):
+        the seam's departure from a circle and the surface's scatter.
+
+    Returns
+    -------
+    motions : ndarray of shape (2, 4, 4)
+    """
+    from scipy.linalg import eigh, expm
+
+    e = np.asarray(seam_points, dtype=np.float64)
+    c0 = e.mean(axis=0)
+    band = np.asarray(points, dtype=np.float64) - c0
+    size = float(np.sqrt(np.mean(np.sum(band * band, axis=1)))) or 1.0
+    s, y = (e - c0) / size, band / size
+    t = np.gradient(e, axis=0)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+    other = np.where(np.abs(t[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(t, other)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(t, e1)
+
+    def normal(rows: np.ndarray) -> np.ndarray:
+        return rows.T @ rows / len(rows)
+
+    across = np.vstack([np.hstack([np.cross(s, u), u]) for u in (e1, e2)])
+    on_surface = np.hstack([np.cross(y, np.asarray(normals, dtype=np.float64)), normals])
+    A = normal(across) * (size / seam_scale) ** 2 + normal(on_surface) * (size / surface_scale) ** 2
+    B = normal(np.hstack([np.cross(s, t), t]))
+    _, vec = eigh(A, B + 1e-9 * np.trace(B) * np.eye(6))
+    x = vec[:, 0] / np.sqrt(vec[:, 0] @ B @ vec[:, 0])
+    twist = np.zeros((4, 4))
+    twist[:3, :3] = [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
+    twist[:3, 3] = x[3:]
+    frame = np.eye(4)
+    frame[:3, :3] *= size
+    frame[:3, 3] = c0
+    back = np.linalg.inv(frame)
+    return np.array([frame @ expm(sign * slide / size * twist) @ back for sign in (1.0, -1.0)])
+
+
 def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.ndarray, *,
                  h: float, slide: float, iterations: int = 15) -> float:
     """How far the polish pulls a join back after it is slid along its own seam.
@@ -632,18 +700,27 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     """How far a fragment's surface beside a seam leaves itself when slid along the seam.
 
     The slides are those of :func:`slide_motions` (either way along the seam's circle or
-    line). A vessel's rim on a surface of revolution, slid about the vessel's axis, stays
-    on its own surface, and so does the surface beside it: a join along it is truly
-    ambiguous. A plane section of a generic surface (a clean break across a scanned part)
-    is as smooth a seam, but the surface beside it, slid along it, leaves itself: the
-    surfaces, not the contours, fix the join along such a seam. The departure of the
+    line) and of :func:`self_slides` (the screw that best keeps both the seam and this
+    surface on themselves). A vessel's rim on a surface of revolution, slid about the
+    vessel's axis, stays on its own surface, and so does the surface beside it: a join
+    along it is truly ambiguous. A plane section of a generic surface (a clean break across
+    a scanned part) is as smooth a seam, but the surface beside it, slid along it, leaves
+    itself: the surfaces, not the contours, fix the join along such a seam. A plane section
+    of a sphere, a cylinder or a plane (a clean break of a machined part) slides with the
+    surface's own motions, which a short arc's circle often misses: on a sphere cap cut by
+    planes, noise-free (``python -m benchmarks heldout``), wrong joins departed 5.5-6.4
+    along their circles and 0.02 along the fitted screws, those of a cup 2.8-8.1 and
+    0.12-0.75, where true joins of the bunny range scan bun045.ply cut by planes stayed at
+    3.2-8.5 (3.8-8.4 along their circles; twenty-eighth session's design measurements,
+    BENCHMARKS.md). The departure of the
     fragment's points within `radius` of the seam is the median distance of each slid
     point to the tangent plane of its nearest point (slid points that leave the
     fragment, farther than ``2 h`` from any point, are not counted), divided by the same
     median for each point and its nearest other point, unslid, or by `floor` if that is
     more (a noise-free sample lies on its own tangent planes to rounding): about 1 for a
     surface that the slide maps onto itself (the sampling and the noise in both), more for
-    one it does not. The result is the smaller of the two slides' departures.
+    one it does not. The result is the smallest of the slides' departures (a screw that
+    leaves the fragment is not counted; the seam's own slides must stay on it).
 
     Parameters
     ----------
@@ -669,8 +746,9 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     p = np.asarray(points, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
     tree = cKDTree(p)
-    seam_tree = cKDTree(np.asarray(seam_points, dtype=np.float64))
-    band = p[np.isfinite(seam_tree.query(p, distance_upper_bound=radius)[0])]
+    seam_p = np.asarray(seam_points, dtype=np.float64)
+    near = np.isfinite(cKDTree(seam_p).query(p, distance_upper_bound=radius)[0])
+    band = p[near]
     if len(band) < 10:
         return float("nan")
 
@@ -679,14 +757,19 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
 
     _, k2 = tree.query(band, k=2)
     own = max(offset(band, k2[:, 1]), floor, 1e-12 * h)
+    # the seam is known no better than the points' scatter
+    kinematic = self_slides(seam_p, band, n[near], slide, surface_scale=own,
+                            seam_scale=max(circle_deviation(seam_p) if len(seam_p) >= 4
+                                           else 0.0, own))
     worst = np.inf
-    for M in slide_motions(seam_points, slide):
+    for i, M in enumerate(np.concatenate([slide_motions(seam_points, slide), kinematic])):
         q = band @ M[:3, :3].T + M[:3, 3]
         d, k = tree.query(q)
         on = d < 2.0 * h
-        if on.sum() < 10:
-            return float("nan")
-        worst = min(worst, offset(q[on], k[on]) / own)
+        if on.sum() >= 10:
+            worst = min(worst, offset(q[on], k[on]) / own)
+        elif i < 2:
+            return float("nan")  # the seam's own slide leaves the fragment
     return float(worst)
 
 
