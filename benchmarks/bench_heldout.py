@@ -4,14 +4,14 @@
 [--noise-model normal|iso] [--points N] [--seeds N] [--jobs J]``
 
 Every default of refit3d was chosen on the generator's five vessels (:data:`refit3d.synth.SHAPES`),
-sampled on a jittered grid and noised isotropically. This benchmark asks how far those
-defaults carry to what the generator never makes:
+sampled on a jittered grid and noised isotropically, and on the bunny range scans. This
+benchmark asks how far those defaults carry to what neither has:
 
 - **shapes**: a straight-walled cup with a filleted base (cylinder and plane, whose seams
   have constant or zero curvature), a flask of elliptic section (no axis of revolution),
   an open tube (two rims, 30 mm across), a bent sheet-metal bracket (two planes and a
   fillet: torsion zero, curvature zero away from the bend) and a shallow dome 1.3 m
-  across; sizes span two orders of magnitude, so nothing may hide a length in mm;
+  across; sizes from 95 mm to 1.8 m, so nothing may hide a length in mm;
 - **sampling**: points drawn uniformly at random over the surface's area (clumps and
   gaps of a Poisson process), not the generator's jittered grid;
 - **noise**: along the surface normal (as a triangulation scanner's depth error), as a
@@ -19,6 +19,11 @@ defaults carry to what the generator never makes:
   the generator's isotropic noise to each piece instead);
 - **fracture**: the vessels' jagged borders or straight plane sections
   (:func:`refit3d.synth.break_scan`).
+
+Not all of it stayed held out: the twenty-eighth session designed two rules on its first
+runs (the dome in 6 pieces, seeds 0-1; the cup cut by planes, seed 1; BENCHMARKS.md,
+twenty-eighth session's design measurements), so those rows are no longer a fair test of
+them; other seeds (``--first-seed``) are.
 
 Two control rows take the generator's own bowl through the same noise and fracture:
 ``bowl (generator)`` with the generator's stratified sampling, ``bowl (random)`` with this
@@ -104,7 +109,9 @@ _BOWL = _revolved(synth._PROFILES["bowl"])
 
 
 def sample_surface(surf, points: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """`points` samples uniformly at random over the area of `surf`, and their unit normals.
+    """`points` samples uniformly at random over the area of `surf` (of its triangulation on
+    a ``_GRID`` of (u, v) stations, within 0.2 % of a spacing of the surface here), and the
+    unit normals of their triangles.
 
     Returns
     -------
@@ -160,13 +167,14 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--noise-model", choices=("normal", "iso"), default="normal")
     ap.add_argument("--points", type=int, default=30000)
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=0)
     a = ap.parse_args(argv)
     rows, per = [], []
     for shape, fracture, pieces, noise in itertools.product(a.shapes, a.fracture, a.pieces,
                                                             a.noise):
         runs = []
-        for seed in range(a.seeds):
+        for seed in range(a.first_seed, a.first_seed + a.seeds):
             pts, iso = held_out_cloud(shape, a.points, noise, a.noise_model, seed)
             runs.append(run_one(pts, pieces, iso, seed, a.jobs, fracture))
         per += runs
@@ -183,4 +191,5 @@ def main(argv: list[str]) -> None:
            notes=f"{a.points} points per object, drawn uniformly at random over its area; "
                  f"mean part accuracy over all {len(per)} runs {np.mean(held):.3f}, false "
                  f"joins in total {sum(r['false'] for r in per)}, misplaced fragments in "
-                 f"total {sum(r['misplaced'] for r in per)}. Means over seeds 0..{a.seeds - 1}.")
+                 f"total {sum(r['misplaced'] for r in per)}. Means over seeds "
+                 f"{a.first_seed}..{a.first_seed + a.seeds - 1}.")

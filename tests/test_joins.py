@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from _helpers import rigid
-from refit3d import joins, seam
+from refit3d import joins
 from refit3d.align import small_motion
 
 
@@ -381,13 +381,3 @@ def test_a_smooth_seam_is_held_by_surfaces_that_leave_themselves_when_slid_along
     j, data = pair(lambda x, y: 0.4 * y + 0.03 * y**2)
     assert not joins.slide_locked(j, data)
     assert j.evidence["slide_departure"] < 1.5 and j.evidence["slide_return"] < 0.1
-    # a slope that turns at an even rate along the cut is a helicoid about it: a screw
-    # along the cut slides it onto itself, though a slide along the cut's line does not
-    j, data = pair(lambda x, y: 0.4 * y + 0.05 * x * y)
-    h, e = 0.5, data[0].edges[0]
-    kw = dict(h=h, slide=joins.SLIDE_H * h, radius=joins.DEPARTURE_RADIUS_H * h)
-    assert seam.slide_departure(data[0].points, data[0].normals, e, **kw) < 2.0
-    line = seam.slide_motions(e, joins.SLIDE_H * h)
-    moved = data[0].points @ line[0, :3, :3].T + line[0, :3, 3]
-    assert np.median(np.abs(moved[:, 2] - (0.4 * moved[:, 1] + 0.05 * moved[:, 0] * moved[:, 1]))
-                     ) > 3 * 0.02  # the line's slide leaves the sheet by more than its noise

@@ -346,6 +346,23 @@ def test_self_slides_keep_a_sphere_on_itself_where_the_seams_circle_misses_its_a
     assert np.mean(moved[0][:, 1] - arc[:, 1]) * np.mean(moved[1][:, 1] - arc[:, 1]) < 0
 
 
+def test_self_slides_of_a_straight_seam_on_a_plane_and_of_degenerate_seams():
+    # a straight cut of a plane slides along its line; stations that repeat carry no
+    # tangent, and a seam of fewer than 3 that do gives no slide
+    rng = np.random.default_rng(1)
+    plane = np.column_stack([rng.uniform(0, 20, 500), rng.uniform(0, 5, 500), np.zeros(500)])
+    up = np.tile([0.0, 0.0, 1.0], (500, 1))
+    line = np.column_stack([np.linspace(0, 20, 30), np.zeros(30), np.zeros(30)])
+    for seam_points in (line, np.repeat(line, 2, axis=0)):
+        M = seam.self_slides(seam_points, plane, up, 2.0, seam_scale=0.05, surface_scale=0.05)
+        assert M.shape == (2, 4, 4)
+        np.testing.assert_allclose(M[:, :3, :3], np.tile(np.eye(3), (2, 1, 1)), atol=1e-9)
+        assert sorted(M[:, 0, 3]) == pytest.approx([-2.0, 2.0])
+    same = np.repeat(line[:2], 5, axis=0)
+    assert seam.self_slides(same, plane, up, 2.0, seam_scale=0.05,
+                            surface_scale=0.05).shape == (0, 4, 4)
+
+
 def test_slide_return_tells_a_locked_seam_from_a_sliding_one():
     # seams that map onto themselves slid along them, across surfaces that do too: a
     # straight cut across a cylinder-like sheet, a circular cut of a sphere (the rim of a
@@ -383,7 +400,9 @@ def test_slide_departure_tells_a_surface_that_slides_onto_itself_from_one_that_d
     # its noise of 0.02, however it is slid
     pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.01 * x**2 * y)
     assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) > 5.0
-    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)  # a helicoid, nearly
+    # a slope that turns at an even rate (to first order: a helicoid about the cut) slides
+    # onto itself along a screw
+    pts, nrm, edge = noisy_sheet(lambda x, y: 0.4 * y + 0.05 * x * y)
     assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) < 2.0
     # a seam too short to slide along: nothing stays on the fragment
     assert np.isnan(seam.slide_departure(pts[:5], nrm[:5], edge, h=0.5, slide=2.5, radius=5.0))

@@ -34,6 +34,7 @@ __all__ = [
     "MatchData",
     "candidate_joins",
     "check_points",
+    "claimed_by",
     "crowding_at",
     "fill_terms",
     "seam_crowding",
@@ -1227,8 +1228,10 @@ def claimed_by(j: Join, others: Sequence[Join]) -> Join | None:
     mine = {(frag, ci): (st, other) for frag, ci, st, other in _sides(j)}
     for k in others:
         for frag, ci, st2, other2 in _sides(k):
-            st, other = mine.get((frag, ci), (set(), other2))
-            if other2 != other and _same_stretch(st, st2):
+            if (frag, ci) not in mine:
+                continue
+            st, other = mine[(frag, ci)]
+            if other2 != other and _same_stretch(st, st2):  # not j's own pair
                 return k
     return None
 

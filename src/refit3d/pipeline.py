@@ -754,8 +754,9 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
     rechecked = {} if rechecked is None else rechecked
 
     soft = {}
-    for j in rejected:
-        if j.check in SOFT_CHECKS and j.score >= MIN_SCORE:
+    for j in rejected:  # a pair's best soft join on a stretch no used join claims
+        if (j.check in SOFT_CHECKS and j.score >= MIN_SCORE
+                and claimed_by(j, joins) is None):
             k = (min(j.a, j.b), max(j.a, j.b))
             if k not in soft or j.score > soft[k].score:
                 soft[k] = j
@@ -766,7 +767,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
         if claimed_by(j, joins) is not None:
-            continue  # that stretch of contour mates with a fragment the assembly joined
+            continue  # a join merged in this loop mates with that stretch
         trial = joins + [j]
         new = _assemble(trial, data, clouds)
         if len(new.used) != len(trial):

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh, expm
 from scipy.spatial import cKDTree
 
 from refit3d.align import small_motion
@@ -584,39 +585,56 @@ def self_slides(seam_points: np.ndarray, points: np.ndarray, normals: np.ndarray
     with motions of its own (a plane, a sphere, a cylinder: the primitives of machined
     parts) the true ambiguity of a clean break is a motion of the surface, which the guessed
     axis misses: the surface then seems to depart when slid. Here the slide is the
-    infinitesimal rigid motion ``v(x) = w x x + c`` (a screw) that best keeps the velocity
-    of the surface points within their tangent planes (``n . v = 0``) and that of the seam
+    infinitesimal rigid motion ``v(x) = w × x + c`` (a screw) that best keeps the velocity
+    of the surface points within their tangent planes (``n · v = 0``) and that of the seam
     stations along the seam's tangent, in least squares, each kind of point weighted by
-    ``1 / scale^2`` and averaged over its kind, at unit mean speed along the seam (a
-    generalised eigenproblem of the 6 x 6 normal matrices; the kinematic fit of Pottmann and
-    Randrup's rotational and helical surface approximation). It is integrated exactly (the
-    exponential of the twist) over arc length `slide`.
+    ``1 / scale^2`` and averaged over its kind, at unit mean-square speed along the seam's
+    tangent (a generalised eigenproblem of the 6 x 6 normal matrices). It is integrated
+    exactly (the exponential of the twist) over `slide`, which is so the RMS displacement
+    of the seam stations along their tangents.
+
+    The surface rows are the kinematic fit of Pottmann and Randrup's rotational and helical
+    surface approximation (there normalised by ``|w| = 1``); the seam rows and the
+    normalisation by the seam's speed are this function's own, as in a slippage analysis
+    (Gelfand and Guibas) restricted to motions along the seam.
 
     Parameters
     ----------
     seam_points : ndarray of shape (M, 3)
-        The seam's stations in order along it (M >= 3).
+        The seam's stations in order along it (M >= 3); stations that repeat their
+        neighbours carry no tangent and are left out.
     points, normals : ndarray of shape (P, 3)
         The surface beside the seam and its unit normals (P >= 1).
     slide : float
-        Arc length of each slide, coordinate units.
+        Length of each slide, coordinate units.
     seam_scale, surface_scale : float
         How far the seam may leave itself and the surface itself (coordinate units, > 0):
         the seam's departure from a circle and the surface's scatter.
 
     Returns
     -------
-    motions : ndarray of shape (2, 4, 4)
-    """
-    from scipy.linalg import eigh, expm
+    motions : ndarray of shape (2, 4, 4) or (0, 4, 4)
+        Inverse motions of each other, in the frame of the inputs (which comes first is
+        arbitrary); none when no motion moves the seam along itself (fewer than 3 stations
+        with a tangent, or a best motion that stands still along the seam).
 
+    References
+    ----------
+    H. Pottmann, T. Randrup, "Rotational and helical surface approximation for reverse
+    engineering", Computing 60 (1998) 307-322. N. Gelfand, L. J. Guibas, "Shape
+    segmentation using local slippage analysis", SGP 2004.
+    """
     e = np.asarray(seam_points, dtype=np.float64)
+    t = np.gradient(e, axis=0) if len(e) >= 2 else np.zeros_like(e)
+    length = np.linalg.norm(t, axis=1)
+    keep = length > 1e-9 * (np.ptp(e, axis=0).max() if len(e) else 0.0)
+    if keep.sum() < 3:
+        return np.empty((0, 4, 4))
+    e, t = e[keep], t[keep] / length[keep, None]
     c0 = e.mean(axis=0)
     band = np.asarray(points, dtype=np.float64) - c0
     size = float(np.sqrt(np.mean(np.sum(band * band, axis=1)))) or 1.0
     s, y = (e - c0) / size, band / size
-    t = np.gradient(e, axis=0)
-    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
     other = np.where(np.abs(t[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(t, other)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
@@ -629,8 +647,12 @@ def self_slides(seam_points: np.ndarray, points: np.ndarray, normals: np.ndarray
     on_surface = np.hstack([np.cross(y, np.asarray(normals, dtype=np.float64)), normals])
     A = normal(across) * (size / seam_scale) ** 2 + normal(on_surface) * (size / surface_scale) ** 2
     B = normal(np.hstack([np.cross(s, t), t]))
-    _, vec = eigh(A, B + 1e-9 * np.trace(B) * np.eye(6))
-    x = vec[:, 0] / np.sqrt(vec[:, 0] @ B @ vec[:, 0])
+    ridge = B + 1e-9 * np.trace(B) * np.eye(6)
+    _, vec = eigh(A, ridge)
+    speed = float(vec[:, 0] @ B @ vec[:, 0])
+    if not speed > 1e-6 * float(vec[:, 0] @ ridge @ vec[:, 0]):
+        return np.empty((0, 4, 4))  # the best motion stands still along the seam
+    x = vec[:, 0] / np.sqrt(speed)
     twist = np.zeros((4, 4))
     twist[:3, :3] = [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
     twist[:3, 3] = x[3:]
@@ -741,7 +763,8 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     -------
     departure : float
         Dimensionless; NaN when fewer than 10 points lie within `radius` of the seam, or
-        stay on the fragment after a slide.
+        stay on the fragment after a slide along the seam's circle or line (a screw slide
+        after which too few stay is not counted).
     """
     p = np.asarray(points, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
@@ -759,8 +782,7 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     own = max(offset(band, k2[:, 1]), floor, 1e-12 * h)
     # the seam is known no better than the points' scatter
     kinematic = self_slides(seam_p, band, n[near], slide, surface_scale=own,
-                            seam_scale=max(circle_deviation(seam_p) if len(seam_p) >= 4
-                                           else 0.0, own))
+                            seam_scale=max(circle_deviation(seam_p), own))
     worst = np.inf
     for i, M in enumerate(np.concatenate([slide_motions(seam_points, slide), kinematic])):
         q = band @ M[:3, :3].T + M[:3, 3]
