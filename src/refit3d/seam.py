@@ -731,9 +731,9 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
     of a sphere, a cylinder or a plane (a clean break of a machined part) slides with the
     surface's own motions, which a short arc's circle often misses: on a sphere cap cut by
     planes, noise-free (``python -m benchmarks heldout``), wrong joins departed 5.5-6.4
-    along their circles and 0.02 along the fitted screws, those of a cup 2.8-8.1 and
-    0.12-0.75, where true joins of the bunny range scan bun045.ply cut by planes stayed at
-    3.2-8.5 (3.8-8.4 along their circles; twenty-eighth session's design measurements,
+    along their circles and 0.01-0.02 along the fitted screws, those of a cup 2.8-8.1 and
+    0.07-0.56, where true joins of the bunny range scan bun045.ply cut by planes stayed at
+    3.4-8.4 (3.8-8.4 along their circles; twenty-eighth session's design measurements,
     BENCHMARKS.md). The departure of the
     fragment's points within `radius` of the seam is the median distance of each slid
     point to the tangent plane of its nearest point (slid points that leave the
