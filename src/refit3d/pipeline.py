@@ -766,7 +766,7 @@ def _corroborated_merges(asm, joins: list[Join], rejected: list[Join], data: lis
         comp = asm.component
         if comp[j.a] == comp[j.b] and asm.placed[j.a]:
             continue
-        if claimed_by(j, joins) is not None:
+        if claimed_by(j, taken) is not None:
             continue  # a join merged in this loop mates with that stretch
         trial = joins + [j]
         new = _assemble(trial, data, clouds)
@@ -1174,11 +1174,10 @@ def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
     its false join gone (the leaf placed 58 h away with score 49.6 against the join's
     24.3, then placed there); 31 12-piece vessels came out the same, and of their 64
     leaves none fits elsewhere (56 meet another fragment, so only 8 are searched;
-    BENCHMARKS.md, twenty-seventh session's design measurements). Leaves taken in the
-    order of their content keys; one already
-    taken out is not part of the rest of the next one's component. Returns the poses (the
-    identity for a leaf taken out), which fragments are still placed, the joins and the
-    rejected joins.
+    BENCHMARKS.md, twenty-seventh session's design measurements). Leaves are taken in
+    the order of their content keys; one already taken out is not part of the rest of the
+    next one's component. Returns the poses (the identity for a leaf taken out), which
+    fragments are still placed, the joins and the rejected joins.
     """
     from refit3d.joins import contacts
 
