@@ -381,3 +381,56 @@ def test_a_smooth_seam_is_held_by_surfaces_that_leave_themselves_when_slid_along
     j, data = pair(lambda x, y: 0.4 * y + 0.03 * y**2)
     assert not joins.slide_locked(j, data)
     assert j.evidence["slide_departure"] < 1.5 and j.evidence["slide_return"] < 0.1
+
+
+def test_a_join_of_a_bent_sheets_edge_profile_onto_the_other_is_a_section():
+    # a bent sheet-metal bracket broken in 6 (python -m benchmarks heldout, seed 0): piece
+    # 4's outer edge profile fits piece 2's, 0.53 D from where piece 4 belongs, with the
+    # surfaces continuing (the bracket is an extrusion); the true join stands
+    from benchmarks.bench_heldout import held_out_cloud
+
+    from refit3d import pipeline, synth
+    from refit3d.io import Fragment
+
+    pts, _ = held_out_cloud("bracket", 30000, 0.0, "normal", 0)
+    v = synth.break_scan(pts, pieces=6, noise=0.0, seed=0, fracture="jagged")
+    frags = {n: Fragment(name=n, file=f"{n}.ply", points=p) for n, p in v.pieces}
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    true = np.linalg.inv(pose["piece_02"]) @ pose["piece_04"]
+    b = frags["piece_04"].points[::20]
+
+    def error(j):  # RMS displacement of b from its true place, in diameters
+        d = b @ (j.transform[:3, :3] - true[:3, :3]).T + j.transform[:3, 3] - true[:3, 3]
+        return np.sqrt(np.mean(np.sum(d * d, axis=1))) / v.ground_truth["diameter"]
+
+    found = pipeline.match_pair(frags["piece_02"], frags["piece_04"], pipeline.Params())
+    accepted = [j for j in found if j.accepted]
+    assert accepted and all(error(j) < 0.01 for j in accepted)
+    profile = [j for j in found if j.check == "section" and j.score > 25]
+    assert len(profile) == 1 and 0.5 < error(profile[0]) < 0.56
+    assert profile[0].evidence["section_alignment"] < joins.MAX_SECTION_ALIGNMENT
+    assert "cross-section" in profile[0].reason
+
+
+def test_section_seam_needs_both_sides_to_be_sections():
+    # the end profile of an extruded parabolic sheet, on both sides (the sheet and its
+    # copy beyond the end): a section; with one side a sheet that has no motion of its
+    # own, not
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-10, 10, 3000), rng.uniform(0, 10, 3000)
+    nrm = np.column_stack([-x / 10.0, np.zeros_like(x), np.ones_like(x)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    s = np.linspace(-8, 8, 60)
+    edge = np.column_stack([s, 0 * s, s**2 / 20.0])
+    t = np.gradient(edge, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    sheet = (np.column_stack([x, y, x**2 / 20.0]), nrm, edge, t)
+    beyond = (sheet[0] - [0.0, 10.0, 0.0], nrm, edge, t)
+    g = np.column_stack([0.3 * np.sin(x) * np.cos(y) - x / 10.0, 0.3 * np.cos(x) * np.sin(y),
+                         np.ones_like(x)])
+    bumpy = (sheet[0] + np.column_stack([0 * x, 0 * x, 0.3 * np.cos(x) * np.cos(y)]),
+             g / np.linalg.norm(g, axis=1, keepdims=True),
+             edge + np.column_stack([0 * s, 0 * s, 0.3 * np.cos(s)]), t)
+    section, alignment, departure = joins.section_seam([sheet, beyond], h=0.3)
+    assert section and alignment < 1e-4 and departure < 1.0
+    assert not joins.section_seam([sheet, bumpy], h=0.3)[0]

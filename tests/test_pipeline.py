@@ -417,8 +417,13 @@ def _patch(pts: np.ndarray, outline: np.ndarray):
     """A flat patch of points ``(P, 2)`` in the plane z = 0 with its outline ``(M, 2)``."""
     z = np.zeros((len(pts), 1))
     edge = np.column_stack([outline, np.zeros(len(outline))])
+    t = np.roll(edge, -1, axis=0) - np.roll(edge, 1, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    up = np.tile([0.0, 0.0, 1.0], (len(edge), 1))
+    frames = np.stack([t, np.cross(up, t), up], axis=1)  # (t, w, n), w inward if CCW
     return SimpleNamespace(h=0.5, points=np.hstack([pts, z]),
                            normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)), edges=[edge],
+                           frames=[frames],
                            rim=[], smooth=[np.zeros(len(edge), dtype=bool)], check_scale=1.0,
                            crowding=1.0)
 

@@ -406,3 +406,62 @@ def test_slide_departure_tells_a_surface_that_slides_onto_itself_from_one_that_d
     assert seam.slide_departure(pts, nrm, edge, h=0.5, slide=2.5, radius=5.0) < 2.0
     # a seam too short to slide along: nothing stays on the fragment
     assert np.isnan(seam.slide_departure(pts[:5], nrm[:5], edge, h=0.5, slide=2.5, radius=5.0))
+
+
+def _profile_sheet(seam, n=4000, seed=0, noise=0.0):
+    """Points and normals of an extruded parabolic sheet ``z = x^2 / 20`` (x in [-10, 10],
+    y in [0, 10]) and a seam on it: ``"profile"``, its end y = 0; ``"oblique"``, a cut
+    at 31 degrees to the extrusion's motion; ``"wiggle"``, a cut round the end that wanders by 1."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(-10, 10, n), rng.uniform(0, 10, n)
+    p = np.column_stack([x, y, x**2 / 20.0])
+    nrm = np.column_stack([-x / 10.0, np.zeros(n), np.ones(n)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    p += noise * rng.standard_normal(n)[:, None] * nrm
+    s = np.linspace(-8, 8, 60)
+    ys = {"profile": 0 * s, "oblique": 5.0 + 0.6 * s, "wiggle": np.sin(s)}[seam]
+    e = np.column_stack([s, ys, s**2 / 20.0])
+    t = np.gradient(e, axis=0)
+    return p, nrm, e, t / np.linalg.norm(t, axis=1, keepdims=True)
+
+
+def test_cross_slides_move_an_extrusions_profile_square_across_itself():
+    # the end profile of an extruded sheet: the extrusion is the surface's motion, and it
+    # moves the profile square across itself, by the RMS slide
+    p, nrm, e, t = _profile_sheet("profile")
+    alignment, M = seam.cross_slides(e, t, p, nrm, 2.0, surface_scale=0.01)
+    assert alignment < 1e-6
+    for m in M:
+        np.testing.assert_allclose(m[:3, :3], np.eye(3), atol=1e-6)
+        np.testing.assert_allclose(np.abs(m[:3, 3]), [0.0, 2.0, 0.0], atol=1e-4)
+    # an oblique cut is moved partly along itself: cos^2 = 0.36 / (1.36 + x^2 / 100) of its
+    # tangent (1, 0.6, x / 10) to the extrusion, 0.237 at the median |x| = 4; one that
+    # wanders is not moved square across itself either
+    oblique = seam.cross_slides(*_profile_sheet("oblique")[2:], p, nrm, 2.0,
+                                surface_scale=0.01)[0]
+    assert oblique == pytest.approx(0.237, abs=0.01)
+    assert seam.cross_slides(*_profile_sheet("wiggle")[2:], p, nrm, 2.0,
+                             surface_scale=0.01)[0] > 0.05
+    assert np.isnan(seam.cross_slides(e[:2], t[:2], p, nrm, 2.0, surface_scale=0.01)[0])
+
+
+def test_section_departure_tells_a_cross_section_from_a_cut_across_a_generic_surface():
+    # the profile of the extruded sheet, with noise 0.02: the motion keeps the sheet on
+    # itself (a departure of about 1) and moves the seam square across itself
+    p, nrm, e, t = _profile_sheet("profile", noise=0.02)
+    alignment, departure = seam.section_departure(p, nrm, e, t, h=0.25, slide=1.25,
+                                                  radius=2.5)
+    assert alignment < 0.005 and departure < 2.0
+    # a sheet with no motion of its own: whatever moves its edge across itself moves it
+    # off itself
+    x, y = p[:, 0], p[:, 1]
+    bumpy = np.column_stack([x, y, x**2 / 20.0 + 0.2 * np.cos(x) * np.cos(y)])
+    g = np.column_stack([-x / 10.0 + 0.2 * np.sin(x) * np.cos(y), 0.2 * np.cos(x) * np.sin(y),
+                         np.ones(len(x))])
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    edge = np.column_stack([e[:, 0], e[:, 1], e[:, 2] + 0.2 * np.cos(e[:, 0])])
+    assert seam.section_departure(bumpy, g, edge, t, h=0.25, slide=1.25, radius=2.5)[1] > 3.0
+    # too few points near the seam
+    far = e + [0.0, 100.0, 0.0]
+    assert np.isnan(seam.section_departure(p, nrm, far, t, h=0.25, slide=1.25,
+                                           radius=2.5)).all()

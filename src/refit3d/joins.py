@@ -45,6 +45,8 @@ __all__ = [
     "feature_scale",
     "match_data",
     "polish_assembly",
+    "section_reason",
+    "section_seam",
     "swap",
     "verify_edges",
 ]
@@ -93,7 +95,8 @@ class Join:
     check : str
         The test that decided, for programs: ``"accepted"``, a test of
         :func:`refit3d.align.verify_join` (:class:`refit3d.align.Verification`), or
-        ``"smooth"`` (the seam runs along a smooth stretch), ``"evidence"`` (score below
+        ``"smooth"`` (the seam runs along a smooth stretch), ``"section"`` (the seam is a
+        cross-section of its surfaces: :func:`section_seam`), ``"evidence"`` (score below
         ``MIN_SCORE``), ``"rival"`` (:func:`exclusive`); after assembly
         (:func:`refit3d.pipeline.reassemble`) also ``"corroborated"`` (a weak join accepted
         because a second seam corroborates it), ``"uncorroborated"``, ``"refuted"`` (it
@@ -280,6 +283,21 @@ MIN_LOCKED_SCORE = 20.0
 #: BENCHMARKS.md).
 MIN_SLIDE_DEPARTURE = 3.0
 DEPARTURE_RADIUS_H = 10.0
+#: A seam is a cross-section of its surfaces, and its shape theirs rather than the break's,
+#: when on both sides a motion that keeps the surface within ``DEPARTURE_RADIUS_H`` spacings
+#: of the seam on itself (departing less than ``MIN_SLIDE_DEPARTURE``) moves the seam square
+#: across itself: the median ``cos^2`` of its angle to the seam's tangent under
+#: ``MAX_SECTION_ALIGNMENT``, within about 4 degrees of square
+#: (:func:`refit3d.seam.section_departure`). Such a seam matches every section of the same
+#: surface: a bent sheet's profile at one of the part's own edges fits the profile at the
+#: other, and a vessel cut through its axis fits any other such cut. On the verified
+#: candidates of 35 cached generator vessels (12 and 24 pieces, noise 0.05-0.2 % of D) and
+#: 20 held-out objects (``python -m benchmarks heldout``: cup, flask, tube, bent bracket,
+#: dome, and the bunny scans cut by planes), the 658 true ones had at least 0.002; 2
+#: below 0.005, both plane cuts through a vessel's axis. The bracket's wrong joins of one
+#: edge profile onto the other (scores 27-40, 0.53 D off) had 0.000-0.003
+#: (twenty-ninth session's design measurements, BENCHMARKS.md).
+MAX_SECTION_ALIGNMENT = 0.005
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
 #: A step between the two surfaces at the seam of ``STEP_FLOOR_H`` h plus ``STEP_SCATTER``
@@ -988,15 +1006,17 @@ def verify_edges(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray, 
 
 def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
                seam_a: np.ndarray, seam_b: np.ndarray, seam_length: float, score: float,
-               h: float, sides: tuple, ev: dict, *, judge: bool = True) -> str:
-    """Why a verified join along a smooth seam is ambiguous, or ``""`` when it is not.
+               h: float, sides: tuple, ev: dict, *, judge: bool = True) -> tuple[str, str]:
+    """``(check, reason)``: why a verified join is ambiguous, or ``("", "")`` when it is not.
 
     The seam (stations `seam_a` of curve `ia` of `da`, `seam_b` of curve `ib` of `db`, b moved
     by `T`) is smooth when its stations deviate from a circle by less than
     ``MIN_SEAM_DEVIATION_H`` h or it runs mostly along smooth stretches
     (:func:`_smooth_seam`); such a join stands only when the slide tests lock it
-    (:func:`_slide_lock`, :func:`_locked`). Records its measures in `ev`; without `judge`
-    (a join that failed verification) only those are taken.
+    (:func:`_slide_lock`, :func:`_locked`; check ``"smooth"``). A seam that is not, or is
+    locked, is still ambiguous when it is a cross-section of its surfaces
+    (:func:`section_seam`; check ``"section"``). Records its measures in `ev`; without
+    `judge` (a join that failed verification) only those are taken.
     """
     from refit3d import seam
 
@@ -1019,15 +1039,63 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
         ev.update(slide_departure=departure)
         if np.isfinite(back):
             ev.update(slide_return=back)
-        if _locked(back, departure):
-            return ""
-        beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
-                  "their scatter)" if np.isfinite(departure)
-                  else "the surfaces beside it too short to tell")
-        pulled = (f"slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) and "
-                  if np.isfinite(back) else "")
-        ambiguous += f", and {pulled}{beside}"
-    return ambiguous
+        if not _locked(back, departure):
+            beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
+                      "their scatter)" if np.isfinite(departure)
+                      else "the surfaces beside it too short to tell")
+            pulled = (f"slid {SLIDE_H:.0f}h along itself it stays ({back:.2f} back) and "
+                      if np.isfinite(back) else "")
+            return "smooth", ambiguous + f", and {pulled}{beside}"
+    elif ambiguous:
+        return "smooth", ambiguous
+    if judge:
+        section = section_seam([(da.points, da.normals, ea[seam_a], da.frames[ia][seam_a, 0]),
+                                (db.points, db.normals, eb[seam_b], db.frames[ib][seam_b, 0])],
+                               h=h)
+        ev.update(section_alignment=section[1], section_departure=section[2])
+        if section[0]:
+            return "section", section_reason(*section[1:])
+    return "", ""
+
+
+def section_seam(sides: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], *,
+                 h: float) -> tuple[bool, float, float]:
+    """Whether a seam is a cross-section of the surfaces on both its sides.
+
+    Parameters
+    ----------
+    sides : sequence of tuples
+        Per side of the seam, in that side's own frame: ``(points (P, 3), normals (P, 3),
+        seam stations (M, 3), their unit tangents (M, 3))``.
+    h : float
+        Point spacing, coordinate units.
+
+    Returns
+    -------
+    section, alignment, departure : bool, float, float
+        Whether every side is a section (:func:`refit3d.seam.section_departure` with
+        ``SLIDE_H``, ``DEPARTURE_RADIUS_H`` and a scatter floor of ``STEP_FLOOR_H``: an
+        alignment under ``MAX_SECTION_ALIGNMENT`` and a departure under
+        ``MIN_SLIDE_DEPARTURE``), and the largest alignment and departure over the sides
+        (NaN when a side cannot be measured; such a seam is no section).
+    """
+    from refit3d import seam
+
+    measured = np.array([seam.section_departure(p, n, e, t, h=h, slide=SLIDE_H * h,
+                                                radius=DEPARTURE_RADIUS_H * h,
+                                                floor=STEP_FLOOR_H * h)
+                         for p, n, e, t in sides], dtype=np.float64).reshape(-1, 2)
+    alignment, departure = (float(np.max(x)) for x in measured.T)  # NaN if any is
+    return (bool(alignment < MAX_SECTION_ALIGNMENT and departure < MIN_SLIDE_DEPARTURE),
+            alignment, departure)
+
+
+def section_reason(alignment: float, departure: float) -> str:
+    """Why a join along a cross-section (:func:`section_seam`) is ambiguous."""
+    return (f"ambiguous: the seam is a cross-section of its surfaces (their own motion "
+            f"moves it square across itself, cos^2 {alignment:.4f}, and keeps them on "
+            f"themselves, {departure:.1f} times their scatter): its shape is the surface's, "
+            "as a profile at a part's own edge, not the break's")
 
 
 def recheck_soft(da: MatchData, db: MatchData, j: Join, h: float) -> tuple[str, str]:
@@ -1062,9 +1130,9 @@ def recheck_soft(da: MatchData, db: MatchData, j: Join, h: float) -> tuple[str, 
         return v.check, v.reason
     sides = tuple(seam.seam_side(d.points, d.normals, d.edges[c], h=h)
                   for d, c in ((da, j.curve_a), (db, j.curve_b)))
-    why = _ambiguity(da, j.curve_a, db, j.curve_b, j.transform, *j.seam, v.seam_length,
-                     verified_score(v, h), h, sides, dict(v.evidence))
-    return ("smooth", why) if why else ("accepted", v.reason)
+    check, why = _ambiguity(da, j.curve_a, db, j.curve_b, j.transform, *j.seam, v.seam_length,
+                            verified_score(v, h), h, sides, dict(v.evidence))
+    return (check, why) if why else ("accepted", v.reason)
 
 
 def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: int,
@@ -1086,10 +1154,10 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     accepted, reason, check = v.accepted, v.reason, v.check
     ev = dict(v.evidence)
     score = verified_score(v, h)
-    ambiguous = _ambiguity(da, ia, db, ib, T, seam_a, seam_b, v.seam_length, score, h, sides,
-                           ev, judge=accepted)
+    why, ambiguous = _ambiguity(da, ia, db, ib, T, seam_a, seam_b, v.seam_length, score, h,
+                                sides, ev, judge=accepted)
     if ambiguous:
-        accepted, check, reason = False, "smooth", ambiguous
+        accepted, check, reason = False, why, ambiguous
     if accepted and score < MIN_SCORE:
         accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "
@@ -1260,6 +1328,7 @@ def parameters() -> dict:
                 slide_h=SLIDE_H, min_slide_return=MIN_SLIDE_RETURN,
                 min_locked_score=MIN_LOCKED_SCORE, min_slide_departure=MIN_SLIDE_DEPARTURE,
                 departure_radius_h=DEPARTURE_RADIUS_H,
+                max_section_alignment=MAX_SECTION_ALIGNMENT,
                 claim_overlap=CLAIM_OVERLAP, ambiguity_ratio=AMBIGUITY_RATIO,
                 polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,

@@ -248,7 +248,8 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
     edges) and verified (:func:`refit3d.align.verify_join` with
     :data:`refit3d.joins.VERIFY_THRESHOLDS`); a verified one counts only if at least
     ``MIN_SHAPED_SEAM_H`` spacings of its seam lie off smooth stretches and off the rim on
-    both sides (:func:`_locking_seam`: a seam that cannot slide along itself).
+    both sides (:func:`_locking_seam`: a seam that cannot slide along itself) and its seam
+    is no cross-section of its surfaces (:func:`_section`).
 
     Parameters
     ----------
@@ -296,7 +297,8 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
     for k in top:
         T = seam.polish_sides(tgt.side, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
         v = _verify(outline, db, eb, T, h, trees)
-        if v.accepted and _locking_seam(outline, locking, T, h) >= need:
+        if v.accepted and _locking_seam(outline, locking, T, h) >= need \
+                and not _section(outline, db, eb, fb, T, h):
             found.append((joins.verified_score(v, h), T, v))
     if not found:
         return None
@@ -324,6 +326,22 @@ def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float)
     d, _ = locking_b.query(apply_transform(inv, outline.stations[outline.shaped & outline.off_rim]),
                           distance_upper_bound=joins.SEAM_TOL_H * h)
     return int(np.isfinite(d).sum())
+
+
+def _section(outline: Outline, db, eb: np.ndarray, fb: np.ndarray, T: np.ndarray,
+             h: float) -> bool:
+    """Whether the seam of a placement is a cross-section of the surfaces on both its sides
+    (:func:`refit3d.joins.section_seam`): the outline's stations within the seam tolerance
+    of the fragment's edge stations `eb` (frames `fb`) moved by `T`, and those stations."""
+    from refit3d import joins
+
+    moved = apply_transform(T, eb)
+    tol = joins.SEAM_TOL_H * h
+    on_b = np.isfinite(cKDTree(outline.stations).query(moved, distance_upper_bound=tol)[0])
+    on_a = np.isfinite(cKDTree(moved).query(outline.stations, distance_upper_bound=tol)[0])
+    return joins.section_seam([(outline.points, outline.normals, outline.stations[on_a],
+                                outline.frames[on_a, 0]),
+                               (db.points, db.normals, eb[on_b], fb[on_b, 0])], h=h)[0]
 
 
 def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,

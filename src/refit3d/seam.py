@@ -32,6 +32,7 @@ from refit3d.align import small_motion
 __all__ = [
     "SeamSide",
     "circle_deviation",
+    "cross_slides",
     "fit_circles",
     "edge_stations",
     "frame_motions",
@@ -42,6 +43,7 @@ __all__ = [
     "seam_rows",
     "seam_side",
     "seam_support",
+    "section_departure",
     "self_slides",
     "smooth_stations",
     "station_frames",
@@ -631,36 +633,130 @@ def self_slides(seam_points: np.ndarray, points: np.ndarray, normals: np.ndarray
     if keep.sum() < 3:
         return np.empty((0, 4, 4))
     e, t = e[keep], t[keep] / length[keep, None]
-    c0 = e.mean(axis=0)
-    band = np.asarray(points, dtype=np.float64) - c0
-    size = float(np.sqrt(np.mean(np.sum(band * band, axis=1)))) or 1.0
-    s, y = (e - c0) / size, band / size
+    frame, s, y = _kinematic_frame(e, points)
+    size = frame[0, 0]
     other = np.where(np.abs(t[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(t, other)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(t, e1)
-
-    def normal(rows: np.ndarray) -> np.ndarray:
-        return rows.T @ rows / len(rows)
-
-    across = np.vstack([np.hstack([np.cross(s, u), u]) for u in (e1, e2)])
-    on_surface = np.hstack([np.cross(y, np.asarray(normals, dtype=np.float64)), normals])
-    A = normal(across) * (size / seam_scale) ** 2 + normal(on_surface) * (size / surface_scale) ** 2
-    B = normal(np.hstack([np.cross(s, t), t]))
-    ridge = B + 1e-9 * np.trace(B) * np.eye(6)
-    _, vec = eigh(A, ridge)
-    speed = float(vec[:, 0] @ B @ vec[:, 0])
-    if not speed > 1e-6 * float(vec[:, 0] @ ridge @ vec[:, 0]):
+    across = np.vstack([_velocity_rows(s, u) for u in (e1, e2)])
+    on_surface = _gram(_velocity_rows(y, np.asarray(normals, dtype=np.float64)))
+    A = _gram(across) * (size / seam_scale) ** 2 + on_surface * (size / surface_scale) ** 2
+    x = _least_twist(A, _gram(_velocity_rows(s, t)))
+    if x is None:
         return np.empty((0, 4, 4))  # the best motion stands still along the seam
-    x = vec[:, 0] / np.sqrt(speed)
-    twist = np.zeros((4, 4))
-    twist[:3, :3] = [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
-    twist[:3, 3] = x[3:]
+    return _screw_motions(x, frame, slide)
+
+
+def cross_slides(seam_points: np.ndarray, tangents: np.ndarray, points: np.ndarray,
+                 normals: np.ndarray, slide: float, *, surface_scale: float
+                 ) -> tuple[float, np.ndarray]:
+    """The rigid motion that best keeps a surface on itself while it moves a seam across
+    itself, and how square to the seam it moves it.
+
+    A surface with a motion of its own (an extrusion, a surface of revolution) has
+    cross-sections: curves that the motion moves square across themselves (the profile of
+    an extrusion, the meridian of a vessel), all of one shape. A seam along such a section
+    has the surface's shape, not the break's: it matches every other section of the same
+    surface, the part's own end profiles among them, with the surfaces continuing across.
+    This is the counterpart of :func:`self_slides`, which moves the seam along itself: the
+    screw ``v(x) = w × x + c`` here keeps the surface points' velocities within their
+    tangent planes (``n · v = 0``, weighted by ``1 / surface_scale^2``) and the seam
+    stations' velocities off their tangents (``t · v = 0``, weighted by ``1 / slide^2``),
+    in least squares, each kind of row averaged over its kind, at unit mean-square speed of
+    the seam stations (a generalised eigenproblem of the 6 x 6 normal matrices, the
+    kinematic fit of Pottmann and Randrup). It is integrated exactly over `slide`, the RMS
+    displacement of the seam stations.
+
+    Parameters
+    ----------
+    seam_points, tangents : ndarray of shape (M, 3)
+        The seam's stations (M >= 3, in any order) and their unit tangents along the
+        contour (the Darboux frames' ``t``, :func:`station_frames`).
+    points, normals : ndarray of shape (P, 3)
+        The surface beside the seam and its unit normals (P >= 1).
+    slide : float
+        RMS displacement of the seam stations, coordinate units (> 0).
+    surface_scale : float
+        How far the surface may leave itself (its scatter), coordinate units (> 0).
+
+    Returns
+    -------
+    alignment : float
+        Median over the stations of ``cos^2`` of the angle between the tangent and the
+        velocity (0: the motion moves the seam square across itself everywhere, as a
+        section; about 0.5 for a seam at random angles to it); NaN for fewer than 3 seam
+        stations.
+    motions : ndarray of shape (2, 4, 4) or (0, 4, 4)
+        The motion either way, in the frame of the inputs; none for fewer than 3 stations.
+
+    References
+    ----------
+    H. Pottmann, T. Randrup, "Rotational and helical surface approximation for reverse
+    engineering", Computing 60 (1998) 307-322.
+    """
+    e = np.asarray(seam_points, dtype=np.float64)
+    t = np.asarray(tangents, dtype=np.float64)
+    if len(e) < 3:
+        return float("nan"), np.empty((0, 4, 4))
+    frame, s, y = _kinematic_frame(e, points)
+    size = frame[0, 0]
+    eye = np.eye(3)
+    speed = sum(_gram(_velocity_rows(s, np.broadcast_to(eye[k], s.shape))) for k in range(3))
+    on_surface = _gram(_velocity_rows(y, np.asarray(normals, dtype=np.float64)))
+    A = on_surface * (size / surface_scale) ** 2 + _gram(_velocity_rows(s, t)) * (size / slide) ** 2
+    x = _least_twist(A, speed)
+    if x is None:
+        return float("nan"), np.empty((0, 4, 4))
+    v = np.cross(x[:3], s) + x[3:]
+    cos2 = np.sum(v * t, axis=1) ** 2 / np.maximum(np.sum(v * v, axis=1) * np.sum(t * t, axis=1),
+                                                   1e-300)
+    return float(np.median(cos2)), _screw_motions(x, frame, slide)
+
+
+def _kinematic_frame(seam: np.ndarray, points: np.ndarray) -> tuple:
+    """``(frame, s, y)``: the similarity ``frame`` (4, 4) that takes coordinates centred on the
+    seam's mean and divided by the surface's RMS distance from it back to the inputs, and the
+    seam stations `s` and surface `points` `y` in those coordinates (a well-conditioned fit)."""
+    c0 = seam.mean(axis=0)
+    band = np.asarray(points, dtype=np.float64) - c0
+    size = float(np.sqrt(np.mean(np.sum(band * band, axis=1)))) or 1.0
     frame = np.eye(4)
     frame[:3, :3] *= size
     frame[:3, 3] = c0
+    return frame, (seam - c0) / size, band / size
+
+
+def _velocity_rows(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Rows ``(x × u, u)`` (K, 6): each times a twist ``(w, c)`` is ``u · (w × x + c)``, the
+    component along `u` of the velocity at `x`."""
+    return np.hstack([np.cross(x, u), u])
+
+
+def _gram(rows: np.ndarray) -> np.ndarray:
+    return rows.T @ rows / len(rows)
+
+
+def _least_twist(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
+    """The twist (6,) that minimises ``x A x / x B x``, scaled to ``x B x = 1``; None when
+    the best one has no `B`-norm (it stands still where `B` measures)."""
+    ridge = B + 1e-9 * np.trace(B) * np.eye(6)
+    _, vec = eigh(A, ridge)
+    norm = float(vec[:, 0] @ B @ vec[:, 0])
+    if not norm > 1e-6 * float(vec[:, 0] @ ridge @ vec[:, 0]):
+        return None
+    return vec[:, 0] / np.sqrt(norm)
+
+
+def _screw_motions(x: np.ndarray, frame: np.ndarray, slide: float) -> np.ndarray:
+    """The motions ``exp(+-slide / size * twist)`` (2, 4, 4) of twist `x` given in the
+    normalised coordinates of `frame` (:func:`_kinematic_frame`), in the inputs' frame."""
+    twist = np.zeros((4, 4))
+    twist[:3, :3] = [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]]
+    twist[:3, 3] = x[3:]
     back = np.linalg.inv(frame)
-    return np.array([frame @ expm(sign * slide / size * twist) @ back for sign in (1.0, -1.0)])
+    return np.array([frame @ expm(sign * slide / frame[0, 0] * twist) @ back
+                     for sign in (1.0, -1.0)])
 
 
 def slide_return(a: SeamSide, b: SeamSide, transform: np.ndarray, seam_b: np.ndarray, *,
@@ -766,33 +862,117 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
         stay on the fragment after a slide along the seam's circle or line (a screw slide
         after which too few stay is not counted).
     """
-    p = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    tree = cKDTree(p)
     seam_p = np.asarray(seam_points, dtype=np.float64)
-    near = np.isfinite(cKDTree(seam_p).query(p, distance_upper_bound=radius)[0])
-    band = p[near]
-    if len(band) < 10:
+    surface = _Band.of(points, normals, seam_p, h=h, radius=radius, floor=floor)
+    if surface is None:
         return float("nan")
-
-    def offset(q: np.ndarray, k: np.ndarray) -> float:
-        return float(np.median(np.abs(np.sum((q - p[k]) * n[k], axis=1))))
-
-    _, k2 = tree.query(band, k=2)
-    own = max(offset(band, k2[:, 1]), floor, 1e-12 * h)
     # the seam is known no better than the points' scatter
-    kinematic = self_slides(seam_p, band, n[near], slide, surface_scale=own,
-                            seam_scale=max(circle_deviation(seam_p), own))
+    kinematic = self_slides(seam_p, surface.points, surface.normals, slide,
+                            surface_scale=surface.scatter,
+                            seam_scale=max(circle_deviation(seam_p), surface.scatter))
     worst = np.inf
-    for i, M in enumerate(np.concatenate([slide_motions(seam_points, slide), kinematic])):
-        q = band @ M[:3, :3].T + M[:3, 3]
-        d, k = tree.query(q)
-        on = d < 2.0 * h
-        if on.sum() >= 10:
-            worst = min(worst, offset(q[on], k[on]) / own)
+    for i, M in enumerate(np.concatenate([slide_motions(seam_p, slide), kinematic])):
+        d = surface.departure(M)
+        if np.isfinite(d):
+            worst = min(worst, d)
         elif i < 2:
             return float("nan")  # the seam's own slide leaves the fragment
     return float(worst)
+
+
+def section_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.ndarray,
+                      tangents: np.ndarray, *, h: float, slide: float, radius: float,
+                      floor: float = 0.0) -> tuple[float, float]:
+    """Whether a seam is a cross-section of a surface that continues itself.
+
+    The surface beside the seam (the fragment's points within `radius` of it) is moved by
+    :func:`cross_slides`, the motion that best keeps it on itself while moving the seam
+    across itself, and its departure is measured as in :func:`slide_departure`. A seam
+    moved square across itself (a small alignment) by a motion that keeps the surface on
+    itself (a departure of about 1) is a section of that surface, and its shape is the
+    surface's: the profile of a bent sheet at the part's own edge, or a vessel cut through
+    its axis.
+
+    Parameters
+    ----------
+    points, normals : ndarray of shape (P, 3)
+        The fragment's points and unit normals.
+    seam_points, tangents : ndarray of shape (M, 3)
+        The seam's stations in the fragment's frame and their unit tangents along the
+        contour.
+    h, radius, floor : float
+        As for :func:`slide_departure` (coordinate units).
+    slide : float
+        RMS displacement of the seam stations by the motion, coordinate units.
+
+    Returns
+    -------
+    alignment, departure : float
+        The motion's alignment (:func:`cross_slides`: the median ``cos^2`` of its angle to
+        the seam) and the surface's departure (dimensionless, as :func:`slide_departure`,
+        the smaller either way); both NaN when fewer than 10 points lie within `radius` or
+        fewer than 3 stations are given, the departure NaN when the motion moves the surface
+        off the fragment either way.
+    """
+    seam_p = np.asarray(seam_points, dtype=np.float64)
+    surface = _Band.of(points, normals, seam_p, h=h, radius=radius, floor=floor)
+    if surface is None or len(seam_p) < 3:
+        return float("nan"), float("nan")
+    alignment, motions = cross_slides(seam_p, tangents, surface.points, surface.normals, slide,
+                                      surface_scale=surface.scatter)
+    d = [surface.departure(M) for M in motions]
+    d = [x for x in d if np.isfinite(x)]
+    return alignment, float(min(d)) if d else float("nan")
+
+
+@dataclass(frozen=True, eq=False)
+class _Band:
+    """A fragment's surface beside a seam, to measure how far a motion moves it off itself."""
+
+    all_points: np.ndarray  # (P, 3) the fragment's points
+    all_normals: np.ndarray  # (P, 3)
+    tree: cKDTree  # on all_points
+    near: np.ndarray  # (P,) bool: within the radius of the seam
+    scatter: float  # median distance of a point to its nearest neighbour's tangent plane
+    h: float
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.all_points[self.near]
+
+    @property
+    def normals(self) -> np.ndarray:
+        return self.all_normals[self.near]
+
+    @classmethod
+    def of(cls, points: np.ndarray, normals: np.ndarray, seam_points: np.ndarray, *, h: float,
+           radius: float, floor: float) -> _Band | None:
+        """The points within `radius` of `seam_points`, with a scatter of at least `floor`
+        (a noise-free sample lies on its own tangent planes to rounding); None for fewer
+        than 10."""
+        p = np.asarray(points, dtype=np.float64)
+        n = np.asarray(normals, dtype=np.float64)
+        tree = cKDTree(p)
+        near = np.isfinite(cKDTree(seam_points).query(p, distance_upper_bound=radius)[0])
+        if near.sum() < 10:
+            return None
+        band = cls(p, n, tree, near, 0.0, h)
+        _, k2 = tree.query(band.points, k=2)
+        scatter = max(band._offset(band.points, k2[:, 1]), floor, 1e-12 * h)
+        return cls(p, n, tree, near, scatter, h)
+
+    def _offset(self, q: np.ndarray, k: np.ndarray) -> float:
+        return float(np.median(np.abs(np.sum((q - self.all_points[k]) * self.all_normals[k],
+                                             axis=1))))
+
+    def departure(self, M: np.ndarray) -> float:
+        """The median distance of the band's points moved by `M` (4, 4) to the tangent plane
+        of their nearest point, over the scatter; points that leave the fragment (farther
+        than ``2 h`` from any point) are not counted, and NaN when fewer than 10 stay."""
+        q = self.points @ M[:3, :3].T + M[:3, 3]
+        d, k = self.tree.query(q)
+        on = d < 2.0 * self.h
+        return self._offset(q[on], k[on]) / self.scatter if on.sum() >= 10 else float("nan")
 
 
 def seam_support(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
