@@ -291,12 +291,15 @@ DEPARTURE_RADIUS_H = 10.0
 #: (:func:`refit3d.seam.section_departure`). Such a seam matches every section of the same
 #: surface: a bent sheet's profile at one of the part's own edges fits the profile at the
 #: other, and a vessel cut through its axis fits any other such cut. On the verified
-#: candidates of 35 cached generator vessels (12 and 24 pieces, noise 0.05-0.2 % of D) and
-#: 20 held-out objects (``python -m benchmarks heldout``: cup, flask, tube, bent bracket,
-#: dome, and the bunny scans cut by planes), the 658 true ones had at least 0.002; 2
-#: below 0.005, both plane cuts through a vessel's axis. The bracket's wrong joins of one
-#: edge profile onto the other (scores 27-40, 0.53 D off) had 0.000-0.003
-#: (twenty-ninth session's design measurements, BENCHMARKS.md).
+#: candidates of 35 cached generator vessels (31 of 12 pieces at 30,000 points, 4 of 24 at
+#: 100,000; noise 0.05-0.2 % of D) the 552 true ones had at least 0.020; on those of 19
+#: cached held-out runs (``python -m benchmarks heldout``: the bent bracket 5, the dome 5,
+#: the cup 3, the flask 2, the tube 2, and the bunny scans cut by planes 2), 2 of the 106
+#: true ones were under 0.005 (0.0045 and 0.0030, plane cuts through the axis of the cup and
+#: of the flask), the next 0.022. Under it: the bracket's 5 wrong joins of one edge profile
+#: onto the other (scores 14.6-40, 0.53 D off) at 0.0002-0.0039, the tube's wrong bridge
+#: (17.4, 0.97 D off) and 6 wrong joins of the dome (twenty-ninth session's design
+#: measurements, BENCHMARKS.md).
 MAX_SECTION_ALIGNMENT = 0.005
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
