@@ -433,4 +433,6 @@ def test_section_seam_needs_both_sides_to_be_sections():
              edge + np.column_stack([0 * s, 0 * s, 0.3 * np.cos(s)]), t)
     section, alignment, departure = joins.section_seam([sheet, beyond], h=0.3)
     assert section and alignment < 1e-4 and departure < 1.0
-    assert not joins.section_seam([sheet, bumpy], h=0.3)[0]
+    section, alignment, departure = joins.section_seam([sheet, bumpy], h=0.3)
+    assert not section and alignment > joins.MAX_SECTION_ALIGNMENT
+    assert departure > joins.MIN_SLIDE_DEPARTURE

@@ -465,3 +465,42 @@ def test_section_departure_tells_a_cross_section_from_a_cut_across_a_generic_sur
     far = e + [0.0, 100.0, 0.0]
     assert np.isnan(seam.section_departure(p, nrm, far, t, h=0.25, slide=1.25,
                                            radius=2.5)).all()
+
+
+def test_cross_slides_on_a_cylinder_move_a_square_cut_along_the_axis():
+    # a cylinder (radius 10) cut square to its axis: of its motions (turns about the axis,
+    # slides along it), only the slide moves the circular cut square across itself
+    rng = np.random.default_rng(2)
+    a, z = rng.uniform(0.0, 1.5, 3000), rng.uniform(0.0, 8.0, 3000)
+    points = np.column_stack([10.0 * np.cos(a), 10.0 * np.sin(a), z])
+    normals = np.column_stack([np.cos(a), np.sin(a), 0 * a])
+    c = np.linspace(0.1, 1.4, 50)
+    cut = np.column_stack([10.0 * np.cos(c), 10.0 * np.sin(c), 0 * c])
+    t = np.column_stack([-np.sin(c), np.cos(c), 0 * c])
+    alignment, M = seam.cross_slides(cut, t, points, normals, 2.0, surface_scale=0.01)
+    assert alignment < 1e-6
+    for m in M:
+        np.testing.assert_allclose(m[:3, :3], np.eye(3), atol=1e-6)
+        np.testing.assert_allclose(np.abs(m[:3, 3]), [0.0, 0.0, 2.0], atol=1e-4)
+
+
+def test_cross_slides_take_the_median_and_leave_out_stations_without_a_tangent():
+    # the profile of the extruded sheet whose two ends turn off along the extrusion, as a
+    # contour does where it leaves the seam (a fifth of the stations): the median still
+    # finds the profile square to the extrusion, where the mean would not
+    p, nrm, e, t = _profile_sheet("profile")
+    ends = np.r_[0:6, 54:60]
+    t = t.copy()
+    t[ends] = [0.0, 1.0, 0.0]
+    alignment, _ = seam.cross_slides(e, t, p, nrm, 2.0, surface_scale=0.01)
+    assert alignment < 1e-6
+    # tangents of any length count by their direction; zero and NaN ones are left out
+    scaled = t * np.linspace(0.5, 3.0, len(t))[:, None]
+    assert seam.cross_slides(e, scaled, p, nrm, 2.0, surface_scale=0.01)[0] < 1e-6
+    broken = t.copy()
+    broken[10], broken[20] = 0.0, np.nan
+    assert seam.cross_slides(e, broken, p, nrm, 2.0, surface_scale=0.01)[0] < 1e-6
+    none = np.full_like(t, np.nan)
+    none[:2] = t[:2]
+    alignment, M = seam.cross_slides(e, none, p, nrm, 2.0, surface_scale=0.01)
+    assert np.isnan(alignment) and M.shape == (0, 4, 4)

@@ -283,23 +283,25 @@ MIN_LOCKED_SCORE = 20.0
 #: BENCHMARKS.md).
 MIN_SLIDE_DEPARTURE = 3.0
 DEPARTURE_RADIUS_H = 10.0
-#: A seam is a cross-section of its surfaces, and its shape theirs rather than the break's,
-#: when on both sides a motion that keeps the surface within ``DEPARTURE_RADIUS_H`` spacings
-#: of the seam on itself (departing less than ``MIN_SLIDE_DEPARTURE``) moves the seam square
-#: across itself: the median ``cos^2`` of its angle to the seam's tangent under
+#: A seam is a cross-section of its surfaces, and its shape theirs rather than the break's, when
+#: on both sides a motion that keeps the surface within ``DEPARTURE_RADIUS_H`` spacings of the
+#: seam on itself (departing less than ``MIN_SLIDE_DEPARTURE``) moves the seam square across
+#: itself: the median ``cos^2`` of its angle to the seam's tangent under
 #: ``MAX_SECTION_ALIGNMENT``, within about 4 degrees of square
-#: (:func:`refit3d.seam.section_departure`). Such a seam matches every section of the same
-#: surface: a bent sheet's profile at one of the part's own edges fits the profile at the
-#: other, and a vessel cut through its axis fits any other such cut. On the verified
-#: candidates of 35 cached generator vessels (31 of 12 pieces at 30,000 points, 4 of 24 at
-#: 100,000; noise 0.05-0.2 % of D) the 552 true ones had at least 0.020; on those of 19
-#: cached held-out runs (``python -m benchmarks heldout``: the bent bracket 5, the dome 5,
-#: the cup 3, the flask 2, the tube 2, and the bunny scans cut by planes 2), 2 of the 106
-#: true ones were under 0.005 (0.0045 and 0.0030, plane cuts through the axis of the cup and
-#: of the flask), the next 0.022. Under it: the bracket's 5 wrong joins of one edge profile
-#: onto the other (scores 14.6-40, 0.53 D off) at 0.0002-0.0039, the tube's wrong bridge
-#: (17.4, 0.97 D off) and 6 wrong joins of the dome (twenty-ninth session's design
-#: measurements, BENCHMARKS.md).
+#: (:func:`refit3d.seam.section_departure`). Such a seam (over at least half its stations)
+#: matches every section of the same surface: a bent sheet's profile at one of the part's own
+#: edges fits the profile at the other, and a vessel cut through its axis fits any other such
+#: cut. On the verified candidates of 35 cached generator vessels (31 of 12 pieces at 30,000
+#: points, 4 of 24 at 100,000; noise 0.05-0.2 % of D) the 552 true ones had at least 0.020; on
+#: those of 19 cached held-out runs (``python -m benchmarks heldout``: the bent bracket 5, the
+#: dome 5, the cup 3, the flask 2, the tube 2, and the bunny scans cut by planes 2), 2 of the 106
+#: true ones were under 0.005 (0.0045 and 0.0030, plane cuts through the axis of the cup and of
+#: the flask), the next 0.022. Under it: the bracket's 5 wrong joins of one edge profile onto the
+#: other (scores 14.6-40, 0.53 D off) at 0.0002-0.0039, the tube's wrong bridge (17.4, 0.97 D
+#: off) and 6 wrong joins of the dome (twenty-ninth session's design measurements,
+#: BENCHMARKS.md). A seam whose square part is only half of it, the rest shaped (a notch in a
+#: straight cut of a plate), may still count as a section: the median lets up to half of the
+#: stations turn (a review's example; not seen in the runs).
 MAX_SECTION_ALIGNMENT = 0.005
 #: The seam residual that halves a join's score, in h (:func:`_score`).
 RMS_SCALE_H = 0.5
@@ -1157,10 +1159,10 @@ def _verified_join(da: MatchData, db: MatchData, a: int, b: int, ia: int, ib: in
     accepted, reason, check = v.accepted, v.reason, v.check
     ev = dict(v.evidence)
     score = verified_score(v, h)
-    why, ambiguous = _ambiguity(da, ia, db, ib, T, seam_a, seam_b, v.seam_length, score, h,
-                                sides, ev, judge=accepted)
+    ambiguity, ambiguous = _ambiguity(da, ia, db, ib, T, seam_a, seam_b, v.seam_length, score,
+                                      h, sides, ev, judge=accepted)
     if ambiguous:
-        accepted, check, reason = False, why, ambiguous
+        accepted, check, reason = False, ambiguity, ambiguous
     if accepted and score < MIN_SCORE:
         accepted, check = False, "evidence"
         reason = (f"too little evidence: score {score:.1f} < {MIN_SCORE:.0f} (the seam fits "

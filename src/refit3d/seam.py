@@ -665,14 +665,16 @@ def cross_slides(seam_points: np.ndarray, tangents: np.ndarray, points: np.ndarr
     stations' velocities off their tangents (``t · v = 0``, weighted by ``1 / slide^2``),
     in least squares, each kind of row averaged over its kind, at unit mean-square speed of
     the seam stations (a generalised eigenproblem of the 6 x 6 normal matrices, the
-    kinematic fit of Pottmann and Randrup). It is integrated exactly over `slide`, the RMS
-    displacement of the seam stations.
+    kinematic fit of Pottmann and Randrup). It is integrated exactly (the exponential of
+    the twist) over `slide`, which is so, to first order, the RMS displacement of the seam
+    stations.
 
     Parameters
     ----------
     seam_points, tangents : ndarray of shape (M, 3)
-        The seam's stations (M >= 3, in any order) and their unit tangents along the
-        contour (the Darboux frames' ``t``, :func:`station_frames`).
+        The seam's stations (M >= 3, in any order) and their tangents along the contour
+        (the Darboux frames' ``t``, :func:`station_frames`), normalised here; stations
+        whose tangent is zero or not finite are left out.
     points, normals : ndarray of shape (P, 3)
         The surface beside the seam and its unit normals (P >= 1).
     slide : float
@@ -685,10 +687,11 @@ def cross_slides(seam_points: np.ndarray, tangents: np.ndarray, points: np.ndarr
     alignment : float
         Median over the stations of ``cos^2`` of the angle between the tangent and the
         velocity (0: the motion moves the seam square across itself everywhere, as a
-        section; about 0.5 for a seam at random angles to it); NaN for fewer than 3 seam
-        stations.
+        section; about 0.5 for a seam at random angles to it within the tangent plane);
+        NaN for fewer than 3 stations with a tangent, or when the best motion stands still
+        at the seam.
     motions : ndarray of shape (2, 4, 4) or (0, 4, 4)
-        The motion either way, in the frame of the inputs; none for fewer than 3 stations.
+        The motion either way, in the frame of the inputs; none when the alignment is NaN.
 
     References
     ----------
@@ -697,8 +700,11 @@ def cross_slides(seam_points: np.ndarray, tangents: np.ndarray, points: np.ndarr
     """
     e = np.asarray(seam_points, dtype=np.float64)
     t = np.asarray(tangents, dtype=np.float64)
-    if len(e) < 3:
+    length = np.linalg.norm(t, axis=1) if len(t) else np.zeros(0)
+    keep = np.isfinite(length) & (length > 1e-12) & np.isfinite(e).all(axis=1)
+    if keep.sum() < 3:
         return float("nan"), np.empty((0, 4, 4))
+    e, t = e[keep], t[keep] / length[keep, None]
     frame, s, y = _kinematic_frame(e, points)
     size = frame[0, 0]
     eye = np.eye(3)
@@ -709,8 +715,7 @@ def cross_slides(seam_points: np.ndarray, tangents: np.ndarray, points: np.ndarr
     if x is None:
         return float("nan"), np.empty((0, 4, 4))
     v = np.cross(x[:3], s) + x[3:]
-    cos2 = np.sum(v * t, axis=1) ** 2 / np.maximum(np.sum(v * v, axis=1) * np.sum(t * t, axis=1),
-                                                   1e-300)
+    cos2 = np.sum(v * t, axis=1) ** 2 / np.maximum(np.sum(v * v, axis=1), 1e-300)
     return float(np.median(cos2)), _screw_motions(x, frame, slide)
 
 
@@ -883,7 +888,7 @@ def slide_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.nda
 def section_departure(points: np.ndarray, normals: np.ndarray, seam_points: np.ndarray,
                       tangents: np.ndarray, *, h: float, slide: float, radius: float,
                       floor: float = 0.0) -> tuple[float, float]:
-    """Whether a seam is a cross-section of a surface that continues itself.
+    """How nearly a seam is a cross-section of a surface that continues itself.
 
     The surface beside the seam (the fragment's points within `radius` of it) is moved by
     :func:`cross_slides`, the motion that best keeps it on itself while moving the seam
@@ -956,14 +961,9 @@ class _Band:
         near = np.isfinite(cKDTree(seam_points).query(p, distance_upper_bound=radius)[0])
         if near.sum() < 10:
             return None
-        band = cls(p, n, tree, near, 0.0, h)
-        _, k2 = tree.query(band.points, k=2)
-        scatter = max(band._offset(band.points, k2[:, 1]), floor, 1e-12 * h)
+        _, k2 = tree.query(p[near], k=2)
+        scatter = max(_plane_offset(p[near], p, n, k2[:, 1]), floor, 1e-12 * h)
         return cls(p, n, tree, near, scatter, h)
-
-    def _offset(self, q: np.ndarray, k: np.ndarray) -> float:
-        return float(np.median(np.abs(np.sum((q - self.all_points[k]) * self.all_normals[k],
-                                             axis=1))))
 
     def departure(self, M: np.ndarray) -> float:
         """The median distance of the band's points moved by `M` (4, 4) to the tangent plane
@@ -972,7 +972,14 @@ class _Band:
         q = self.points @ M[:3, :3].T + M[:3, 3]
         d, k = self.tree.query(q)
         on = d < 2.0 * self.h
-        return self._offset(q[on], k[on]) / self.scatter if on.sum() >= 10 else float("nan")
+        if on.sum() < 10:
+            return float("nan")
+        return _plane_offset(q[on], self.all_points, self.all_normals, k[on]) / self.scatter
+
+
+def _plane_offset(q: np.ndarray, points: np.ndarray, normals: np.ndarray, k: np.ndarray) -> float:
+    """The median distance of points `q` (K, 3) to the tangent planes of ``points[k]``."""
+    return float(np.median(np.abs(np.sum((q - points[k]) * normals[k], axis=1))))
 
 
 def seam_support(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
