@@ -47,6 +47,7 @@ __all__ = [
     "polish_assembly",
     "section_reason",
     "section_seam",
+    "seam_stations",
     "swap",
     "verify_edges",
 ]
@@ -681,7 +682,7 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
         (:func:`_smooth_seam`).
     """
     h = 0.5 * (da.h + db.h)
-    seam_a, seam_b, _ = _seam_stations(da.edges[ia], db.edges[ib], T, SEAM_TOL_H * h)
+    seam_a, seam_b, _ = seam_stations(da.edges[ia], db.edges[ib], T, SEAM_TOL_H * h)
     return _along_rim(da, ia, seam_a, db, ib, seam_b, seam_length, both=True)
 
 
@@ -833,7 +834,7 @@ def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
     return np.roll(idx, -start)
 
 
-def _seam_stations(ea: np.ndarray, eb: np.ndarray, T: np.ndarray,
+def seam_stations(ea: np.ndarray, eb: np.ndarray, T: np.ndarray,
                    tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where two edges ``(Ma, 3)`` and ``(Mb, 3)``, b moved by `T` ``(4, 4)`` (b -> a),
     pass within `tol` (coordinate units) of each other: the stations of a near b, the
@@ -858,7 +859,7 @@ def _seam_lcs(ca, cb, ea: np.ndarray, eb: np.ndarray, fa: np.ndarray, fb: np.nda
     """
     from refit3d import match
 
-    on_a, on_b, j_near = _seam_stations(ea, eb, T, tol)
+    on_a, on_b, j_near = seam_stations(ea, eb, T, tol)
     if len(on_a) < 2 or len(on_b) < 2:
         return np.empty((0, 2), dtype=np.int64), 0, 0.0, len(on_a), len(on_b), on_a, on_b
     seg_a = _cyclic_run(on_a, len(ca.s), ca.closed)

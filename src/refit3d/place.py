@@ -335,10 +335,7 @@ def _section(outline: Outline, db, eb: np.ndarray, fb: np.ndarray, T: np.ndarray
     of the fragment's edge stations `eb` (frames `fb`) moved by `T`, and those stations."""
     from refit3d import joins
 
-    moved = apply_transform(T, eb)
-    tol = joins.SEAM_TOL_H * h
-    on_b = np.isfinite(cKDTree(outline.stations).query(moved, distance_upper_bound=tol)[0])
-    on_a = np.isfinite(cKDTree(moved).query(outline.stations, distance_upper_bound=tol)[0])
+    on_a, on_b, _ = joins.seam_stations(outline.stations, eb, T, joins.SEAM_TOL_H * h)
     return joins.section_seam([(outline.points, outline.normals, outline.stations[on_a],
                                 outline.frames[on_a, 0]),
                                (db.points, db.normals, eb[on_b], fb[on_b, 0])], h=h)[0]
