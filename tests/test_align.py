@@ -364,6 +364,37 @@ def test_verify_rejects_hinged_mate(deg):
     assert v.evidence["bend_excess_deg"] > 25
 
 
+def test_verify_measures_a_slight_kink_that_it_accepts():
+    """B hinged 6 degrees about the straight seam: within ``max_normal_angle``, so the
+    verdict stands, but the evidence holds the kink (the plane bends nowhere on its own) and
+    the normals' tilt from the scatter (none on a noise-free plane), which the join's score
+    weighs (:func:`refit3d.joins._score`)."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    W = about_axis(np.radians(6.0), [0, 1, 0], np.zeros(3))
+    v = verify_join(A, NA, SA, B, NB, SB, W, h=h)
+    assert v.accepted, v.reason
+    assert v.evidence["bend_excess_deg"] == pytest.approx(6.0, abs=0.3)
+    assert v.evidence["normal_noise_deg"] < 1e-6
+    flat = verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=h)
+    assert flat.evidence["bend_excess_deg"] == pytest.approx(0.0, abs=0.1)
+
+
+def test_verify_records_the_normals_tilt_from_the_points_scatter():
+    """Noise of 0.2 h along the normal: the tilt it gives a disc's normal is
+    ``atan(scatter / r)`` over the continuity discs of radius ``local_radius h``."""
+    A, NA, SA, B, NB, SB, h = plane_halves()
+    rng = np.random.default_rng(1)
+    A, B = A.copy(), B.copy()
+    A[:, 2] += rng.normal(0.0, 0.2 * h, len(A))
+    B[:, 2] += rng.normal(0.0, 0.2 * h, len(B))
+    v = verify_join(A, NA, SA, B, NB, SB, np.eye(4), h=h)
+    assert v.accepted, v.reason
+    scatter = v.evidence["surface_noise_h"] * h
+    r = VerifyThresholds().local_radius * h
+    assert v.evidence["normal_noise_deg"] == pytest.approx(np.degrees(np.arctan(scatter / r)))
+    assert 1.0 < v.evidence["normal_noise_deg"] < 5.0
+
+
 @pytest.mark.parametrize("offset", [0.0, 0.1, 0.3])
 def test_surface_step_measures_the_offset_between_the_halves(offset):
     """B lifted `offset` h off A's plane (B in its own frame): the fitted step is the lift,

@@ -33,6 +33,26 @@ def test_score_rewards_seam_length_and_fill_and_halves_at_the_rms_and_step_scale
     assert joins._score(40.0, 0.0, h, 1.0, 0.0, scatter) == pytest.approx(base)
 
 
+def test_score_halves_at_a_kink_of_the_floor_plus_the_normals_tilt_from_the_scatter():
+    h, tilt = 2.0, 1.5  # degrees that the scatter tilts a disc's normal
+    unit = joins.BEND_FLOOR_DEG + joins.BEND_SCATTER * tilt
+    assert joins._score(40.0, 0.0, h, 1.0, bend=unit, bend_noise=tilt) == pytest.approx(10.0)
+    assert joins._score(40.0, 0.0, h, 1.0, bend=3 * unit, bend_noise=tilt) == pytest.approx(2.0)
+    # noise-free surfaces: the floor alone
+    assert joins._score(40.0, 0.0, h, 1.0, bend=joins.BEND_FLOOR_DEG) == pytest.approx(10.0)
+    # surfaces that bend less across the seam than on their own sides are not discounted
+    assert joins._score(40.0, 0.0, h, 1.0, bend=-5.0, bend_noise=tilt) == pytest.approx(20.0)
+
+
+def test_verified_score_discounts_the_kink_only_where_continuity_was_measured():
+    ev = {"fill_ok_fraction": 1.0, "surface_step_h": 0.0, "surface_noise_h": 0.0}
+    flat = SimpleNamespace(seam_length=40.0, rms=0.0, evidence=ev)
+    kinked = SimpleNamespace(seam_length=40.0, rms=0.0, evidence=dict(
+        ev, bend_excess_deg=joins.BEND_FLOOR_DEG, normal_noise_deg=0.0))
+    assert joins.verified_score(flat, 2.0) == pytest.approx(20.0)
+    assert joins.verified_score(kinked, 2.0) == pytest.approx(10.0)
+
+
 def test_contacts_find_edges_the_assembly_brought_together_without_a_join():
     # fragments 0-1 and 1-2 are joined; 0 and 2 end up side by side (a closed seam), 3 is
     # joined to 2 but lies far from 0

@@ -1196,7 +1196,8 @@ def verify_join(
     sel = np.flatnonzero(on_a)
     normal_agreement = 0.0
     side_fraction = 0.0
-    bend = {"normal_angle_deg": 90.0, "expected_bend_deg": 0.0, "bend_excess_deg": 90.0}
+    bend = {"normal_angle_deg": 90.0, "expected_bend_deg": 0.0, "bend_excess_deg": 90.0,
+            "normal_noise_deg": 0.0}
     n_valid = 0
     if sel.size:
         r = local_r
@@ -1223,9 +1224,11 @@ def verify_join(
             rate[ok2] = 0.5 * (_angle(na, na2)[ok2] / da[ok2] + _angle(nb, nb2)[ok2] / db[ok2])
             expected = rate * np.linalg.norm(ca - cb, axis=1)
             excess = ang - th.bend_allowance * expected
+            # the tilt that the points' scatter about the surfaces gives a disc's normal
             bend = {"normal_angle_deg": float(np.median(ang)),
                     "expected_bend_deg": float(np.median(expected)),
-                    "bend_excess_deg": float(np.median(excess))}
+                    "bend_excess_deg": float(np.median(excess)),
+                    "normal_noise_deg": float(np.degrees(np.arctan2(scatter, r)))}
             # Sides: the offsets of the two disc centroids from the station, in A's tangent
             # plane. Together A's and B's parts of a disc make a whole disc centred on the
             # station, so for a true join the offsets point opposite ways however the seam

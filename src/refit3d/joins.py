@@ -321,6 +321,23 @@ RMS_SCALE_H = 0.5
 #: measurements).
 STEP_FLOOR_H = 0.05
 STEP_SCATTER = 2.0
+#: A kink between the two surfaces at the seam, the angle of their normals beyond the bend
+#: the surfaces show on their own (``bend_excess_deg`` of :func:`refit3d.align.verify_join`),
+#: of ``BEND_FLOOR_DEG`` plus ``BEND_SCATTER`` times the tilt that the points' scatter gives
+#: a disc's normal (``normal_noise_deg``: ``atan(scatter / r)`` over the continuity discs of
+#: radius ``r``) halves a join's score (:func:`_score`). Verification refuses only kinks
+#: over 25 degrees (``max_normal_angle``), yet true joins stay within a few: on the accepted
+#: candidates of 35 cached generator vessels (31 of 12 pieces at 30,000 points, 4 of 24 at
+#: 100,000; noise 0.05-0.2 % of D) the 99th percentile of the true ones' excess was 0.8 / 2.6
+#: / 3.1 degrees at 0.05 / 0.1 / 0.2 % noise, that of the wrong ones' upper quarter above
+#: 3; on the bent bracket cut by planes (``python -m benchmarks heldout``, 0.1 %, seed 0) a
+#: half turn about the bend (33.3, 0.24 D off) outscored the true join of the same pair (30.2)
+#: with a kink of 4.4 degrees against -0.9. The factor raised the AUC of the score (true
+#: against wrong) from 0.896 to 0.904 on those candidates and from 0.878 to 0.886 on those of
+#: 40 cached held-out runs (floors of 1 and 3 degrees, factors of 1 and 3: 0.900-0.905 and
+#: 0.869-0.890; thirtieth session's design measurements, BENCHMARKS.md).
+BEND_FLOOR_DEG = 2.0
+BEND_SCATTER = 2.0
 #: Least score of an accepted join: the equivalent of 10 spacings of seam that fit
 #: exactly (:func:`_score`). Below it a fit is too short to tell a join from a
 #: coincidence. On the candidates of five 12-piece vessels that survive :func:`exclusive`,
@@ -793,16 +810,19 @@ def normal_neighbours(sigma: float, h: float) -> int:
 
 
 def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float = 0.0,
-           scatter: float = 0.0) -> float:
+           scatter: float = 0.0, bend: float = 0.0, bend_noise: float = 0.0) -> float:
     """Ranking score of a join, comparable across fragment pairs (higher is better).
 
-    ``(seam / h) * fill_ok / (1 + (rms / (RMS_SCALE_H h))^2) / (1 + z^2)``: the length of
-    the aligned seam in spacings, times the fraction of it where the two outlines fill each
-    other (:func:`refit3d.align.verify_join`), discounted by the seam residual and by the
-    step between the two surfaces at the seam, ``z = step / (STEP_FLOOR_H h +
+    ``(seam / h) * fill_ok / (1 + (rms / (RMS_SCALE_H h))^2) / (1 + z^2) / (1 + y^2)``: the
+    length of the aligned seam in spacings, times the fraction of it where the two outlines
+    fill each other (:func:`refit3d.align.verify_join`), discounted by the seam residual, by
+    the step between the two surfaces at the seam, ``z = step / (STEP_FLOOR_H h +
     STEP_SCATTER * scatter)`` (:func:`refit3d.align.surface_step`: B's median offset from
     A's surface and the points' scatter about the fitted surfaces; coordinate units, like
-    `seam_length`, `rms` and `h`). On the verified candidates of two 12-piece vessels the
+    `seam_length`, `rms` and `h`), and by the kink between them, ``y = max(bend, 0) /
+    (BEND_FLOOR_DEG + BEND_SCATTER * bend_noise)`` (the normals' angle at the seam beyond the
+    surfaces' own bend and the tilt the scatter gives a normal, degrees; see
+    ``BEND_SCATTER``). On the verified candidates of two 12-piece vessels the
     first three factors ranked true joins above false ones with an AUC of 0.88 and 0.98
     (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and 0.90; xi along the
     seam lowered the AUC, so it is reported but not scored). The step factor raised the AUC
@@ -811,17 +831,20 @@ def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float
     ``STEP_SCATTER``.
     """
     z = step / (STEP_FLOOR_H * h + STEP_SCATTER * scatter)
+    y = max(bend, 0.0) / (BEND_FLOOR_DEG + BEND_SCATTER * bend_noise)
     return float(seam_length / h * fill_ok / (1.0 + (rms / (RMS_SCALE_H * h)) ** 2)
-                 / (1.0 + z * z))
+                 / (1.0 + z * z) / (1.0 + y * y))
 
 
 def verified_score(v: Verification, h: float) -> float:
     """:func:`_score` of a verdict of :func:`refit3d.align.verify_join` drawn at point
-    spacing `h` (coordinate units)."""
+    spacing `h` (coordinate units). A verdict that stopped before the surfaces' continuity
+    was measured (its outlines do not fill each other) has no kink to discount."""
     ev = v.evidence
     return _score(v.seam_length, v.rms, h, float(ev.get("fill_ok_fraction", 0.0)),
                   h * float(ev.get("surface_step_h", 0.0)),
-                  h * float(ev.get("surface_noise_h", 0.0)))
+                  h * float(ev.get("surface_noise_h", 0.0)),
+                  float(ev.get("bend_excess_deg", 0.0)), float(ev.get("normal_noise_deg", 0.0)))
 
 
 def _cyclic_run(idx: np.ndarray, m: int, closed: bool) -> np.ndarray:
