@@ -432,6 +432,54 @@ def test_a_join_of_a_bent_sheets_edge_profile_onto_the_other_is_a_section():
     assert "cross-section" in profile[0].reason
 
 
+def test_a_half_turn_about_a_bent_sheets_bend_scores_below_the_true_join_for_its_kink():
+    # the bracket cut by planes into 6 (python -m benchmarks heldout, noise 0.1 %, seed 0),
+    # matched as the pipeline matches it (centred, in the context of all six fragments):
+    # piece 4 half turned about the bend fits piece 2 over a longer seam than its true
+    # join, but the surfaces meet at a kink of 4.4 degrees; the kink's discount ranks the
+    # true join first (without it the half turn scored 33.3 against 30.2)
+    from benchmarks.bench_heldout import held_out_cloud
+
+    from refit3d import pipeline, synth
+    from refit3d.io import Fragment
+
+    pts, iso = held_out_cloud("bracket", 30000, 0.001, "normal", 0)
+    v = synth.break_scan(pts, pieces=6, noise=iso, seed=0, fracture="straight")
+    names = [n for n, _ in v.pieces]
+    frags, centres = zip(*[pipeline.centred(Fragment(name=n, file=f"{n}.ply", points=p))
+                           for n, p in v.pieces], strict=True)
+    feats = [pipeline.fragment_features(f, pipeline.Params()) for f in frags]
+    data = joins.with_set_crowding(joins.with_rims(
+        [joins.match_data(f, ft) for f, ft in zip(frags, feats, strict=True)]))
+    a, b = names.index("piece_02"), names.index("piece_04")
+    scale = joins.feature_scale(feats)
+    if joins.content_key(frags[a].points) < joins.content_key(frags[b].points):
+        found = joins.candidate_joins(data[a], data[b], a, b, scale)
+    else:  # matched in the order of the fragments' content, as the pipeline does
+        found = [joins.swap(j) for j in joins.candidate_joins(data[b], data[a], b, a, scale)]
+
+    def shift(c):
+        M = np.eye(4)
+        M[:3, 3] = c
+        return M
+
+    pose = {p["name"]: np.asarray(p["pose"]) for p in v.ground_truth["pieces"]}
+    true = (shift(-centres[a]) @ np.linalg.inv(pose["piece_02"]) @ pose["piece_04"]
+            @ shift(centres[b]))
+    q = frags[b].points[::20]
+
+    def error(j):  # RMS displacement of b from its true place, in diameters
+        d = q @ (j.transform[:3, :3] - true[:3, :3]).T + j.transform[:3, 3] - true[:3, 3]
+        return np.sqrt(np.mean(np.sum(d * d, axis=1))) / v.ground_truth["diameter"]
+
+    accepted = [j for j in found if j.accepted]
+    assert accepted and error(accepted[0]) < 0.01
+    assert accepted[0].evidence["bend_excess_deg"] < 1.0
+    turned = [j for j in accepted if 0.2 < error(j) < 0.3]
+    assert turned and turned[0].evidence["bend_excess_deg"] > 3.0
+    assert turned[0].score < accepted[0].score
+
+
 def test_section_seam_needs_both_sides_to_be_sections():
     # the end profile of an extruded parabolic sheet, on both sides (the sheet and its
     # copy beyond the end): a section; with one side a sheet that has no motion of its

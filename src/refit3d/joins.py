@@ -332,10 +332,16 @@ STEP_SCATTER = 2.0
 #: / 3.1 degrees at 0.05 / 0.1 / 0.2 % noise, that of the wrong ones' upper quarter above
 #: 3; on the bent bracket cut by planes (``python -m benchmarks heldout``, 0.1 %, seed 0) a
 #: half turn about the bend (33.3, 0.24 D off) outscored the true join of the same pair (30.2)
-#: with a kink of 4.4 degrees against -0.9. The factor raised the AUC of the score (true
-#: against wrong) from 0.896 to 0.904 on those candidates and from 0.878 to 0.886 on those of
-#: 40 cached held-out runs (floors of 1 and 3 degrees, factors of 1 and 3: 0.900-0.905 and
-#: 0.869-0.890; thirtieth session's design measurements, BENCHMARKS.md).
+#: with a kink of 4.4 degrees against -0.9. The factor (the discs' radius taken as 4 h)
+#: raised the AUC of the score (true against wrong) from 0.896 to 0.904 on those candidates
+#: (4481; 2 true ones fell under ``MIN_SCORE``, and 509 wrong ones) and from 0.850 to 0.866 on
+#: those of 75 cached held-out runs (831; 2 and 154); floors of 1-3 degrees and factors of
+#: 1-3 gave 0.900-0.905 and 0.851-0.870. Replayed through the assembly, the plane cuts of
+#: the held-out objects (56 runs) went from 17 false joins to 7 (the bracket 12 to 5, part
+#: accuracy 0.199 -> 0.208), the 35 generator vessels kept none, two plates lost part
+#: accuracy (1.000 -> 0.833, 0.667 -> 0.417: other true joins taken first, then a component
+#: a little off or not placed) and a vase gained (0.917 -> 1.000; thirtieth session's design
+#: measurements, BENCHMARKS.md).
 BEND_FLOOR_DEG = 2.0
 BEND_SCATTER = 2.0
 #: Least score of an accepted join: the equivalent of 10 spacings of seam that fit
