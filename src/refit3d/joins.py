@@ -341,9 +341,10 @@ STEP_SCATTER = 2.0
 #: accuracy 0.199 -> 0.208), the 35 generator vessels kept none, two plates lost part
 #: accuracy (1.000 -> 0.833, 0.667 -> 0.417: other true joins taken first, then a component
 #: a little off or not placed) and a vase gained (0.917 -> 1.000; thirtieth session's design
-#: measurements, BENCHMARKS.md). It costs true joins along a crease of the object (a jar's
-#: shoulder, a foot ring), where the normals part by more than either surface predicts on its
-#: own, as they would at a hinge: the jar in 12 pieces at 0.2 % (seed 2) lost such a join
+#: measurements, BENCHMARKS.md). It costs true joins along a crease of the object (where a
+#: jar's flat base meets its wall), where the normals part by more than either surface
+#: predicts on its own, as they would at a hinge: the jar in 12 pieces at 0.2 % (seed 2) lost
+#: such a join
 #: (kink 17.9 degrees, 23.7 -> under ``MIN_SCORE``) and four fragments with it (1.000 ->
 #: 0.583). Seams along a crease are rare: of the 552 true joins surveyed, 2 had kinks over 5
 #: degrees (one seam of a vase, along a crease, at two noise levels).
