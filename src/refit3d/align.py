@@ -1021,7 +1021,10 @@ def verify_join(
     stations): ``surface_step_h``, the median offset of B from A's surface, and
     ``surface_noise_h``, the median scatter of the points about the fitted surfaces, both
     in h (0 when no station has enough points of both), with ``step_stations`` fits. It
-    is not a test: the join's score weighs it (:func:`refit3d.joins._score`).
+    is not a test: the join's score weighs it (:func:`refit3d.joins._score`). So it weighs
+    the kink that test 3 measures, ``bend_excess_deg`` (the normals' median angle beyond
+    ``bend_allowance`` times the surfaces' own bend), against ``normal_noise_deg``,
+    ``atan(scatter / r)`` over the continuity discs' radius ``r`` (0 without a step fit).
 
     The tests are applied in the order 1 (seam length, then residual), 2, 4, 3; the first
     that fails gives `reason`, and the tests after it are not run (their numbers are absent

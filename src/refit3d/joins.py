@@ -321,33 +321,32 @@ RMS_SCALE_H = 0.5
 #: measurements).
 STEP_FLOOR_H = 0.05
 STEP_SCATTER = 2.0
-#: A kink between the two surfaces at the seam, the angle of their normals beyond the bend
-#: the surfaces show on their own (``bend_excess_deg`` of :func:`refit3d.align.verify_join`),
-#: of ``BEND_FLOOR_DEG`` plus ``BEND_SCATTER`` times the tilt that the points' scatter gives
-#: a disc's normal (``normal_noise_deg``: ``atan(scatter / r)`` over the continuity discs of
-#: radius ``r``) halves a join's score (:func:`_score`). Verification refuses only kinks
-#: over 25 degrees (``max_normal_angle``), yet true joins stay within a few: on the accepted
-#: candidates of 35 cached generator vessels (31 of 12 pieces at 30,000 points, 4 of 24 at
-#: 100,000; noise 0.05-0.2 % of D) the 99th percentile of the true ones' excess was 0.8 / 2.6
-#: / 3.1 degrees at 0.05 / 0.1 / 0.2 % noise, that of the wrong ones' upper quarter above
-#: 3; on the bent bracket cut by planes (``python -m benchmarks heldout``, 0.1 %, seed 0) a
-#: half turn about the bend (33.3, 0.24 D off) outscored the true join of the same pair (30.2)
-#: with a kink of 4.4 degrees against -0.9. The factor (the discs' radius taken as 4 h)
-#: raised the AUC of the score (true against wrong) from 0.896 to 0.904 on those candidates
-#: (4481; 2 true ones fell under ``MIN_SCORE``, and 509 wrong ones) and from 0.850 to 0.866 on
-#: those of 75 cached held-out runs (831; 2 and 154); floors of 1-3 degrees and factors of
-#: 1-3 gave 0.900-0.905 and 0.851-0.870. Replayed through the assembly, the plane cuts of
-#: the held-out objects (56 runs) went from 17 false joins to 7 (the bracket 12 to 5, part
-#: accuracy 0.199 -> 0.208), the 35 generator vessels kept none, two plates lost part
-#: accuracy (1.000 -> 0.833, 0.667 -> 0.417: other true joins taken first, then a component
-#: a little off or not placed) and a vase gained (0.917 -> 1.000; thirtieth session's design
-#: measurements, BENCHMARKS.md). It costs true joins along a crease of the object (where a
-#: jar's flat base meets its wall), where the normals part by more than either surface
-#: predicts on its own, as they would at a hinge: the jar in 12 pieces at 0.2 % (seed 2) lost
-#: such a join
-#: (kink 17.9 degrees, 23.7 -> under ``MIN_SCORE``) and four fragments with it (1.000 ->
-#: 0.583). Seams along a crease are rare: of the 552 true joins surveyed, 2 had kinks over 5
-#: degrees (one seam of a vase, along a crease, at two noise levels).
+#: A kink between the two surfaces at the seam, the angle of their normals beyond 1.5 times the bend
+#: the surfaces show on their own (``bend_excess_deg`` of :func:`refit3d.align.verify_join`), of
+#: ``BEND_FLOOR_DEG`` plus ``BEND_SCATTER`` times ``normal_noise_deg`` (``atan(scatter / r)``, the
+#: points' scatter about the surfaces over the radius ``r`` of the continuity discs: a scale of how
+#: much the noise tilts the normals, not the statistical error of a disc's fitted normal) halves a
+#: join's score (:func:`_score`). Verification refuses only kinks over 25 degrees
+#: (``max_normal_angle``), yet true joins stay within a few: on the accepted candidates of 35 cached
+#: generator vessels (31 of 12 pieces at 30,000 points, 4 of 24 at 100,000; noise 0.05-0.2 % of D)
+#: the 99th percentile of the true ones' excess was 0.8 / 2.6 / 3.1 degrees at 0.05 / 0.1 / 0.2 %
+#: noise, while a quarter of the wrong ones (461 of 3929) had more than 3; on the bent bracket cut
+#: by planes (``python -m benchmarks heldout``, 0.1 %, seed 0) a half turn about the bend (33.3,
+#: 0.24 D off) outscored the true join of the same pair (30.2) with a kink of 4.4 degrees against
+#: -0.9. The factor (the discs' radius taken as 4 h) raised the AUC of the score (true against
+#: wrong) from 0.896 to 0.904 on those candidates (4481; 2 true ones fell under ``MIN_SCORE``, and
+#: 509 wrong ones) and from 0.850 to 0.866 on those of 75 cached held-out runs (831; 2 and 154);
+#: floors of 1-3 degrees and factors of 1-3 gave 0.900-0.905 and 0.851-0.870. Replayed through the
+#: assembly, the plane cuts of the held-out objects (56 runs) went from 17 false joins to 7 (the
+#: bracket 12 to 5, part accuracy 0.199 -> 0.208), the 35 generator vessels kept none, two plates
+#: lost part accuracy (1.000 -> 0.833, 0.667 -> 0.417: other true joins taken first, then a
+#: component a little off or not placed) and a vase gained (0.917 -> 1.000; thirtieth session's
+#: design measurements, BENCHMARKS.md). It costs true joins along a crease of the object (where a
+#: jar's flat base meets its wall), where the normals part by more than either surface predicts on
+#: its own, as they would at a hinge: the jar in 12 pieces at 0.2 % (seed 2) lost such a join (kink
+#: 17.9 degrees, 23.7 -> under ``MIN_SCORE``) and four fragments with it (1.000 -> 0.583). Seams
+#: along a crease are rare: of the 552 true joins surveyed, 2 had kinks over 5 degrees (one seam of
+#: a vase, along a crease, at two noise levels).
 BEND_FLOOR_DEG = 2.0
 BEND_SCATTER = 2.0
 #: Least score of an accepted join: the equivalent of 10 spacings of seam that fit
@@ -832,10 +831,11 @@ def _score(seam_length: float, rms: float, h: float, fill_ok: float, step: float
     STEP_SCATTER * scatter)`` (:func:`refit3d.align.surface_step`: B's median offset from
     A's surface and the points' scatter about the fitted surfaces; coordinate units, like
     `seam_length`, `rms` and `h`), and by the kink between them, ``y = max(bend, 0) /
-    (BEND_FLOOR_DEG + BEND_SCATTER * bend_noise)`` (the normals' angle at the seam beyond the
-    surfaces' own bend and the tilt the scatter gives a normal, degrees; see
-    ``BEND_SCATTER``). On the verified candidates of two 12-piece vessels the
-    first three factors ranked true joins above false ones with an AUC of 0.88 and 0.98
+    (BEND_FLOOR_DEG + BEND_SCATTER * bend_noise)`` (the normals' angle at the seam beyond 1.5
+    times the surfaces' own bend, and the scale of the normals' tilt from the scatter,
+    ``atan(scatter / r)``; degrees; see ``BEND_FLOOR_DEG``). On the verified candidates of
+    two 12-piece vessels the length, fill and residual factors ranked true joins above
+    false ones with an AUC of 0.88 and 0.98
     (the earlier ``seam * (1 + xi) / 2 / (1 + (rms / h)^2)``: 0.82 and 0.90; xi along the
     seam lowered the AUC, so it is reported but not scored). The step factor raised the AUC
     on the accepted candidates of 49 cached 12-piece vessels from 0.912 to 0.952 (noise 0:

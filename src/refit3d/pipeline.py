@@ -806,7 +806,10 @@ def _still_soft(j: Join, data: list, keys: list, rechecked: dict, refused: dict)
     (:func:`refit3d.joins.recheck_soft`: the surfaces continue across its seam, which is
     not a smooth one that slides along itself), verified in the order it was matched in
     (:func:`_pair_task`). The verdict is remembered in `rechecked`; a join that fails is
-    put in `refused` (by ``id``) with the test it fails."""
+    put in `refused` (by ``id``) with the test it fails. A join rejected for its fill keeps
+    the score it was matched with, which lacks the kink's discount
+    (:data:`refit3d.joins.BEND_FLOOR_DEG`: verification stopped before the kink was
+    measured); the recheck measures the kink but uses it only in the slide test."""
     from refit3d.joins import recheck_soft
 
     if j.check != "fill":
