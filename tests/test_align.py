@@ -380,7 +380,7 @@ def test_verify_measures_a_slight_kink_that_it_accepts():
 
 
 def test_verify_records_the_normals_tilt_from_the_points_scatter():
-    """Noise of 0.2 h along the normal: the tilt it gives a disc's normal is
+    """Noise of 0.2 h along the normal: the scale of the tilt it gives the normals is
     ``atan(scatter / r)`` over the continuity discs of radius ``local_radius h``."""
     A, NA, SA, B, NB, SB, h = plane_halves()
     rng = np.random.default_rng(1)

@@ -1227,7 +1227,7 @@ def verify_join(
             rate[ok2] = 0.5 * (_angle(na, na2)[ok2] / da[ok2] + _angle(nb, nb2)[ok2] / db[ok2])
             expected = rate * np.linalg.norm(ca - cb, axis=1)
             excess = ang - th.bend_allowance * expected
-            # the tilt that the points' scatter about the surfaces gives a disc's normal
+            # a scale of how far the points' scatter about the surfaces tilts a disc's normal
             bend = {"normal_angle_deg": float(np.median(ang)),
                     "expected_bend_deg": float(np.median(expected)),
                     "bend_excess_deg": float(np.median(excess)),
