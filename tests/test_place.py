@@ -69,6 +69,23 @@ def test_outline_support_counts_the_stations_along_the_outline():
     np.testing.assert_allclose(sup, [40.0, 0.0], atol=1e-9)
 
 
+def test_a_placement_stands_only_with_a_lead_over_its_rival():
+    def p(score, runner_up):
+        return place.Placement(transform=np.eye(4), score=score, verification=None,
+                               runner_up=runner_up)
+
+    assert place.PLACE_MARGIN == joins.MIN_SCORE
+    # the held-out bowl's false placement (plane cuts, 12 pieces at 0.1 %, seed 0): 26.6
+    # against a rival 22 h away at 17.4, within the ratio but 9.2 ahead
+    assert not place.stands(p(26.6, 17.4))
+    # a true one on the held-out bracket: 31.7 against 21.4, 10.3 ahead
+    assert place.stands(p(31.7, 21.4))
+    # the ratio still binds where the lead would do: 120 against 110
+    assert not place.stands(p(120.0, 110.0))
+    assert place.stands(p(25.0, 0.0)) and not place.stands(p(19.9, 0.0))
+    assert not place.stands(None)
+
+
 @pytest.fixture(scope="module")
 def jar():
     """A jar in 8 pieces, prepared for matching as the pipeline does, with true poses."""

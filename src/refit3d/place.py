@@ -13,7 +13,8 @@ outline lies along the free outline; the best distinct ones polished against the
 component's surfaces (:func:`refit3d.seam.polish_sides`) and verified against the union of
 its fragments (:func:`refit3d.align.verify_join`: one seam, no overlap with any of them,
 jigsaw fill, continuity). A placement stands only when it scores as much as a join that
-needs no corroboration and no distinct placement nearly as good remains.
+needs no corroboration and no distinct placement nearly as good remains: none within 90 %
+of its score, nor within the evidence any join needs (``MIN_SCORE``).
 
 The same search audits a fragment that one join holds in a component where it meets
 nothing else (:func:`elsewhere`): placed against the rest of its component, does it fit
@@ -29,6 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from refit3d.align import Verification, apply_transform
+from refit3d.joins import MIN_SCORE
 
 __all__ = ["Outline", "Placement", "Target", "elsewhere", "free_outline", "outline_support",
            "parameters", "place", "place_left_out", "stands", "target"]
@@ -42,8 +44,16 @@ PLACEMENTS_VERIFIED = 10
 #: A placement stands at this score: as much as a pairwise join that needs no
 #: corroboration (:data:`refit3d.pipeline.MIN_UNCORROBORATED_SCORE`).
 MIN_PLACE_SCORE = 20.0
-#: ... and when no distinct verified placement scores this fraction of it.
+#: ... and when no distinct verified placement scores this fraction of it,
 PLACE_AMBIGUITY = 0.9
+#: ... nor comes within this much of it: the lead over the best distinct rival must itself be
+#: as much evidence as any join needs (:data:`refit3d.joins.MIN_SCORE`; the scores add up
+#: evidence along the seam, so a lead is a difference). Of the 5 false joins placed against
+#: free outlines in the replays of the 56 held-out plane-cut runs (``python -m benchmarks
+#: heldout --fracture straight``), 3 led their rivals by 6.3-9.2 (scores 20.8-29.1, rivals
+#: 15-103 h away); the true placements led by 10.3 or more but for one, 22.0 against a rival
+#: 63 h away at 17.6 (the generator's bowl, 12 pieces at 0.2 %, seed 0; BENCHMARKS.md).
+PLACE_MARGIN = MIN_SCORE
 #: Moved stations per kd-tree query of :func:`outline_support` (bounds its memory).
 SUPPORT_CHUNK = 200_000
 
@@ -125,6 +135,7 @@ class Placement:
 def parameters() -> dict:
     """The constants of placement, ``{name: value}``, for the report's parameters."""
     return {"place_min_score": MIN_PLACE_SCORE, "place_ambiguity": PLACE_AMBIGUITY,
+            "place_margin": PLACE_MARGIN,
             "place_verified": PLACEMENTS_VERIFIED,
             "place_proposal_steps": [PROPOSAL_STEP_OUTLINE, PROPOSAL_STEP_FRAGMENT]}
 
@@ -354,10 +365,10 @@ def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
 def stands(p: Placement | None) -> bool:
     """Whether placement `p` (:func:`place`) is strong and unambiguous enough to place the
     fragment: a score of at least ``MIN_PLACE_SCORE`` (as much as a pairwise join that
-    needs no corroboration), and its runner-up under ``PLACE_AMBIGUITY`` of it. False for
-    None."""
+    needs no corroboration), its runner-up under ``PLACE_AMBIGUITY`` of it and at least
+    ``PLACE_MARGIN`` under it. False for None."""
     return p is not None and p.score >= MIN_PLACE_SCORE and \
-        p.runner_up < PLACE_AMBIGUITY * p.score
+        p.runner_up < PLACE_AMBIGUITY * p.score and p.score - p.runner_up >= PLACE_MARGIN
 
 
 def elsewhere(poses: np.ndarray, members: Sequence[int], x: int, data: Sequence, *,
