@@ -1,7 +1,7 @@
 """How precisely does a join's polish keep the true pose? (issue 6: pairwise precision)
 
 ``python -m benchmarks polish [--shapes bowl jar] [--noise 0.0005 0.002] [--pieces 12]
-[--seeds 1] [--plane-radius 1.5 3.0]``
+[--seeds 1] [--plane-radius 1.5 3.0] [--objective one-sided symmetric]``
 
 Part accuracy asks for every piece within 1 % of the diameter, so a chain of joins can only
 pass if each join is good to a fraction of that. Here every true neighbour pair with a
@@ -42,7 +42,8 @@ def _seam_pair(da: joins.MatchData, db: joins.MatchData, T: np.ndarray, h: float
 
 
 def drifts(shape: str, noise: float, pieces: int, seed: int, radii: list) -> dict:
-    """Per plane radius: rows (drift / D, hinge, tilt, yaw in degrees) over the true pairs."""
+    """Per ``(plane radius, symmetric)`` of `radii`: rows (drift / D, hinge, tilt, yaw in
+    degrees) over the true pairs."""
     v = synth.make_broken_vessel(shape=shape, pieces=pieces, noise=noise, seed=seed)
     frags = [Fragment(name=n, file=f"{n}.ply", points=p) for n, p in v.pieces]
     feats = [pipeline.fragment_features(f, pipeline.Params()) for f in frags]
@@ -69,7 +70,7 @@ def drifts(shape: str, noise: float, pieces: int, seed: int, radii: list) -> dic
         across = np.cross(normal, chord)
         for r in radii:
             T = seam.polish_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
-                                 db.edges[ib], Tt, h=h, plane_radius=r)
+                                 db.edges[ib], Tt, h=h, plane_radius=r[0], symmetric=r[1])
             E = T @ np.linalg.inv(Tt)
             rv = np.degrees(Rotation.from_matrix(E[:3, :3]).as_rotvec())
             p = db.points
@@ -86,22 +87,28 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--pieces", type=int, default=12)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--plane-radius", nargs="+", type=float, default=[1.5, 3.0])
+    ap.add_argument("--objective", nargs="+", choices=["one-sided", "symmetric"],
+                    default=["one-sided", "symmetric"],
+                    help="point-to-plane against the other's tangent plane, or the symmetric "
+                         "objective (seam.seam_rows)")
     a = ap.parse_args(argv)
+    variants = [(r, o == "symmetric") for o in a.objective for r in a.plane_radius]
     rows = []
     for noise in a.noise:
-        acc: dict = {r: [] for r in a.plane_radius}
+        acc: dict = {r: [] for r in variants}
         for shape in a.shapes:
             for seed in range(a.seeds):
-                for r, vals in drifts(shape, noise, a.pieces, seed, a.plane_radius).items():
+                for r, vals in drifts(shape, noise, a.pieces, seed, variants).items():
                     acc[r] += vals
-        for r, vals in acc.items():
+        for (r, sym), vals in acc.items():
             x = np.array(vals)
-            rows.append([noise, r, len(x), f"{100 * np.median(x[:, 0]):.2f}",
+            rows.append([noise, "symmetric" if sym else "one-sided", r, len(x),
+                         f"{100 * np.median(x[:, 0]):.2f}",
                          f"{100 * np.mean(x[:, 0]):.2f}", f"{np.mean(x[:, 0] < 0.005):.2f}",
                          f"{np.mean(x[:, 1]):.2f}", f"{np.mean(x[:, 2]):.2f}",
                          f"{np.mean(x[:, 3]):.2f}"])
             print(rows[-1], flush=True)
-    header = ["noise (x D)", "plane radius (h)", "joins", "median drift (% D)",
+    header = ["noise (x D)", "objective", "plane radius (h)", "joins", "median drift (% D)",
               "mean drift (% D)", "under 0.5 % D", "hinge (deg)", "tilt (deg)", "yaw (deg)"]
     record("Polish precision from the true pose", markdown_table(header, rows),
            notes=f"Shapes {', '.join(a.shapes)}, {a.pieces} pieces, seeds 0..{a.seeds - 1}; "

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from _helpers import noisy_sheet
 from refit3d import seam
+from refit3d.align import small_motion
 
 
 def _disc(n=4000, radius=20.0, seed=0):
@@ -219,6 +220,60 @@ def test_polish_join_recovers_a_perturbed_true_motion():
     far = seam.polish_join(pa, na, ea, pb, nb, eb, start @ T, h=1.0, plane_radius=3.0)
     E_far = far @ np.linalg.inv(T)
     assert np.degrees(Rotation.from_matrix(E_far[:3, :3]).magnitude()) > 0.4
+
+
+def _cylinder_halves(radius=20.0, h=0.5, seed=0):
+    """Two halves of a cylinder (axis z, radius 40 h) cut along the generator x = radius,
+    y = 0, each 0.6 rad wide and 30 long: seam sides, with exact normals and edge."""
+    rng = np.random.default_rng(seed)
+    zs = np.arange(0.0, 30.0, 0.9 * h)
+    edge = np.column_stack([np.full_like(zs, radius), 0 * zs, zs])
+
+    def half(lo, hi):
+        th, z = rng.uniform(lo, hi, 6000), rng.uniform(0.0, 30.0, 6000)
+        p = np.column_stack([radius * np.cos(th), radius * np.sin(th), z])
+        n = np.column_stack([np.cos(th), np.sin(th), 0 * th])
+        return seam.seam_side(p, n, edge, h=h)
+
+    return half(-0.6, 0.0), half(0.0, 0.6)
+
+
+def _hinge(degrees, radius=20.0):
+    """A turn of b about the seam line (x = radius, y = 0, along z)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.0, 0.0, np.radians(degrees)]).as_matrix()
+    T[:3, 3] = np.array([radius, 0.0, 0.0]) - T[:3, :3] @ [radius, 0.0, 0.0]
+    return T
+
+
+def test_the_symmetric_objective_keeps_a_curved_seams_hinge_where_tangent_planes_bend_it():
+    a, b = _cylinder_halves()
+    h = 0.5
+
+    def hinge_after(**kw):
+        T = seam.polish_sides(a, b, _hinge(1.0), h=h, iterations=30, **kw)
+        return np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+
+    # tangent planes: a point d across the seam lies kappa d^2 / 2 off the other's, and
+    # the hinge turns by about kappa d / 2 (kappa = 1 / 40 h): more, the farther the pairs
+    assert abs(hinge_after(plane_radius=1.5)) > 0.5
+    assert abs(hinge_after(plane_radius=5.0)) > 2.0
+    # the chord of an arc is perpendicular to the sum of its ends' normals: no bias
+    for r in (1.5, 5.0):
+        assert abs(hinge_after(plane_radius=r, symmetric=True)) < 0.01
+
+
+def test_symmetric_seam_rows_are_the_derivative_of_their_residuals():
+    a, b = _cylinder_halves()
+    T = _hinge(0.5)
+    J, r = seam.seam_rows(a, b, T, h=0.5, plane_radius=5.0, symmetric=True)
+    for k in range(6):
+        x = np.zeros(6)
+        x[k] = 1e-6
+        J2, r2 = seam.seam_rows(a, b, small_motion(x) @ T, h=0.5, plane_radius=5.0,
+                                symmetric=True)
+        assert len(r2) == len(r)  # the same pairs
+        np.testing.assert_allclose((r - r2) / 1e-6, J[:, k], atol=1e-3 * np.abs(J[:, k]).max())
 
 
 def test_polish_sides_is_polish_join_on_prebuilt_sides():

@@ -57,6 +57,16 @@ MAX_CHECK_POINTS = 6000
 #: Gauss-Newton steps of :func:`polish_assembly`, and steps between its contact searches.
 POLISH_ITERATIONS = 12
 POLISH_RECONTACT = 4
+#: :func:`polish_assembly` pairs each fragment's points with the other's within this many
+#: spacings (``plane_radius`` of :func:`refit3d.seam.seam_rows`), in the symmetric
+#: objective. Against the other's tangent plane (the pairwise polish), a point d across the
+#: seam of a surface curving by kappa turns the hinge by ``kappa d / 2`` (a cylinder of
+#: radius 40 h: 0.9 degrees with pairs up to 1.5 h, 2.8 with 5 h); the symmetric objective
+#: is unbiased on it, so it can take points from farther across, and they fix the hinge
+#: better. Replays of 31 generator vessels of 12 pieces (BENCHMARKS.md, thirty-first
+#: session's design measurements): the plates at 0.2 % 0.417 / 0.917 / 0.333 -> 0.667 /
+#: 0.917 / 0.917 with 3 h, where 5 h cost the vase 1.000 -> 0.833 (seeds 0, 1).
+ASSEMBLY_PLANE_RADIUS_H = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -1397,7 +1407,9 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
 
     Pairwise joins each carry a small error (about a degree); along a chain of joins the
     errors add up. Here the objective of :func:`refit3d.seam.polish_join` (edges meet,
-    surfaces continue) summed over every seam of the assembly is minimised over all poses
+    surfaces continue; in its symmetric form, with points paired up to
+    ``ASSEMBLY_PLANE_RADIUS_H`` spacings apart) summed over every seam of the assembly is
+    minimised over all poses
     together, by Gauss-Newton steps: each step linearises every seam, both ways round
     (:func:`refit3d.seam.seam_rows`; its edge term is one-sided), in the small motions of
     both its fragments and solves one normal system for all of them, with the first
@@ -1464,7 +1476,8 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
             # both ways round: the edge term of seam_rows is one-sided
             for i, k, ci, ck in ((i0, k0, ci0, ck0), (k0, i0, ck0, ci0)):
                 G = np.linalg.inv(out[i])
-                rows = seam.seam_rows(side(i, ci), side(k, ck), G @ out[k], h=h)
+                rows = seam.seam_rows(side(i, ci), side(k, ck), G @ out[k], h=h,
+                                      plane_radius=ASSEMBLY_PLANE_RADIUS_H, symmetric=True)
                 if rows is None:
                     continue
                 # k's motion in i's frame: the world motion of k less that of i, carried over

@@ -474,6 +474,7 @@ def polish_join(
     surface_radius: float = 5.0,
     surface_weight: float = 3.0,
     plane_radius: float = 1.5,
+    symmetric: bool = False,
 ) -> np.ndarray:
     """Refine a join so that the edges meet and each surface continues the other.
 
@@ -517,12 +518,13 @@ def polish_join(
     sb = seam_side(points_b, normals_b, edge_b, h=h, surface_radius=surface_radius)
     return polish_sides(sa, sb, transform, h=h, iterations=iterations,
                         surface_radius=surface_radius, surface_weight=surface_weight,
-                        plane_radius=plane_radius)
+                        plane_radius=plane_radius, symmetric=symmetric)
 
 
 def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
                  iterations: int = 15, surface_radius: float = 5.0,
-                 surface_weight: float = 3.0, plane_radius: float = 1.5) -> np.ndarray:
+                 surface_weight: float = 3.0, plane_radius: float = 1.5,
+                 symmetric: bool = False) -> np.ndarray:
     """:func:`polish_join` on prebuilt seam sides (:func:`seam_side`, built with the same
     `surface_radius`): the sides of one contour serve every proposal that involves it.
 
@@ -532,7 +534,8 @@ def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
     T = np.asarray(transform, dtype=np.float64).copy()
     for _ in range(iterations):
         rows = seam_rows(a, b, T, h=h, surface_radius=surface_radius,
-                         surface_weight=surface_weight, plane_radius=plane_radius)
+                         surface_weight=surface_weight, plane_radius=plane_radius,
+                         symmetric=symmetric)
         if rows is None:
             break
         step, *_ = np.linalg.lstsq(rows[0], rows[1], rcond=None)
@@ -1026,13 +1029,23 @@ def seam_side(points: np.ndarray, normals: np.ndarray, edge: np.ndarray, *, h: f
 
 def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
               surface_radius: float = 5.0, surface_weight: float = 3.0,
-              plane_radius: float = 1.5) -> tuple[np.ndarray, np.ndarray] | None:
+              plane_radius: float = 1.5, symmetric: bool = False
+              ) -> tuple[np.ndarray, np.ndarray] | None:
     """Linearised residuals of a seam (the objective of :func:`polish_join`), in a's frame.
 
     Returns ``(J, r)``, ``J`` of shape (K, 6) and ``r`` of shape (K,): a small motion
     ``x`` of b (rotation vector, translation; in a's frame, applied after `T`) reduces the
     residuals to about ``r - J x``, so ``lstsq(J, r)`` is one Gauss-Newton step. None when
     fewer than three of b's edge stations lie within ``1.5 h`` of a's.
+
+    With `symmetric`, a point pair (x of b, q of a) counts along ``n_a + n_b`` (normalised)
+    rather than along the tangent plane's normal at q: the symmetric point-to-plane
+    objective (Rusinkiewicz 2019, "A Symmetric Objective Function for ICP"). Two points of
+    one circular arc span a chord perpendicular to the sum of their normals, so a surface
+    of constant curvature across the seam leaves no residual at the true pose, however far
+    apart the pair; the tangent plane at q departs from it by ``kappa d^2 / 2`` and turns
+    the hinge by about ``kappa d / 2``. b's normal turns with b, which adds its term to
+    ``J``.
     """
     R, t = T[:3, :3], T[:3, 3]
     eb, pb, nb = b.edge @ R.T + t, b.points @ R.T + t, b.normals @ R.T
@@ -1052,11 +1065,32 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     planes = [(pb[xb], a.points[ia], a.normals[ia]), (pb[ib], a.points[xa], nb[ib])]
     n_plane = sum(len(p[0]) for p in planes)
     ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
-    for x, q, n in planes:
+    turning = [np.zeros((0, 3)), np.zeros((0, 3))]
+    if symmetric:
+        # per pair a's and b's normals: (x = b's point, q = a's point)
+        both = [(a.normals[ia], nb[xb]), (a.normals[xa], nb[ib])]
+        planes, turning = zip(*[((x, q, m), t) for (x, q, _), (m, t) in
+                                zip(planes, (_symmetric_normals(*n) for n in both),
+                                    strict=True)], strict=True)
+    for (x, q, n), nt in zip(planes, turning, strict=True):
         if len(x):
-            rows.append(ws * np.column_stack([_cross(x, n), n]))
+            J = np.column_stack([_cross(x, n), n])
+            if len(nt):  # b's normal turns with b, and with it the normal n_a + n_b
+                J[:, :3] -= _cross(nt, q - x)
+            rows.append(ws * J)
             rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
     return np.vstack(rows), np.concatenate(rhs)
+
+
+def _symmetric_normals(na: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normal of the symmetric point-to-plane objective (Rusinkiewicz 2019), to which
+    the chord between two points of one circular arc is perpendicular: ``m = (n_a + n_b) /
+    |n_a + n_b|`` row-wise, b's normals ``(K, 3)`` turned to a's side first; and b's share
+    of it, ``n_b / |n_a + n_b|``, which turns with b."""
+    nb = np.where((np.einsum("ij,ij->i", na, nb) < 0.0)[:, None], -nb, nb)
+    m = na + nb
+    s = np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
+    return m / s, nb / s
 
 
 def _plane_pairs(side: SeamSide, x: np.ndarray, radius: float,
