@@ -11,7 +11,9 @@ and normals the pipeline uses (:func:`refit3d.joins.match_data`). A polish whose
 the truth stays there; any drift is the bias of its objective. Reported: the median and mean
 drift of b's points (RMS, fraction of the diameter), the fraction of joins under 0.5 % of D,
 and the mean absolute rotation about the seam's chord (hinge), across it in the tangent
-plane (tilt) and about the surface normal (yaw), in degrees, for each ``plane_radius``.
+plane (tilt) and about the surface normal (yaw), in degrees, for each objective (the other's
+tangent plane, or the symmetric objective of :func:`refit3d.seam.seam_rows`) and
+``plane_radius``.
 """
 
 from __future__ import annotations

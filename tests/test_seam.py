@@ -267,13 +267,21 @@ def test_symmetric_seam_rows_are_the_derivative_of_their_residuals():
     a, b = _cylinder_halves()
     T = _hinge(0.5)
     J, r = seam.seam_rows(a, b, T, h=0.5, plane_radius=5.0, symmetric=True)
+    edge = 3 * int(np.isfinite(a.edge_tree.query(
+        b.edge @ T[:3, :3].T + T[:3, 3], distance_upper_bound=0.75)[0]).sum())
+    surface = slice(edge, None)  # the rows after the edge term's three per station
     for k in range(6):
         x = np.zeros(6)
         x[k] = 1e-6
         J2, r2 = seam.seam_rows(a, b, small_motion(x) @ T, h=0.5, plane_radius=5.0,
                                 symmetric=True)
         assert len(r2) == len(r)  # the same pairs
-        np.testing.assert_allclose((r - r2) / 1e-6, J[:, k], atol=1e-3 * np.abs(J[:, k]).max())
+        fd = (r - r2) / 1e-6
+        # the turn of the normalisation of n_a + n_b is left out: a term in the residual,
+        # here a hinge of 0.5 degrees, so a few per cent of the surface rows at most
+        scale = np.abs(J[surface, k]).max()
+        np.testing.assert_allclose(fd[surface], J[surface, k], atol=0.02 * scale + 1e-9)
+        np.testing.assert_allclose(fd[:edge], J[:edge, k], atol=1e-6 * np.abs(J[:, k]).max())
 
 
 def test_polish_sides_is_polish_join_on_prebuilt_sides():

@@ -59,13 +59,15 @@ POLISH_ITERATIONS = 12
 POLISH_RECONTACT = 4
 #: :func:`polish_assembly` pairs each fragment's points with the other's within this many
 #: spacings (``plane_radius`` of :func:`refit3d.seam.seam_rows`), in the symmetric
-#: objective. Against the other's tangent plane (the pairwise polish), a point d across the
-#: seam of a surface curving by kappa turns the hinge by ``kappa d / 2`` (a cylinder of
-#: radius 40 h: 0.9 degrees with pairs up to 1.5 h, 2.8 with 5 h); the symmetric objective
-#: is unbiased on it, so it can take points from farther across, and they fix the hinge
-#: better. Replays of 31 generator vessels of 12 pieces (BENCHMARKS.md, thirty-first
-#: session's design measurements): the plates at 0.2 % 0.417 / 0.917 / 0.333 -> 0.667 /
-#: 0.917 / 0.917 with 3 h, where 5 h cost the vase 1.000 -> 0.833 (seeds 0, 1).
+#: objective. Against the other's tangent plane (the pairwise polish), points up to d across
+#: the seam of a surface curving by kappa turn the hinge by up to about ``kappa d / 2`` (a
+#: cylinder of radius 40 h: 0.89 degrees with pairs up to 1.5 h, 2.78 with 5 h); the
+#: symmetric objective is unbiased on it, so it can take points from farther across, and
+#: they fix the hinge better. Replays of 31 generator vessels of 12 pieces (BENCHMARKS.md,
+#: thirty-first session's design measurements): 0.933 -> 0.960 part accuracy, no false
+#: join; the plates at 0.2 % (seeds 0, 1, 2) 0.417 / 0.917 / 0.333 -> 0.667 / 0.917 /
+#: 0.917 with 3 h, the vase at 0.2 % (seed 1) 1.000 -> 0.917; with 5 h the vases at 0.2 %
+#: fell to 0.833 (seeds 0 and 1).
 ASSEMBLY_PLANE_RADIUS_H = 3.0
 
 

@@ -13,8 +13,8 @@ outline lies along the free outline; the best distinct ones polished against the
 component's surfaces (:func:`refit3d.seam.polish_sides`) and verified against the union of
 its fragments (:func:`refit3d.align.verify_join`: one seam, no overlap with any of them,
 jigsaw fill, continuity). A placement stands only when it scores as much as a join that
-needs no corroboration and no distinct placement nearly as good remains: none within 90 %
-of its score, nor within the evidence any join needs (``MIN_SCORE``).
+needs no corroboration and no distinct placement nearly as good remains: none scoring 90 %
+of it, nor coming within the evidence any join needs (``MIN_SCORE``) of it.
 
 The same search audits a fragment that one join holds in a component where it meets
 nothing else (:func:`elsewhere`): placed against the rest of its component, does it fit
@@ -51,8 +51,9 @@ PLACE_AMBIGUITY = 0.9
 #: evidence along the seam, so a lead is a difference). Of the 5 false joins placed against
 #: free outlines in the replays of the 56 held-out plane-cut runs (``python -m benchmarks
 #: heldout --fracture straight``), 3 led their rivals by 6.3-9.2 (scores 20.8-29.1, rivals
-#: 15-103 h away); the true placements led by 10.3 or more but for one, 22.0 against a rival
-#: 63 h away at 17.6 (the generator's bowl, 12 pieces at 0.2 %, seed 0; BENCHMARKS.md).
+#: 15-103 h away). The true placements of those replays and of 31 generator vessels led by
+#: 10.3 or more but for one, 22.0 against a rival 63 h away at 17.6 (the generator's bowl,
+#: 12 pieces at 0.2 %, seed 0; BENCHMARKS.md, thirty-first session's design measurements).
 PLACE_MARGIN = MIN_SCORE
 #: Moved stations per kd-tree query of :func:`outline_support` (bounds its memory).
 SUPPORT_CHUNK = 200_000

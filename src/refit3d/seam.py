@@ -508,6 +508,11 @@ def polish_join(
         In h: see above.
     surface_weight : float
         Weight of the surface term relative to the edge term.
+    symmetric : bool
+        Count a point pair along the sum of the two normals instead of along the other's
+        tangent plane (:func:`seam_rows`): no hinge bias on a surface of constant
+        curvature, whatever `plane_radius`. The joint polish
+        (:func:`refit3d.joins.polish_assembly`) uses it.
 
     Returns
     -------
@@ -1044,8 +1049,10 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     one circular arc span a chord perpendicular to the sum of their normals, so a surface
     of constant curvature across the seam leaves no residual at the true pose, however far
     apart the pair; the tangent plane at q departs from it by ``kappa d^2 / 2`` and turns
-    the hinge by about ``kappa d / 2``. b's normal turns with b, which adds its term to
-    ``J``.
+    the hinge by up to about ``kappa d / 2`` (pairs up to d apart). b's normal turns with
+    b, which adds its term to ``J`` (``-(n_b / |n_a + n_b|) x (q - x)`` in the rotation;
+    the turn of the normalisation, a term in the residual itself, is left out, as
+    Gauss-Newton may: it vanishes at the optimum of a surface the objective fits exactly).
     """
     R, t = T[:3, :3], T[:3, 3]
     eb, pb, nb = b.edge @ R.T + t, b.points @ R.T + t, b.normals @ R.T
@@ -1069,7 +1076,7 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     if symmetric:
         # per pair a's and b's normals: (x = b's point, q = a's point)
         both = [(a.normals[ia], nb[xb]), (a.normals[xa], nb[ib])]
-        planes, turning = zip(*[((x, q, m), t) for (x, q, _), (m, t) in
+        planes, turning = zip(*[((x, q, m), nt) for (x, q, _), (m, nt) in
                                 zip(planes, (_symmetric_normals(*n) for n in both),
                                     strict=True)], strict=True)
     for (x, q, n), nt in zip(planes, turning, strict=True):
