@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from refit3d import joins
 from refit3d.align import Verification, apply_transform
-from refit3d.joins import MIN_SCORE
 
 __all__ = ["Outline", "Placement", "Target", "elsewhere", "free_outline", "outline_support",
            "parameters", "place", "place_left_out", "stands", "target"]
@@ -54,7 +54,7 @@ PLACE_AMBIGUITY = 0.9
 #: 15-103 h away). The true placements of those replays and of 31 generator vessels led by
 #: 10.3 or more but for one, 22.0 against a rival 63 h away at 17.6 (the generator's bowl,
 #: 12 pieces at 0.2 %, seed 0; BENCHMARKS.md, thirty-first session's design measurements).
-PLACE_MARGIN = MIN_SCORE
+PLACE_MARGIN = joins.MIN_SCORE
 #: Moved stations per kd-tree query of :func:`outline_support` (bounds its memory).
 SUPPORT_CHUNK = 200_000
 
@@ -282,7 +282,7 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
         The best that counts, with the best distinct one that also counts as runner-up;
         None when none counts.
     """
-    from refit3d import joins, seam
+    from refit3d import seam
 
     outline = tgt.outline
     if tgt.shaped_tree is None or len(outline.stations) < 3:
@@ -332,8 +332,6 @@ def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float)
     """How many of the outline's shaped stations off the rim the fragment's (`locking_b`,
     a tree on them), moved by `T`, pass within the seam tolerance of: the part of the seam
     that cannot slide along itself."""
-    from refit3d import joins
-
     inv = np.linalg.inv(T)
     d, _ = locking_b.query(apply_transform(inv, outline.stations[outline.shaped & outline.off_rim]),
                           distance_upper_bound=joins.SEAM_TOL_H * h)
@@ -345,8 +343,6 @@ def _section(outline: Outline, db, eb: np.ndarray, fb: np.ndarray, T: np.ndarray
     """Whether the seam of a placement is a cross-section of the surfaces on both its sides
     (:func:`refit3d.joins.section_seam`): the outline's stations within the seam tolerance
     of the fragment's edge stations `eb` (frames `fb`) moved by `T`, and those stations."""
-    from refit3d import joins
-
     on_a, on_b, _ = joins.seam_stations(outline.stations, eb, T, joins.SEAM_TOL_H * h)
     return joins.section_seam([(outline.points, outline.normals, outline.stations[on_a],
                                 outline.frames[on_a, 0]),
@@ -413,8 +409,6 @@ def elsewhere(poses: np.ndarray, members: Sequence[int], x: int, data: Sequence,
 def _tolerances(h: float) -> tuple[float, float]:
     """The seam tolerance (a station is covered by another's edge within it) and the
     separation of two distinct placements, coordinate units, at spacing `h`."""
-    from refit3d import joins
-
     return joins.SEAM_TOL_H * h, joins.MOTION_SEPARATION_H * h
 
 

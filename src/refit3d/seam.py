@@ -1074,11 +1074,11 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
     turning = [np.zeros((0, 3)), np.zeros((0, 3))]
     if symmetric:
-        # per pair a's and b's normals: (x = b's point, q = a's point)
-        both = [(a.normals[ia], nb[xb]), (a.normals[xa], nb[ib])]
-        planes, turning = zip(*[((x, q, m), nt) for (x, q, _), (m, nt) in
-                                zip(planes, (_symmetric_normals(*n) for n in both),
-                                    strict=True)], strict=True)
+        # per pair a's normal at q and b's at x, for the two kinds of pairs in turn
+        sym = [_symmetric_normals(a.normals[ia], nb[xb]),
+               _symmetric_normals(a.normals[xa], nb[ib])]
+        planes = [(x, q, m) for (x, q, _), (m, _) in zip(planes, sym, strict=True)]
+        turning = [nt for _, nt in sym]
     for (x, q, n), nt in zip(planes, turning, strict=True):
         if len(x):
             J = np.column_stack([_cross(x, n), n])
