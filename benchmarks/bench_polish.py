@@ -1,7 +1,7 @@
 """How precisely does a join's polish keep the true pose? (issue 6: pairwise precision)
 
 ``python -m benchmarks polish [--shapes bowl jar] [--noise 0.0005 0.002] [--pieces 12]
-[--seeds 1] [--plane-radius 1.5 3.0] [--objective one-sided symmetric]``
+[--seeds 1] [--plane-radius 1.5 3.0] [--objective one-sided symmetric robust]``
 
 Part accuracy asks for every piece within 1 % of the diameter, so a chain of joins can only
 pass if each join is good to a fraction of that. Here every true neighbour pair with a
@@ -12,8 +12,8 @@ the truth stays there; any drift is the bias of its objective. Reported: the med
 drift of b's points (RMS, fraction of the diameter), the fraction of joins under 0.5 % of D,
 and the mean absolute rotation about the seam's chord (hinge), across it in the tangent
 plane (tilt) and about the surface normal (yaw), in degrees, for each objective (the other's
-tangent plane, or the symmetric objective of :func:`refit3d.seam.seam_rows`) and
-``plane_radius``.
+tangent plane, the symmetric objective of :func:`refit3d.seam.seam_rows`, or that with its
+robust weights, as the joint polish uses it) and ``plane_radius``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def _seam_pair(da: joins.MatchData, db: joins.MatchData, T: np.ndarray, h: float
 
 
 def drifts(shape: str, noise: float, pieces: int, seed: int, radii: list) -> dict:
-    """Per ``(plane radius, symmetric)`` of `radii`: rows (drift / D, hinge, tilt, yaw in
+    """Per ``(plane radius, objective)`` of `radii`: rows (drift / D, hinge, tilt, yaw in
     degrees) over the true pairs."""
     v = synth.make_broken_vessel(shape=shape, pieces=pieces, noise=noise, seed=seed)
     frags = [Fragment(name=n, file=f"{n}.ply", points=p) for n, p in v.pieces]
@@ -72,7 +72,8 @@ def drifts(shape: str, noise: float, pieces: int, seed: int, radii: list) -> dic
         across = np.cross(normal, chord)
         for r in radii:
             T = seam.polish_join(da.points, da.normals, da.edges[ia], db.points, db.normals,
-                                 db.edges[ib], Tt, h=h, plane_radius=r[0], symmetric=r[1])
+                                 db.edges[ib], Tt, h=h, plane_radius=r[0],
+                                 symmetric=r[1] != "one-sided", robust=r[1] == "robust")
             E = T @ np.linalg.inv(Tt)
             rv = np.degrees(Rotation.from_matrix(E[:3, :3]).as_rotvec())
             p = db.points
@@ -89,12 +90,12 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--pieces", type=int, default=12)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--plane-radius", nargs="+", type=float, default=[1.5, 3.0])
-    ap.add_argument("--objective", nargs="+", choices=["one-sided", "symmetric"],
-                    default=["one-sided", "symmetric"],
-                    help="point-to-plane against the other's tangent plane, or the symmetric "
-                         "objective (seam.seam_rows)")
+    ap.add_argument("--objective", nargs="+", choices=["one-sided", "symmetric", "robust"],
+                    default=["one-sided", "symmetric", "robust"],
+                    help="point-to-plane against the other's tangent plane, the symmetric "
+                         "objective (seam.seam_rows), or that with robust weights")
     a = ap.parse_args(argv)
-    variants = [(r, o == "symmetric") for o in a.objective for r in a.plane_radius]
+    variants = [(r, o) for o in a.objective for r in a.plane_radius]
     rows = []
     for noise in a.noise:
         acc: dict = {r: [] for r in variants}
@@ -102,9 +103,9 @@ def main(argv: list[str]) -> None:
             for seed in range(a.seeds):
                 for r, vals in drifts(shape, noise, a.pieces, seed, variants).items():
                     acc[r] += vals
-        for (r, sym), vals in acc.items():
+        for (r, objective), vals in acc.items():
             x = np.array(vals)
-            rows.append([noise, "symmetric" if sym else "one-sided", r, len(x),
+            rows.append([noise, objective, r, len(x),
                          f"{100 * np.median(x[:, 0]):.2f}",
                          f"{100 * np.mean(x[:, 0]):.2f}", f"{np.mean(x[:, 0] < 0.005):.2f}",
                          f"{np.mean(x[:, 1]):.2f}", f"{np.mean(x[:, 2]):.2f}",

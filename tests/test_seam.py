@@ -263,6 +263,48 @@ def test_the_symmetric_objective_keeps_a_curved_seams_hinge_where_tangent_planes
         assert abs(hinge_after(plane_radius=r, symmetric=True)) < 0.01
 
 
+def _creased_sides(crease, degrees=20.0, h=0.5, seed=0):
+    """Two sheets meeting along the y axis at the identity: a flat (x < 0), and b flat out
+    to ``crease`` h, then creased up by `degrees`. Exact points and normals."""
+    rng = np.random.default_rng(seed)
+    ys = np.arange(0.0, 30.0, 0.9 * h)
+    edge = np.column_stack([0 * ys, ys, 0 * ys])
+    n = int(12.0 * 30.0 / h**2)
+    pa = np.column_stack([rng.uniform(-12.0, 0.0, n), rng.uniform(0.0, 30.0, n), np.zeros(n)])
+    s, y, th = rng.uniform(0.0, 12.0, n), rng.uniform(0.0, 30.0, n), np.radians(degrees)
+    c = crease * h
+    far = s > c
+    pb = np.column_stack([np.where(far, c + (s - c) * np.cos(th), s), y,
+                          np.where(far, (s - c) * np.sin(th), 0.0)])
+    nb = np.where(far[:, None], [-np.sin(th), 0.0, np.cos(th)], [0.0, 0.0, 1.0])
+    na = np.tile([0.0, 0.0, 1.0], (n, 1))
+    return seam.seam_side(pa, na, edge, h=h), seam.seam_side(pb, nb, edge, h=h)
+
+
+@pytest.mark.parametrize("crease", [1.5, 2.0])
+def test_robust_weights_keep_a_crease_near_the_seam_from_turning_the_hinge(crease):
+    a, b = _creased_sides(crease)
+    start = np.eye(4)
+    start[:3, :3] = Rotation.from_rotvec([0.0, np.radians(1.0), 0.0]).as_matrix()
+
+    def error(robust):
+        T = seam.polish_sides(a, b, start, h=0.5, iterations=30, plane_radius=3.0,
+                              symmetric=True, robust=robust)
+        return np.degrees(Rotation.from_matrix(T[:3, :3]).magnitude())
+
+    # the creased part of b lies off a's plane, and pulls the hinge its way
+    assert error(False) > 3.0
+    # its pairs' normals disagree by 20 degrees, and their residuals stand out: weighed out
+    assert error(True) < 0.3
+
+
+def test_robust_weights_leave_a_clean_curved_seam_alone():
+    a, b = _cylinder_halves()
+    T = seam.polish_sides(a, b, _hinge(1.0), h=0.5, iterations=30, plane_radius=3.0,
+                          symmetric=True, robust=True)
+    assert abs(np.degrees(np.arctan2(T[1, 0], T[0, 0]))) < 0.01
+
+
 def test_symmetric_seam_rows_are_the_derivative_of_their_residuals():
     a, b = _cylinder_halves()
     T = _hinge(0.5)

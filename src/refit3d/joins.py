@@ -69,6 +69,12 @@ POLISH_RECONTACT = 4
 #: 0.917 with 3 h, the vase at 0.2 % (seed 1) 1.000 -> 0.917; with 5 h the vases at 0.2 %
 #: fell to 0.833 (seeds 0 and 1).
 ASSEMBLY_PLANE_RADIUS_H = 3.0
+#: :func:`polish_assembly` weighs its surface pairs robustly (``robust`` of
+#: :func:`refit3d.seam.seam_rows`): pairs whose normals disagree, or that lie far off the
+#: other's surface, count less. A rim, a carination or a chip within a few spacings of a
+#: seam otherwise turns the hinge (a flat sheet against one creased by 20 degrees 1-2 h
+#: from the seam: 0.9-5.6 degrees, 0.08-0.14 with the weights).
+ASSEMBLY_ROBUST = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -1479,7 +1485,8 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
             for i, k, ci, ck in ((i0, k0, ci0, ck0), (k0, i0, ck0, ci0)):
                 G = np.linalg.inv(out[i])
                 rows = seam.seam_rows(side(i, ci), side(k, ck), G @ out[k], h=h,
-                                      plane_radius=ASSEMBLY_PLANE_RADIUS_H, symmetric=True)
+                                      plane_radius=ASSEMBLY_PLANE_RADIUS_H, symmetric=True,
+                                      robust=ASSEMBLY_ROBUST)
                 if rows is None:
                     continue
                 # k's motion in i's frame: the world motion of k less that of i, carried over

@@ -475,6 +475,7 @@ def polish_join(
     surface_weight: float = 3.0,
     plane_radius: float = 1.5,
     symmetric: bool = False,
+    robust: bool = False,
 ) -> np.ndarray:
     """Refine a join so that the edges meet and each surface continues the other.
 
@@ -513,6 +514,10 @@ def polish_join(
         tangent plane (:func:`seam_rows`): no hinge bias on a surface of constant
         curvature, whatever `plane_radius`. The joint polish
         (:func:`refit3d.joins.polish_assembly`) uses it.
+    robust : bool
+        Down-weight surface pairs whose normals disagree or that lie far off the other's
+        plane (:func:`seam_rows`): a crease or chipped rim near the seam then no longer
+        turns the hinge. The joint polish uses it.
 
     Returns
     -------
@@ -523,13 +528,13 @@ def polish_join(
     sb = seam_side(points_b, normals_b, edge_b, h=h, surface_radius=surface_radius)
     return polish_sides(sa, sb, transform, h=h, iterations=iterations,
                         surface_radius=surface_radius, surface_weight=surface_weight,
-                        plane_radius=plane_radius, symmetric=symmetric)
+                        plane_radius=plane_radius, symmetric=symmetric, robust=robust)
 
 
 def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
                  iterations: int = 15, surface_radius: float = 5.0,
                  surface_weight: float = 3.0, plane_radius: float = 1.5,
-                 symmetric: bool = False) -> np.ndarray:
+                 symmetric: bool = False, robust: bool = False) -> np.ndarray:
     """:func:`polish_join` on prebuilt seam sides (:func:`seam_side`, built with the same
     `surface_radius`): the sides of one contour serve every proposal that involves it.
 
@@ -540,7 +545,7 @@ def polish_sides(a: SeamSide, b: SeamSide, transform: np.ndarray, *, h: float,
     for _ in range(iterations):
         rows = seam_rows(a, b, T, h=h, surface_radius=surface_radius,
                          surface_weight=surface_weight, plane_radius=plane_radius,
-                         symmetric=symmetric)
+                         symmetric=symmetric, robust=robust)
         if rows is None:
             break
         step, *_ = np.linalg.lstsq(rows[0], rows[1], rcond=None)
@@ -1034,8 +1039,8 @@ def seam_side(points: np.ndarray, normals: np.ndarray, edge: np.ndarray, *, h: f
 
 def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
               surface_radius: float = 5.0, surface_weight: float = 3.0,
-              plane_radius: float = 1.5, symmetric: bool = False
-              ) -> tuple[np.ndarray, np.ndarray] | None:
+              plane_radius: float = 1.5, symmetric: bool = False,
+              robust: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
     """Linearised residuals of a seam (the objective of :func:`polish_join`), in a's frame.
 
     Returns ``(J, r)``, ``J`` of shape (K, 6) and ``r`` of shape (K,): a small motion
@@ -1053,6 +1058,21 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     b, which adds its term to ``J`` (``-(n_b / |n_a + n_b|) x (q - x)`` in the rotation;
     the turn of the normalisation, a term in the residual itself, is left out, as
     Gauss-Newton may: it vanishes at the optimum of a surface the objective fits exactly).
+
+    With `robust`, each surface pair is weighted (iteratively reweighted least squares,
+    the weights fixed within a step) by two Cauchy weights ``1 / (1 + (e / (c s))^2)``
+    (:data:`CAUCHY_C`, 95 % efficiency on Gaussian errors): one on the angle between the
+    pair's two normals (Godin, Rioux and Baribeau 1994, "compatible" point pairs;
+    Rusinkiewicz and Levoy 2001, 3.4), scale ``s`` the larger of 1.4826 times their median
+    and :data:`ROBUST_ANGLE_FLOOR` degrees, and then one on the residual so weighted, scale
+    the larger of 1.4826 times the median absolute residual and :data:`ROBUST_RESIDUAL_FLOOR`
+    h. A surface that creases near the seam (a rim, a carination, a chip) pairs normals that
+    disagree by the crease angle, and without the weights its far side turns the hinge: a
+    flat side against one creased by 20 degrees 1-2 h from the seam (points and normals
+    exact, symmetric pairs up to 3 h, from a 1-degree hinge, 3 seeds) ends 0.9-5.6 degrees
+    off about the seam, 0.08-0.14 with them (``tests/test_seam.py``). They help less in
+    noise (position noise 0.1 h: 1.1-5.7 against 1.5-3.1 degrees) and not at all at 0.3 h,
+    nor where the crease lies within 0.5 h of the seam and most pairs straddle it.
     """
     R, t = T[:3, :3], T[:3, 3]
     eb, pb, nb = b.edge @ R.T + t, b.points @ R.T + t, b.normals @ R.T
@@ -1079,14 +1099,46 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
                _symmetric_normals(a.normals[xa], nb[ib])]
         planes = [(x, q, m) for (x, q, _), (m, _) in zip(planes, sym, strict=True)]
         turning = [nt for _, nt in sym]
-    for (x, q, n), nt in zip(planes, turning, strict=True):
+    surf_J, surf_r, surf_cos = [], [], []
+    for (x, q, n), nt, na, nbx in zip(planes, turning, (a.normals[ia], a.normals[xa]),
+                                      (nb[xb], nb[ib]), strict=True):
         if len(x):
             J = np.column_stack([_cross(x, n), n])
             if len(nt):  # b's normal turns with b, and with it the normal n_a + n_b
                 J[:, :3] -= _cross(nt, q - x)
-            rows.append(ws * J)
-            rhs.append(ws * np.einsum("ij,ij->i", q - x, n))
+            surf_J.append(J)
+            surf_r.append(np.einsum("ij,ij->i", q - x, n))
+            surf_cos.append(np.einsum("ij,ij->i", na, nbx))
+    if surf_J:
+        J, r = np.vstack(surf_J), np.concatenate(surf_r)
+        if robust:
+            cos = np.abs(np.concatenate(surf_cos))
+            angle = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+            w = np.sqrt(_cauchy_weights(angle, ROBUST_ANGLE_FLOOR))
+            J, r = J * w[:, None], r * w
+            w = np.sqrt(_cauchy_weights(r, ROBUST_RESIDUAL_FLOOR * h))
+            J, r = J * w[:, None], r * w
+        rows.append(ws * J)
+        rhs.append(ws * r)
     return np.vstack(rows), np.concatenate(rhs)
+
+
+#: Tuning constant of the Cauchy weights of :func:`seam_rows` (95 % asymptotic efficiency
+#: at Gaussian errors; Holland and Welsch 1977).
+CAUCHY_C = 2.385
+#: Least scale (degrees) of the normal-angle weights of :func:`seam_rows`: normals that
+#: agree to within noise are never told apart.
+ROBUST_ANGLE_FLOOR = 1.0
+#: Least scale (in h) of the residual weights of :func:`seam_rows`: a seam fitted almost
+#: exactly does not end up weighing only its closest pairs.
+ROBUST_RESIDUAL_FLOOR = 0.02
+
+
+def _cauchy_weights(e: np.ndarray, floor: float) -> np.ndarray:
+    """Cauchy IRLS weights ``1 / (1 + (e / (c s))^2)`` of errors `e`, ``(K,)``; the scale
+    ``s`` is the larger of 1.4826 times the median ``|e|`` and `floor`."""
+    s = max(1.4826 * float(np.median(np.abs(e))), floor)
+    return 1.0 / (1.0 + (e / (CAUCHY_C * s)) ** 2)
 
 
 def _symmetric_normals(na: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
