@@ -241,10 +241,20 @@ def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
                                  np.linalg.inv(jar.poses[placement.a]) @ jar.poses[jar.b],
                                  jar.data[jar.b].points)
 
-    polished = pipeline._polished_poses(off, component + [placement], jar.data, jar.keys,
+    def polished(P: np.ndarray) -> np.ndarray:
+        return pipeline._polished_poses(P, component + [placement], jar.data, jar.keys,
                                         joins.POLISH_ITERATIONS)
-    assert err(off) > 0.004 * jar.D
-    assert err(polished) < 0.5 * err(off)  # 0.98 -> 0.37, 0.2 % of D
+
+    def relative(P: np.ndarray) -> np.ndarray:
+        return np.linalg.inv(P[placement.a]) @ P[jar.b]
+
+    back, optimum = polished(off), polished(jar.poses)
+    assert err(off) > 0.004 * jar.D  # 0.56 % of D
+    # it comes back to where the polish puts it from the true poses (0.014 % of D apart),
+    # which is the seams' own optimum, 0.28 % of D from the truth
+    assert pose_disagreement(relative(back), relative(optimum),
+                             jar.data[jar.b].points) < 0.0005 * jar.D
+    assert err(optimum) < 0.003 * jar.D
 
 
 def _lifted(jar) -> np.ndarray:
