@@ -13,7 +13,7 @@ drift of b's points (RMS, fraction of the diameter), the fraction of joins under
 and the mean absolute rotation about the seam's chord (hinge), across it in the tangent
 plane (tilt) and about the surface normal (yaw), in degrees, for each objective (the other's
 tangent plane, the symmetric objective of :func:`refit3d.seam.seam_rows`, or that with its
-robust weights, as the joint polish uses it) and ``plane_radius``.
+robust weights) and ``plane_radius``.
 """
 
 from __future__ import annotations

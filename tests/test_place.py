@@ -250,8 +250,8 @@ def test_the_final_polish_pulls_a_placed_fragment_back_onto_its_seams(jar):
 
     back, optimum = polished(off), polished(jar.poses)
     assert err(off) > 0.004 * jar.D  # 0.56 % of D
-    # it comes back to where the polish puts it from the true poses (0.014 % of D apart),
-    # which is the seams' own optimum, 0.28 % of D from the truth
+    # it comes back to where the polish puts it from the true poses (0.003 % of D apart),
+    # which is the seams' own optimum, 0.27 % of D from the truth
     assert pose_disagreement(relative(back), relative(optimum),
                              jar.data[jar.b].points) < 0.0005 * jar.D
     assert err(optimum) < 0.003 * jar.D

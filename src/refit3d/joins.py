@@ -69,12 +69,17 @@ POLISH_RECONTACT = 4
 #: 0.917 with 3 h, the vase at 0.2 % (seed 1) 1.000 -> 0.917; with 5 h the vases at 0.2 %
 #: fell to 0.833 (seeds 0 and 1).
 ASSEMBLY_PLANE_RADIUS_H = 3.0
-#: :func:`polish_assembly` weighs its surface pairs robustly (``robust`` of
-#: :func:`refit3d.seam.seam_rows`): pairs whose normals disagree, or that lie far off the
-#: other's surface, count less. A rim, a carination or a chip within a few spacings of a
-#: seam otherwise turns the hinge (a flat sheet against one creased by 20 degrees 1-2 h
-#: from the seam: 0.9-5.6 degrees, 0.08-0.14 with the weights).
-ASSEMBLY_ROBUST = True
+#: Whether :func:`polish_assembly` weighs its surface pairs robustly (``robust`` of
+#: :func:`refit3d.seam.seam_rows`: pairs whose normals disagree, or that lie far off the
+#: other's surface, count less). A crease within a few spacings of a seam turns the hinge
+#: otherwise (a flat sheet against one creased by 20 degrees 1-2 h from the seam: 0.9-5.6
+#: degrees, 0.08-0.14 with the weights), but on the benchmarks the weights did not pay
+#: (BENCHMARKS.md, thirty-second session): 12 pieces at noise 0.2 % 0.906 -> 0.933 (the
+#: vase 0.917 -> 1.000, the bowl 0.778 -> 0.861, the plate 0.833 -> 0.806), at 0.05 % 0.994
+#: as before; 24 pieces of 100,000 points at 0.2 % the vase 0.583 -> 0.569 and the plate
+#: 0.306 -> 0.250; held-out plane cuts 0.216 -> 0.217 with 5 -> 6 false joins (the bracket
+#: 2 -> 4, the flask 2 -> 1), jagged fractures the same 28 results; so they stay off.
+ASSEMBLY_ROBUST = False
 
 
 @dataclass(frozen=True, eq=False)

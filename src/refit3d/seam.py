@@ -516,8 +516,8 @@ def polish_join(
         (:func:`refit3d.joins.polish_assembly`) uses it.
     robust : bool
         Down-weight surface pairs whose normals disagree or that lie far off the other's
-        plane (:func:`seam_rows`): a crease or chipped rim near the seam then no longer
-        turns the hinge. The joint polish uses it.
+        plane (:func:`seam_rows`): a crease or chipped rim near the seam then turns the
+        hinge less. Off in the pipeline (``refit3d.joins.ASSEMBLY_ROBUST`` says why).
 
     Returns
     -------
