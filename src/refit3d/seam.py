@@ -1070,9 +1070,10 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     disagree by the crease angle, and without the weights its far side turns the hinge: a
     flat side against one creased by 20 degrees 1-2 h from the seam (points and normals
     exact, symmetric pairs up to 3 h, from a 1-degree hinge, 3 seeds) ends 0.9-5.6 degrees
-    off about the seam, 0.08-0.14 with them (``tests/test_seam.py``). They help less in
-    noise (position noise 0.1 h: 1.1-5.7 against 1.5-3.1 degrees) and not at all at 0.3 h,
-    nor where the crease lies within 0.5 h of the seam and most pairs straddle it.
+    off about the seam, 0.08-0.14 with them (a one-off sweep, BENCHMARKS.md, thirty-second
+    session's design measurements; ``tests/test_seam.py`` holds 1.5 and 2 h). They help
+    less in noise (position noise 0.1 h: 1.1-5.7 against 1.5-3.1 degrees) and not at all
+    at 0.3 h, nor where the crease lies within 0.5 h of the seam and most pairs straddle it.
     """
     R, t = T[:3, :3], T[:3, 3]
     eb, pb, nb = b.edge @ R.T + t, b.points @ R.T + t, b.normals @ R.T
@@ -1092,27 +1093,27 @@ def seam_rows(a: SeamSide, b: SeamSide, T: np.ndarray, *, h: float,
     planes = [(pb[xb], a.points[ia], a.normals[ia]), (pb[ib], a.points[xa], nb[ib])]
     n_plane = sum(len(p[0]) for p in planes)
     ws = surface_weight * np.sqrt(len(src) / max(1, n_plane))
+    # per pair a's normal at q and b's at x, for the two kinds of pairs in turn
+    pair_normals = ([(a.normals[ia], nb[xb]), (a.normals[xa], nb[ib])]
+                    if symmetric or robust else [])
     turning = [np.zeros((0, 3)), np.zeros((0, 3))]
     if symmetric:
-        # per pair a's normal at q and b's at x, for the two kinds of pairs in turn
-        sym = [_symmetric_normals(a.normals[ia], nb[xb]),
-               _symmetric_normals(a.normals[xa], nb[ib])]
+        sym = [_symmetric_normals(na, nbx) for na, nbx in pair_normals]
         planes = [(x, q, m) for (x, q, _), (m, _) in zip(planes, sym, strict=True)]
         turning = [nt for _, nt in sym]
-    surf_J, surf_r, surf_cos = [], [], []
-    for (x, q, n), nt, na, nbx in zip(planes, turning, (a.normals[ia], a.normals[xa]),
-                                      (nb[xb], nb[ib]), strict=True):
+    surf_J, surf_r = [], []
+    for (x, q, n), nt in zip(planes, turning, strict=True):
         if len(x):
             J = np.column_stack([_cross(x, n), n])
             if len(nt):  # b's normal turns with b, and with it the normal n_a + n_b
                 J[:, :3] -= _cross(nt, q - x)
             surf_J.append(J)
             surf_r.append(np.einsum("ij,ij->i", q - x, n))
-            surf_cos.append(np.einsum("ij,ij->i", na, nbx))
     if surf_J:
         J, r = np.vstack(surf_J), np.concatenate(surf_r)
         if robust:
-            cos = np.abs(np.concatenate(surf_cos))
+            cos = np.abs(np.concatenate([np.einsum("ij,ij->i", na, nbx)
+                                         for na, nbx in pair_normals]))
             angle = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
             w = np.sqrt(_cauchy_weights(angle, ROBUST_ANGLE_FLOOR))
             J, r = J * w[:, None], r * w
