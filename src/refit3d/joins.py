@@ -38,6 +38,9 @@ __all__ = [
     "crowding_at",
     "fill_terms",
     "seam_crowding",
+    "seam_deviation",
+    "slide_held",
+    "slide_lock",
     "with_set_crowding",
     "contacts",
     "content_key",
@@ -772,19 +775,29 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
         h = 0.5 * (da.h + db.h)
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
-        back, departure = _slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
+        back, departure = slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
                                       db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
         ev.update(slide_return=back, slide_departure=departure)
-    return _locked(ev.get("slide_return", np.nan), departure)
+    return slide_held(ev.get("slide_return", np.nan), departure)
 
 
-def _locked(back: float, departure: float) -> bool:
+def seam_deviation(stations: np.ndarray, h: float) -> float:
+    """RMS distance of a seam's stations ``(M, 3)`` from their best-fitting circle
+    (:func:`refit3d.seam.circle_deviation`), in spacings `h`; 0 for fewer than 4 stations
+    (too few to show a shape). A seam under ``MIN_SEAM_DEVIATION_H`` is smooth: it may slide
+    along itself (paper 2.2's curves carry no shape there to match)."""
+    from refit3d import seam
+
+    return seam.circle_deviation(stations) / h if len(stations) >= 4 else 0.0
+
+
+def slide_held(back: float, departure: float) -> bool:
     """Whether a join's slide test holds it: its surfaces depart, or it is pulled back
     (either NaN when not measured or not measurable, and then it does not hold it)."""
     return departure >= MIN_SLIDE_DEPARTURE or back >= MIN_SLIDE_RETURN
 
 
-def _slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
+def slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
                 db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
                 ) -> tuple[float, float]:
     """``(return, departure)`` of a join slid along its seam.
@@ -1077,15 +1090,14 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     by `T`) is smooth when its stations deviate from a circle by less than
     ``MIN_SEAM_DEVIATION_H`` h or it runs mostly along smooth stretches
     (:func:`_smooth_seam`); such a join stands only when the slide tests lock it
-    (:func:`_slide_lock`, :func:`_locked`; check ``"smooth"``). A seam that is not, or is
+    (:func:`slide_lock`, :func:`slide_held`; check ``"smooth"``). A seam that is not, or is
     locked, is still ambiguous when it is a cross-section of its surfaces
     (:func:`section_seam`; check ``"section"``). Records its measures in `ev`; without
     `judge` (a join that failed verification) only those are taken.
     """
-    from refit3d import seam
 
     ea, eb = da.edges[ia], db.edges[ib]
-    dev = seam.circle_deviation(ea[seam_a]) / h if len(seam_a) >= 4 else 0.0
+    dev = seam_deviation(ea[seam_a], h)
     smooth = _smooth_fraction(da.smooth[ia], seam_a, db.smooth[ib], seam_b)
     ambiguous = ""
     if judge and dev < MIN_SEAM_DEVIATION_H:
@@ -1098,12 +1110,12 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
                      "flipped over)")
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
-        back, departure = _slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
+        back, departure = slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
                                       pull=score >= MIN_LOCKED_SCORE)
         ev.update(slide_departure=departure)
         if np.isfinite(back):
             ev.update(slide_return=back)
-        if not _locked(back, departure):
+        if not slide_held(back, departure):
             beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
                       "their scatter)" if np.isfinite(departure)
                       else "the surfaces beside it too short to tell")

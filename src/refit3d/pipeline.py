@@ -1251,7 +1251,8 @@ def _placement_joins(poses: np.ndarray, found: list, data: list, keys: list,
         pairs, L, xi, m, n, seam_a, seam_b = _seam_lcs(ca, cc, data[k].edges[ck],
                                                        data[b].edges[cb], fa, fb, T, tol)
         v = p.verification
-        ev = dict(v.evidence, runner_up_score=p.runner_up, component_fragments=len(target),
+        ev = dict(v.evidence, **p.evidence, runner_up_score=p.runner_up,
+                  component_fragments=len(target),
                   fragments_moved=len(moved))
         out.append(Join(a=k, b=b, curve_a=ck, curve_b=cb, transform=T, score=p.score,
                         lcs_length=int(L), similarity=float(xi), m=int(m), n=int(n),

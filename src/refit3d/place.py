@@ -24,7 +24,7 @@ better away from where the join put it?
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -125,12 +125,16 @@ class Placement:
     runner_up : float
         Score of the best placement distinct from it that also counts (verified, with a
         seam that cannot slide: :func:`place`); 0 when none.
+    evidence : dict
+        The measures of its seam's slide tests (:func:`_slides`), under the keys of a
+        pairwise join's evidence.
     """
 
     transform: np.ndarray
     score: float
     verification: Verification
     runner_up: float
+    evidence: dict = field(default_factory=dict)
 
 
 def parameters() -> dict:
@@ -309,16 +313,22 @@ def place(tgt: Target, db, *, h: float, separation: float) -> Placement | None:
     for k in top:
         T = seam.polish_sides(tgt.side, side_b, motions[k], h=h, iterations=joins.POLISH_STEPS)
         v = _verify(outline, db, eb, T, h, trees)
-        if v.accepted and _locking_seam(outline, locking, T, h) >= need \
-                and not _section(outline, db, eb, fb, T, h):
-            found.append((joins.verified_score(v, h), T, v))
+        if not v.accepted or _locking_seam(outline, locking, T, h) < need:
+            continue
+        on_a, on_b, _ = joins.seam_stations(outline.stations, eb, T, joins.SEAM_TOL_H * h)
+        score = joins.verified_score(v, h)
+        if _section(outline, db, eb, fb, on_a, on_b, h):
+            continue
+        slides, ev = _slides(tgt, side_b, db, eb, on_a, on_b, T, h, score)
+        if not slides:
+            found.append((score, T, v, ev))
     if not found:
         return None
     found.sort(key=lambda f: -f[0])
     best = found[0]
-    rivals = [s for s, T, _ in found[1:] if _edge_motion(T, best[1], eb) > separation]
+    rivals = [s for s, T, _, _ in found[1:] if _edge_motion(T, best[1], eb) > separation]
     return Placement(transform=best[1], score=float(best[0]), verification=best[2],
-                     runner_up=float(max(rivals, default=0.0)))
+                     runner_up=float(max(rivals, default=0.0)), evidence=best[3])
 
 
 def _edge_motion(T1: np.ndarray, T2: np.ndarray, edge: np.ndarray) -> float:
@@ -338,15 +348,49 @@ def _locking_seam(outline: Outline, locking_b: cKDTree, T: np.ndarray, h: float)
     return int(np.isfinite(d).sum())
 
 
-def _section(outline: Outline, db, eb: np.ndarray, fb: np.ndarray, T: np.ndarray,
-             h: float) -> bool:
+def _section(outline: Outline, db, eb: np.ndarray, fb: np.ndarray, on_a: np.ndarray,
+             on_b: np.ndarray, h: float) -> bool:
     """Whether the seam of a placement is a cross-section of the surfaces on both its sides
-    (:func:`refit3d.joins.section_seam`): the outline's stations within the seam tolerance
-    of the fragment's edge stations `eb` (frames `fb`) moved by `T`, and those stations."""
-    on_a, on_b, _ = joins.seam_stations(outline.stations, eb, T, joins.SEAM_TOL_H * h)
+    (:func:`refit3d.joins.section_seam`): the outline's stations `on_a` within the seam
+    tolerance of the fragment's edge stations `eb` (frames `fb`) as placed, and those
+    stations of the fragment, `on_b` (:func:`refit3d.joins.seam_stations`)."""
     return joins.section_seam([(outline.points, outline.normals, outline.stations[on_a],
                                 outline.frames[on_a, 0]),
                                (db.points, db.normals, eb[on_b], fb[on_b, 0])], h=h)[0]
+
+
+def _slides(tgt: Target, side_b, db, eb: np.ndarray, on_a: np.ndarray, on_b: np.ndarray,
+            T: np.ndarray, h: float, score: float) -> tuple[bool, dict]:
+    """Whether a placement's seam may slide along itself, by the pairwise joins' rule
+    (:func:`refit3d.joins._ambiguity`): its outline stations `on_a` deviate from a circle
+    by less than ``MIN_SEAM_DEVIATION_H`` h (:func:`refit3d.joins.seam_deviation`) and,
+    slid ``SLIDE_H`` spacings along it, neither do the surfaces beside it depart nor (from
+    ``MIN_LOCKED_SCORE``) does the polish pull it back (:func:`refit3d.joins.slide_lock`,
+    :func:`refit3d.joins.slide_held`). `side_b`, `db` and `eb` are the fragment's seam side,
+    match data and edge stations, `on_b` those on the seam, `T` the placement. Returns the
+    verdict and its measures (evidence keys as a pairwise join's).
+
+    A plane cut across a smooth surface leaves a seam of little shape (its boundary
+    stations wobble by about 0.2 h), and a fragment's straight or gently curved edge then
+    fits a free outline in more than one place: of the placements in replays of the
+    held-out plane cuts of the thirtieth session's false joins, a wrong one of the flask
+    (12 pieces at 0.1 %, seed 1: 0.41 D off, score 20.1 without a rival) deviated 0.43 h and
+    departed 1.45 times its scatter, slid; the true ones deviated 1.1-1.4 h (BENCHMARKS.md,
+    thirty-third session's design measurements).
+    """
+    o = tgt.outline
+    dev = joins.seam_deviation(o.stations[on_a], h)
+    ev: dict = {"seam_circle_deviation_h": dev}
+    if dev >= joins.MIN_SEAM_DEVIATION_H:
+        return False, ev
+    if len(on_a) < 3 or len(on_b) < 3:
+        return True, ev
+    back, departure = joins.slide_lock((tgt.side, side_b), T, o, o.stations[on_a], db, eb[on_b],
+                                       h, pull=score >= joins.MIN_LOCKED_SCORE)
+    ev["slide_departure"] = departure
+    if np.isfinite(back):
+        ev["slide_return"] = back
+    return not joins.slide_held(back, departure), ev
 
 
 def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
