@@ -69,6 +69,54 @@ def test_outline_support_counts_the_stations_along_the_outline():
     np.testing.assert_allclose(sup, [40.0, 0.0], atol=1e-9)
 
 
+def _sheet_sides(wave: float, h: float = 0.5) -> tuple:
+    """Two sheets meeting along y = 0 at the identity, 40 h long, 12 h wide: a placement's
+    target (the sheet y < 0 as a component's outline) and the fragment (y > 0), both on
+    ``z = wave sin(2 pi x / 10 h)``; the seam stations h apart."""
+    x = np.arange(0.0, 40 * h, h)
+    g = np.arange(0.25 * h, 12 * h, 0.5 * h)
+
+    def sheet(sign: float) -> tuple[np.ndarray, np.ndarray]:
+        X, Y = np.meshgrid(x, sign * g)
+        X, Y = X.ravel(), Y.ravel()
+        k = 2 * np.pi / (10 * h)
+        pts = np.column_stack([X, Y, wave * np.sin(k * X)])
+        nrm = np.column_stack([-wave * k * np.cos(k * X), np.zeros_like(X), np.ones_like(X)])
+        return pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+
+    edge = np.column_stack([x, np.zeros_like(x), wave * np.sin(2 * np.pi * x / (10 * h))])
+    frames = np.tile(np.eye(3), (len(edge), 1, 1))
+    pa, na = sheet(-1.0)
+    pb, nb = sheet(1.0)
+    outline = place.Outline(stations=edge, frames=frames, shaped=np.ones(len(edge), bool),
+                            off_rim=np.ones(len(edge), bool),
+                            owner=np.zeros(len(edge), np.int64), points=pa, normals=na)
+    db = SimpleNamespace(points=pb, normals=nb, edges=[edge])
+    return place.target(outline, h=h), db, h
+
+
+@pytest.mark.parametrize("wave, slides", [(0.0, True), (0.15, False)])
+def test_a_placement_along_a_seam_without_shape_stands_only_where_the_slide_locks_it(
+        wave, slides):
+    from refit3d import seam
+
+    tgt, db, h = _sheet_sides(wave)
+    eb = db.edges[0]
+    side_b = seam.seam_side(db.points, db.normals, eb, h=h)
+    on_a, on_b, _ = joins.seam_stations(tgt.outline.stations, eb, np.eye(4),
+                                        joins.SEAM_TOL_H * h)
+    got, ev = place._slides(tgt, side_b, db, eb, on_a, on_b, np.eye(4), h, 25.0)
+    # a straight seam on a plane, or one gently waved (0.2 h from a circle): no shape to
+    # match either way; slid along itself, the plane stays on itself, the waved sheet does not
+    assert ev["seam_circle_deviation_h"] < joins.MIN_SEAM_DEVIATION_H
+    assert got is slides
+    assert (ev["slide_departure"] >= joins.MIN_SLIDE_DEPARTURE) is not slides
+    # a seam with shape (the same sheets waved 1 h) is not put to the slide test
+    tgt, db, h = _sheet_sides(1.0)
+    got, ev = place._slides(tgt, side_b, db, db.edges[0], on_a, on_b, np.eye(4), h, 25.0)
+    assert not got and "slide_departure" not in ev
+
+
 def test_a_placement_stands_only_with_a_lead_over_its_rival():
     def p(score, runner_up):
         return place.Placement(transform=np.eye(4), score=score, verification=None,
