@@ -185,20 +185,39 @@ def _workers(jobs: int, n_tasks: int) -> int:
     return max(1, min(n, n_tasks))
 
 
+def _one_thread_worker(initializer: Callable | None, initargs: tuple) -> None:
+    """A worker process's start: one thread for BLAS and OpenMP (:mod:`threadpoolctl`) and
+    for numba's parallel loops, then `initializer(*initargs)`.
+
+    The workers already fill the cores; a BLAS that also starts a thread per core in each
+    of them oversubscribes the machine. On the 12-piece, 100,000-point vase of ``python -m
+    benchmarks speed`` (2 cores) matching took 35.5 s with 2 workers against 43.5 s with one
+    process; with one thread per worker, 25.2 s (BENCHMARKS.md, thirty-third session).
+    """
+    import numba
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+    numba.set_num_threads(1)
+    if initializer is not None:
+        initializer(*initargs)
+
+
 def _pool_map(fn: Callable, items: Sequence, *, jobs: int, desc: str,
               initializer: Callable | None = None, initargs: tuple = ()) -> list:
     """``[fn(x) for x in items]``, in worker processes when ``jobs != 1``; order kept.
 
     `initializer(*initargs)` runs once per worker (or once here, when serial): it hands the
-    workers data that every task needs without sending it with every task.
+    workers data that every task needs without sending it with every task. Each worker
+    runs its BLAS and numba loops on one thread (:func:`_one_thread_worker`).
     """
     workers = _workers(jobs, len(items))
     if workers == 1:
         if initializer is not None:
             initializer(*initargs)
         return [fn(x) for x in progress(items, desc=desc, total=len(items))]
-    with ProcessPoolExecutor(max_workers=workers, initializer=initializer,
-                             initargs=initargs) as ex:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread_worker,
+                             initargs=(initializer, initargs)) as ex:
         return list(progress(ex.map(fn, items, chunksize=1), desc=desc, total=len(items)))
 
 
