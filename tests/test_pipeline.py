@@ -966,3 +966,16 @@ def test_continuity_is_checked_on_thinned_check_points(monkeypatch):
     assert best.accepted, best.reason
     assert best.evidence["continuity_stations"] > 0
     assert off < 0.01
+
+
+def _threads(_: int) -> tuple[int, int]:
+    """The BLAS / OpenMP threads and numba's threads of the process that runs it."""
+    import numba
+    from threadpoolctl import threadpool_info
+
+    return max((i["num_threads"] for i in threadpool_info()), default=1), numba.get_num_threads()
+
+
+def test_worker_processes_run_one_thread_each():
+    # --jobs workers fill the cores; a BLAS thread per core in each would oversubscribe them
+    assert pipeline._pool_map(_threads, range(4), jobs=2, desc="threads") == [(1, 1)] * 4

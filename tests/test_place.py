@@ -111,7 +111,7 @@ def test_a_placement_along_a_seam_without_shape_stands_only_where_the_slide_lock
     assert ev["seam_circle_deviation_h"] < joins.MIN_SEAM_DEVIATION_H
     assert got is slides
     assert (ev["slide_departure"] >= joins.MIN_SLIDE_DEPARTURE) is not slides
-    # a seam with shape (the same sheets waved 1 h) is not put to the slide test
+    # a seam with shape (the same sheets waved 2 h, 1.2 h from a circle) is not put to the test
     tgt, db, h = _sheet_sides(1.0)
     got, ev = place._slides(tgt, side_b, db, db.edges[0], on_a, on_b, np.eye(4), h, 25.0)
     assert not got and "slide_departure" not in ev

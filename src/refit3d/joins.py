@@ -776,7 +776,7 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
         back, departure = slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
-                                      db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
+                                     db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
         ev.update(slide_return=back, slide_departure=departure)
     return slide_held(ev.get("slide_return", np.nan), departure)
 
@@ -798,8 +798,8 @@ def slide_held(back: float, departure: float) -> bool:
 
 
 def slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
-                db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
-                ) -> tuple[float, float]:
+               db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
+               ) -> tuple[float, float]:
     """``(return, departure)`` of a join slid along its seam.
 
     The departure is the smaller of the two fragments' :func:`refit3d.seam.slide_departure`
@@ -1111,7 +1111,7 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
         back, departure = slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
-                                      pull=score >= MIN_LOCKED_SCORE)
+                                     pull=score >= MIN_LOCKED_SCORE)
         ev.update(slide_departure=departure)
         if np.isfinite(back):
             ev.update(slide_return=back)

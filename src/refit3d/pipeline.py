@@ -197,8 +197,8 @@ def _one_thread_worker(initializer: Callable | None, initargs: tuple) -> None:
     import numba
     from threadpoolctl import threadpool_limits
 
-    threadpool_limits(limits=1)
-    numba.set_num_threads(1)
+    numba.set_num_threads(1)  # first: it loads numba's threading layer (OpenMP) ...
+    threadpool_limits(limits=1)  # ... which this then limits too
     if initializer is not None:
         initializer(*initargs)
 

@@ -370,13 +370,14 @@ def _slides(tgt: Target, side_b, db, eb: np.ndarray, on_a: np.ndarray, on_b: np.
     match data and edge stations, `on_b` those on the seam, `T` the placement. Returns the
     verdict and its measures (evidence keys as a pairwise join's).
 
-    A plane cut across a smooth surface leaves a seam of little shape (its boundary
-    stations wobble by about 0.2 h), and a fragment's straight or gently curved edge then
-    fits a free outline in more than one place: of the placements in replays of the
-    held-out plane cuts of the thirtieth session's false joins, a wrong one of the flask
-    (12 pieces at 0.1 %, seed 1: 0.41 D off, score 20.1 without a rival) deviated 0.43 h and
-    departed 1.45 times its scatter, slid; the true ones deviated 1.1-1.4 h (BENCHMARKS.md,
-    thirty-third session's design measurements).
+    A plane cut across a smooth surface leaves a seam of little shape (with points drawn
+    at random its edge stations wobble about half a spacing about a line or an ellipse),
+    and a fragment's straight or gently curved edge then fits a free outline in more than
+    one place. In replays of the held-out plane cuts that had false joins (``python -m
+    benchmarks heldout --fracture straight``, 8 runs), a wrong placement of the flask (12
+    pieces at 0.1 %, seed 1: 0.41 D off, score 20.1 without a rival) deviated 0.43 h and,
+    slid, came back -0.21 and departed 1.45 times its scatter; the true ones deviated
+    1.1-1.4 h (BENCHMARKS.md, thirty-third session's design measurements).
     """
     o = tgt.outline
     dev = joins.seam_deviation(o.stations[on_a], h)
