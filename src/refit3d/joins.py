@@ -39,8 +39,7 @@ __all__ = [
     "fill_terms",
     "seam_crowding",
     "seam_deviation",
-    "slide_held",
-    "slide_lock",
+    "slide_test",
     "with_set_crowding",
     "contacts",
     "content_key",
@@ -775,10 +774,10 @@ def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
         h = 0.5 * (da.h + db.h)
         sides = (seam.seam_side(da.points, da.normals, da.edges[j.curve_a], h=h),
                  seam.seam_side(db.points, db.normals, db.edges[j.curve_b], h=h))
-        back, departure = slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
-                                     db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
+        back, departure = _slide_lock(sides, j.transform, da, da.edges[j.curve_a][j.seam[0]],
+                                      db, db.edges[j.curve_b][j.seam[1]], h, pull=True)
         ev.update(slide_return=back, slide_departure=departure)
-    return slide_held(ev.get("slide_return", np.nan), departure)
+    return _locked(ev.get("slide_return", np.nan), departure)
 
 
 def seam_deviation(stations: np.ndarray, h: float) -> float:
@@ -791,15 +790,31 @@ def seam_deviation(stations: np.ndarray, h: float) -> float:
     return seam.circle_deviation(stations) / h if len(stations) >= 4 else 0.0
 
 
-def slide_held(back: float, departure: float) -> bool:
+def _locked(back: float, departure: float) -> bool:
     """Whether a join's slide test holds it: its surfaces depart, or it is pulled back
     (either NaN when not measured or not measurable, and then it does not hold it)."""
     return departure >= MIN_SLIDE_DEPARTURE or back >= MIN_SLIDE_RETURN
 
 
-def slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
-               db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
-               ) -> tuple[float, float]:
+def slide_test(sides: tuple, T: np.ndarray, da, seam_a: np.ndarray, db, seam_b: np.ndarray,
+               h: float, score: float, ev: dict) -> tuple[bool, float, float]:
+    """The slide test of a smooth seam, as the candidate test and the placements take it:
+    ``(held, return, departure)`` of :func:`_slide_lock` (the return measured only from
+    ``MIN_LOCKED_SCORE``), whether they hold the join (:func:`_locked`), and both recorded in
+    `ev` (``slide_departure``; ``slide_return`` when measured). `da` and `db` need only
+    ``points`` and ``normals`` (a fragment's :class:`MatchData`, or a component's free
+    outline); `seam_a`, `seam_b` are the seam's stations on each side, in its own frame."""
+    back, departure = _slide_lock(sides, T, da, seam_a, db, seam_b, h,
+                                  pull=score >= MIN_LOCKED_SCORE)
+    ev["slide_departure"] = departure
+    if np.isfinite(back):
+        ev["slide_return"] = back
+    return _locked(back, departure), back, departure
+
+
+def _slide_lock(sides: tuple, T: np.ndarray, da: MatchData, seam_a: np.ndarray,
+                db: MatchData, seam_b: np.ndarray, h: float, *, pull: bool
+                ) -> tuple[float, float]:
     """``(return, departure)`` of a join slid along its seam.
 
     The departure is the smaller of the two fragments' :func:`refit3d.seam.slide_departure`
@@ -1090,7 +1105,7 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     by `T`) is smooth when its stations deviate from a circle by less than
     ``MIN_SEAM_DEVIATION_H`` h or it runs mostly along smooth stretches
     (:func:`_smooth_seam`); such a join stands only when the slide tests lock it
-    (:func:`slide_lock`, :func:`slide_held`; check ``"smooth"``). A seam that is not, or is
+    (:func:`slide_test`; check ``"smooth"``). A seam that is not, or is
     locked, is still ambiguous when it is a cross-section of its surfaces
     (:func:`section_seam`; check ``"section"``). Records its measures in `ev`; without
     `judge` (a join that failed verification) only those are taken.
@@ -1110,12 +1125,9 @@ def _ambiguity(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
                      "flipped over)")
     ev.update(seam_circle_deviation_h=float(dev), seam_smooth_fraction=smooth)
     if ambiguous and score >= MIN_SCORE and len(seam_a) >= 3 and len(seam_b) >= 3:
-        back, departure = slide_lock(sides, T, da, ea[seam_a], db, eb[seam_b], h,
-                                     pull=score >= MIN_LOCKED_SCORE)
-        ev.update(slide_departure=departure)
-        if np.isfinite(back):
-            ev.update(slide_return=back)
-        if not slide_held(back, departure):
+        held, back, departure = slide_test(sides, T, da, ea[seam_a], db, eb[seam_b], h,
+                                           score, ev)
+        if not held:
             beside = (f"the surfaces beside it slide onto themselves ({departure:.1f} times "
                       "their scatter)" if np.isfinite(departure)
                       else "the surfaces beside it too short to tell")

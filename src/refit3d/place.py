@@ -365,10 +365,10 @@ def _slides(tgt: Target, side_b, db, eb: np.ndarray, on_a: np.ndarray, on_b: np.
     (:func:`refit3d.joins._ambiguity`): its outline stations `on_a` deviate from a circle
     by less than ``MIN_SEAM_DEVIATION_H`` h (:func:`refit3d.joins.seam_deviation`) and,
     slid ``SLIDE_H`` spacings along it, neither do the surfaces beside it depart nor (from
-    ``MIN_LOCKED_SCORE``) does the polish pull it back (:func:`refit3d.joins.slide_lock`,
-    :func:`refit3d.joins.slide_held`). `side_b`, `db` and `eb` are the fragment's seam side,
-    match data and edge stations, `on_b` those on the seam, `T` the placement. Returns the
-    verdict and its measures (evidence keys as a pairwise join's).
+    ``MIN_LOCKED_SCORE``) does the polish pull it back (:func:`refit3d.joins.slide_test`).
+    `side_b`, `db` and `eb` are the fragment's seam side, match data and edge stations,
+    `on_b` those on the seam, `T` the placement. Returns the verdict and its measures
+    (evidence keys as a pairwise join's).
 
     A plane cut across a smooth surface leaves a seam of little shape (with points drawn
     at random its edge stations wobble about half a spacing about a line or an ellipse),
@@ -386,12 +386,9 @@ def _slides(tgt: Target, side_b, db, eb: np.ndarray, on_a: np.ndarray, on_b: np.
         return False, ev
     if len(on_a) < 3 or len(on_b) < 3:
         return True, ev
-    back, departure = joins.slide_lock((tgt.side, side_b), T, o, o.stations[on_a], db, eb[on_b],
-                                       h, pull=score >= joins.MIN_LOCKED_SCORE)
-    ev["slide_departure"] = departure
-    if np.isfinite(back):
-        ev["slide_return"] = back
-    return not joins.slide_held(back, departure), ev
+    held, _, _ = joins.slide_test((tgt.side, side_b), T, o, o.stations[on_a], db, eb[on_b], h,
+                                  score, ev)
+    return not held, ev
 
 
 def _verify(outline: Outline, db, eb: np.ndarray, T: np.ndarray, h: float,
