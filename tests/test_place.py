@@ -337,7 +337,7 @@ def _true_joins(jar, poses: np.ndarray) -> list[joins.Join]:
 
 
 @pytest.mark.parametrize("case", ["outscored", "outscores", "meets another", "two joins"])
-def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(
+def test_a_leaf_that_only_its_join_holds_and_fits_elsewhere_is_left_out(
         jar, monkeypatch, case):
     # piece b held 1.5 D above the jar by one join with a piece y of it: it meets nothing
     # there, and the hole its neighbours leave fits it with score p.score
@@ -350,7 +350,9 @@ def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(
     used = _true_joins(jar, poses) + [leaf]
     if case == "two joins":  # a second join holds b there: it is no leaf
         used.append(make_join(z, jar.b, np.linalg.inv(poses[z]) @ poses[jar.b], 5.0))
-    if case == "meets another":  # b's edge runs along z's: something else says it is there
+    if case == "meets another":  # b's edge runs along z's there too: a contact the join's
+        # pose may have made by chance, which does not hold b (a held-out dome in 6 jagged
+        # pieces, seed 0: a leaf 34 % of D off touched a third fragment along 22 stations)
         contacts = joins.contacts
         monkeypatch.setattr(joins, "contacts", lambda *a: contacts(*a) + [(z, jar.b, 0, 0)])
     asm = SimpleNamespace(placed=np.ones(n, dtype=bool), component=np.zeros(n, dtype=np.int64))
@@ -360,7 +362,7 @@ def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(
                                                              jar.keys, names, jar.h)
     assert asm.placed.all()  # the inputs are not modified
     np.testing.assert_array_equal(poses, before)
-    if case != "outscored":
+    if case not in ("outscored", "meets another"):
         assert placed.all() and kept == used and rejected == []
         np.testing.assert_array_equal(out, poses)
         return
@@ -368,7 +370,7 @@ def test_a_leaf_that_meets_nothing_but_its_join_and_fits_elsewhere_is_left_out(
     assert kept == used[:-1]
     (r,) = rejected
     assert (r.a, r.b, r.check, r.accepted) == (y, jar.b, "displaced", False)
-    assert f"piece_{jar.b} meets no fragment of its component but piece_{y}" in r.reason
+    assert f"only its join with piece_{y} holds piece_{jar.b} in its component" in r.reason
     np.testing.assert_array_equal(out[jar.b], np.eye(4))
     np.testing.assert_array_equal(out[placed], poses[placed])
     # left out, it is placed back where it belongs

@@ -1183,34 +1183,35 @@ def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
     """Take out the leaves of the assembly that fit the rest of their component better
     elsewhere.
 
-    A leaf is a fragment that one join holds in a component of three or more and whose
-    edges meet no other fragment of it (:func:`refit3d.joins.contacts`): nothing but that
-    join says it is there. It is placed against the free outline of the rest of its
-    component as if it had been left out (:func:`refit3d.place.elsewhere`); when a
-    placement away from where the join put it stands and outscores the join, the join is
-    rejected (``"displaced"``) and the fragment left out, to be placed again with the
-    others (:func:`refit3d.place.place_left_out`). A wrong pose that closes one long seam
-    by chance leaves the fragment's true neighbours apart from it, and their hole fits it
-    along all its outline. Replayed on cached candidates, the lobed 24-piece vessel of
+    A leaf is a fragment that one join holds in a component of three or more: that join
+    alone put it there (an edge contact with another fragment of the component may be
+    one that the join's pose made by chance). It is placed against the free outline of
+    the rest of its component as if it had been left out (:func:`refit3d.place.elsewhere`);
+    when a placement away from where the join put it stands and outscores the join, the
+    join is rejected (``"displaced"``) and the fragment left out, to be placed again with
+    the others (:func:`refit3d.place.place_left_out`). A wrong pose that closes one long
+    seam by chance leaves the fragment's true neighbours apart from it, and their hole fits
+    it along all its outline. Replayed on cached candidates, the lobed 24-piece vessel of
     100,000 points at noise 0.2 % of D (seed 1) went from 0.958 to 1.000 part accuracy,
     its false join gone (the leaf placed 58 h away with score 49.6 against the join's
-    24.3, then placed there); 31 12-piece vessels came out the same, and of their 64
-    leaves none fits elsewhere (56 meet another fragment, so only 8 are searched;
-    BENCHMARKS.md, twenty-seventh session's design measurements). Leaves are taken in
-    the order of their content keys; one already taken out is not part of the rest of the
+    24.3, then placed there; BENCHMARKS.md, twenty-seventh session's design
+    measurements). Leaves that touch another fragment of their component were left
+    alone until the thirty-fourth session; a held-out dome in 6 jagged pieces (seed 0)
+    had its leaf joined 34 % of D off with score 25.0, touching a third fragment along 22
+    stations by chance, and placed against the rest it fits its true place with 30.9
+    (0.667 -> 0.833 part accuracy, the false join gone; 47 other cached runs the same:
+    BENCHMARKS.md, thirty-fourth session's design measurements). Leaves are taken in the
+    order of their content keys; one already taken out is not part of the rest of the
     next one's component. Returns the poses (the identity for a leaf taken out), which
     fragments are still placed, the joins and the rejected joins.
     """
-    from refit3d.joins import contacts
-
     poses = np.array(poses, dtype=np.float64, copy=True)
     placed = np.array(asm.placed, dtype=bool, copy=True)
     degree = np.zeros(len(poses), dtype=np.int64)
     for j in joins:
         degree[[j.a, j.b]] += 1
-    touching = {i for c in contacts(poses, joins, data) for i in c[:2]}
     leaves = sorted(((x, j) for j in joins for x in (j.a, j.b)
-                     if degree[x] == 1 and x not in touching), key=lambda t: keys[t[0]])
+                     if degree[x] == 1), key=lambda t: keys[t[0]])
     out = set()
     for x, j in leaves:
         rest = [i for i in np.flatnonzero(placed & (asm.component == asm.component[x]))
@@ -1225,8 +1226,8 @@ def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
         placed[x] = False
         poses[x] = np.eye(4)
         rejected = rejected + [replace(j, accepted=False, check="displaced", reason=(
-            f"displaced: {names[x]} meets no fragment of its component but {names[y]}, and "
-            f"placed against the rest of it, it fits elsewhere (score {p.score:.1f} > "
+            f"displaced: only its join with {names[y]} holds {names[x]} in its component, "
+            f"and placed against the rest of it, it fits elsewhere (score {p.score:.1f} > "
             f"{j.score:.1f})"))]
     if out:
         rejected = sorted(rejected, key=_best_first(keys))
