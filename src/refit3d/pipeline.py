@@ -1177,6 +1177,67 @@ def _identity(j: Join) -> tuple:
     return (j.a, j.b, j.curve_a, j.curve_b, np.asarray(j.transform).tobytes())
 
 
+#: Most Gauss-Newton steps of the last joint polish of :func:`assembly`, over every seam of
+#: the finished assembly (it stops sooner when a step no longer moves a fragment). The
+#: polishes that the assembly's decisions rest on stop at ``POLISH_ITERATIONS`` (12); this
+#: one decides nothing, it only lets the loops of joins close where the edges alone hold
+#: them: a held-out dome in 6 jagged pieces (no noise, seed 1; a sphere, whose surfaces do
+#: not hold a rotation about its centre) had every join true but two fragments 1.5 and
+#: 3.0 % of D off after 12 steps, 0.2-0.3 % after 30 (part accuracy 0.667 -> 1.000;
+#: replays of 48 cached runs: BENCHMARKS.md, thirty-fourth session's design measurements).
+FINAL_POLISH_ITERATIONS = 30
+
+
+def assembly(cand: list[list[Join]], data: list, keys: list, names: list[str],
+             scale: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   list[Join], list[Join]]:
+    """Stitch the fragments from their pairwise candidates (paper 2.2, stitching).
+
+    The candidates are assembled (:func:`assemble_candidates`); the leaves that fit the
+    rest of their component better elsewhere are taken out (:func:`_displaced_leaves`);
+    what the assembly left apart is placed against the free outlines of its components
+    (:func:`refit3d.place.place_left_out`, one join per placement,
+    :func:`_placement_joins`); last, all seams are polished together once more
+    (``FINAL_POLISH_ITERATIONS`` steps of :func:`refit3d.joins.polish_assembly`), so that
+    the errors along chains of joins and placements even out (after the placements alone,
+    replays of 11 12-piece vessels: 5 gained, none lost; BENCHMARKS.md, nineteenth
+    session's design measurements).
+
+    Parameters
+    ----------
+    cand : list of list of Join
+        Per fragment pair, its candidates best first (:func:`refit3d.joins.candidate_joins`).
+    data : list of MatchData
+        Per fragment, centred (:func:`centred`), with rim labels.
+    keys : list
+        Per fragment, its content key: the order of the assembly.
+    names : list of str
+        Per fragment, for the rejected joins' reasons.
+    scale : ndarray of shape (2,)
+        The feature scale (:func:`refit3d.joins.feature_scale`).
+    h : float
+        Typical point spacing, coordinate units.
+
+    Returns
+    -------
+    poses : ndarray of shape (F, 4, 4)
+        Fragment -> assembled frame (the identity for an unplaced fragment).
+    placed : ndarray of shape (F,), bool
+    component : ndarray of shape (F,), int64
+    joins : list of Join
+        The joins used, the placements' last.
+    rejected : list of Join
+    """
+    poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
+    poses, placed, joins, rejected = _displaced_leaves(poses, asm, joins, rejected, data, keys,
+                                                       names, h)
+    poses, placed, component, found = place_left_out(poses, placed, asm.component, data,
+                                                     keys, h=h)
+    joins = joins + _placement_joins(poses, found, data, keys, scale, h)
+    poses = _polished_poses(poses, joins, data, keys, FINAL_POLISH_ITERATIONS)
+    return poses, placed, component, joins, rejected
+
+
 def _displaced_leaves(poses: np.ndarray, asm: Assembly, joins: list[Join],
                       rejected: list[Join], data: list, keys: list, names: list[str],
                       h: float) -> tuple[np.ndarray, np.ndarray, list[Join], list[Join]]:
@@ -1351,19 +1412,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
     t = lap("match, align, verify", t)
 
     h = float(np.median([f.h for f in feats]))
-    poses, asm, joins, rejected = assemble_candidates(cand, data, keys, names, h)
-    poses, placed, joins, rejected = _displaced_leaves(poses, asm, joins, rejected, data, keys,
-                                                       names, h)
-    poses, placed, component, found = place_left_out(poses, placed, asm.component, data,
-                                                     keys, h=h)
-    placement = _placement_joins(poses, found, data, keys, scale, h)
-    if placement:
-        # each placement was polished against its component alone: polish all the seams
-        # together once more, so that the errors along chains of placements even out
-        # (replays of 11 12-piece vessels: 5 gained, none lost; BENCHMARKS.md, nineteenth
-        # session's design measurements)
-        joins = joins + placement
-        poses = _polished_poses(poses, joins, data, keys, POLISH_ITERATIONS)
+    poses, placed, component, joins, rejected = assembly(cand, data, keys, names, scale, h)
     poses, joins, rejected, feats = _in_scan_frames(poses, placed, component, joins,
                                                     rejected, list(feats), centres, keys)
     t = lap("assemble", t)
@@ -1376,6 +1425,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              seam_crowding=[round(float(d.crowding), 4) for d in data],
              min_curve_length_h=MIN_CURVE_LENGTH_H,
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
+             final_polish_iterations=FINAL_POLISH_ITERATIONS,
              min_second_seam_score=MIN_SECOND_SEAM_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
              **join_parameters(), **place_parameters())
