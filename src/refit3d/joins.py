@@ -1439,7 +1439,7 @@ def _twist_adjoint(G: np.ndarray) -> np.ndarray:
 
 def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData],
                     order: Sequence[int], *, iterations: int = POLISH_ITERATIONS,
-                    recontact: int = POLISH_RECONTACT) -> np.ndarray:
+                    recontact: int = POLISH_RECONTACT, settled_h: float = 1e-5) -> np.ndarray:
     """Refine all poses of an assembly at once, so that every seam fits in the assembled frame.
 
     Pairwise joins each carry a small error (about a degree); along a chain of joins the
@@ -1474,6 +1474,9 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
         Most Gauss-Newton steps.
     recontact : int
         Steps between searches for new contacts.
+    settled_h : float
+        The steps stop once no fragment moves more than this many spacings h (of the
+        finest fragment) nor turns more than a tenth of it in radians.
 
     Returns
     -------
@@ -1539,7 +1542,8 @@ def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[Matc
             out[i] = small_motion(x[col[i]:col[i] + 6]) @ out[i]
         step = x.reshape(-1, 6)
         h_min = min(data[i].h for i in members)
-        if np.abs(step[:, :3]).max() < 1e-6 and np.abs(step[:, 3:]).max() < 1e-5 * h_min:
+        if np.abs(step[:, :3]).max() < 0.1 * settled_h and \
+                np.abs(step[:, 3:]).max() < settled_h * h_min:
             break
     return out
 

@@ -620,11 +620,12 @@ def _polished(asm, joins: list[Join], data: list, keys: list, iterations: int):
 
 
 def _polished_poses(poses: np.ndarray, joins: list[Join], data: list, keys: list,
-                    iterations: int) -> np.ndarray:
+                    iterations: int, settled_h: float = 1e-5) -> np.ndarray:
     """`poses` polished by `iterations` steps of :func:`refit3d.joins.polish_assembly`
-    (fragments taken in the order of their content)."""
+    (fragments taken in the order of their content; `settled_h` its stopping rule)."""
     order = sorted(range(len(data)), key=lambda i: keys[i])
-    return polish_assembly(poses, joins, data, order, iterations=iterations)
+    return polish_assembly(poses, joins, data, order, iterations=iterations,
+                           settled_h=settled_h)
 
 
 def _unused(j: Join, why: str) -> Join:
@@ -1186,6 +1187,11 @@ def _identity(j: Join) -> tuple:
 #: 3.0 % of D off after 12 steps, 0.2-0.3 % after 30 (part accuracy 0.667 -> 1.000;
 #: replays of 48 cached runs: BENCHMARKS.md, thirty-fourth session's design measurements).
 FINAL_POLISH_ITERATIONS = 30
+#: The last polish stops sooner, once no fragment moves more than this many spacings h in
+#: a step (nor turns more than a tenth of it in radians): on the 12-piece, 100,000-point
+#: vase of ``python -m benchmarks speed`` its 30 steps took 3.8 s, where the loops a dome's
+#: edges close move fragments tenths of h a step.
+FINAL_POLISH_SETTLED_H = 1e-3
 
 
 def assembly(cand: list[list[Join]], data: list, keys: list, names: list[str],
@@ -1234,7 +1240,8 @@ def assembly(cand: list[list[Join]], data: list, keys: list, names: list[str],
     poses, placed, component, found = place_left_out(poses, placed, asm.component, data,
                                                      keys, h=h)
     joins = joins + _placement_joins(poses, found, data, keys, scale, h)
-    poses = _polished_poses(poses, joins, data, keys, FINAL_POLISH_ITERATIONS)
+    poses = _polished_poses(poses, joins, data, keys, FINAL_POLISH_ITERATIONS,
+                            settled_h=FINAL_POLISH_SETTLED_H)
     return poses, placed, component, joins, rejected
 
 
@@ -1426,6 +1433,7 @@ def reassemble(fragments: Sequence[Fragment], *, params: Params = Params(),
              min_curve_length_h=MIN_CURVE_LENGTH_H,
              min_uncorroborated_score=MIN_UNCORROBORATED_SCORE,
              final_polish_iterations=FINAL_POLISH_ITERATIONS,
+             final_polish_settled_h=FINAL_POLISH_SETTLED_H,
              min_second_seam_score=MIN_SECOND_SEAM_SCORE,
              corroboration_polish=CORROBORATION_POLISH, pruning_polish=PRUNING_POLISH,
              **join_parameters(), **place_parameters())
