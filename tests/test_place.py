@@ -350,9 +350,10 @@ def test_a_leaf_that_only_its_join_holds_and_fits_elsewhere_is_left_out(
     used = _true_joins(jar, poses) + [leaf]
     if case == "two joins":  # a second join holds b there: it is no leaf
         used.append(make_join(z, jar.b, np.linalg.inv(poses[z]) @ poses[jar.b], 5.0))
-    if case == "meets another":  # b's edge runs along z's there too: a contact the join's
-        # pose may have made by chance, which does not hold b (a held-out dome in 6 jagged
-        # pieces, seed 0: a leaf 34 % of D off touched a third fragment along 22 stations)
+    if case == "meets another":  # b's edge runs along z's there too (the contacts say so):
+        # a contact the join's pose may have made by chance, which does not hold b (a
+        # held-out dome in 6 jagged pieces, seed 0: a leaf 34 % of D off touched a third
+        # fragment along 22 stations)
         contacts = joins.contacts
         monkeypatch.setattr(joins, "contacts", lambda *a: contacts(*a) + [(z, jar.b, 0, 0)])
     asm = SimpleNamespace(placed=np.ones(n, dtype=bool), component=np.zeros(n, dtype=np.int64))

@@ -50,6 +50,7 @@ __all__ = [
     "Params",
     "Reassembly",
     "assemble_candidates",
+    "assembly",
     "boundary_cloud",
     "centred",
     "coarse_scan_warning",
@@ -1203,11 +1204,13 @@ def assembly(cand: list[list[Join]], data: list, keys: list, names: list[str],
     rest of their component better elsewhere are taken out (:func:`_displaced_leaves`);
     what the assembly left apart is placed against the free outlines of its components
     (:func:`refit3d.place.place_left_out`, one join per placement,
-    :func:`_placement_joins`); last, all seams are polished together once more
-    (``FINAL_POLISH_ITERATIONS`` steps of :func:`refit3d.joins.polish_assembly`), so that
-    the errors along chains of joins and placements even out (after the placements alone,
-    replays of 11 12-piece vessels: 5 gained, none lost; BENCHMARKS.md, nineteenth
-    session's design measurements).
+    :func:`_placement_joins`); last, all seams are polished together once more (at most
+    ``FINAL_POLISH_ITERATIONS`` steps of :func:`refit3d.joins.polish_assembly`, until no
+    fragment moves ``FINAL_POLISH_SETTLED_H`` h in a step), so that the errors along chains
+    of joins and placements even out (after the placements alone, replays of 11 12-piece
+    vessels: 5 gained, none lost; BENCHMARKS.md, nineteenth session's design
+    measurements). This polish decides nothing; the polishes that the decisions rest on
+    stop at ``POLISH_ITERATIONS``.
 
     Parameters
     ----------
