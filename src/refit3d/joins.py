@@ -59,6 +59,9 @@ MAX_CHECK_POINTS = 6000
 #: Gauss-Newton steps of :func:`polish_assembly`, and steps between its contact searches.
 POLISH_ITERATIONS = 12
 POLISH_RECONTACT = 4
+#: :func:`polish_assembly` stops once no fragment moves more than this many spacings h in a
+#: step (nor turns more than a tenth of it in radians).
+POLISH_SETTLED_H = 1e-5
 #: :func:`polish_assembly` pairs each fragment's points with the other's within this many
 #: spacings (``plane_radius`` of :func:`refit3d.seam.seam_rows`), in the symmetric
 #: objective. Against the other's tangent plane (the pairwise polish), points up to d across
@@ -1439,7 +1442,8 @@ def _twist_adjoint(G: np.ndarray) -> np.ndarray:
 
 def polish_assembly(poses: np.ndarray, used: Sequence[Join], data: Sequence[MatchData],
                     order: Sequence[int], *, iterations: int = POLISH_ITERATIONS,
-                    recontact: int = POLISH_RECONTACT, settled_h: float = 1e-5) -> np.ndarray:
+                    recontact: int = POLISH_RECONTACT,
+                    settled_h: float = POLISH_SETTLED_H) -> np.ndarray:
     """Refine all poses of an assembly at once, so that every seam fits in the assembled frame.
 
     Pairwise joins each carry a small error (about a degree); along a chain of joins the

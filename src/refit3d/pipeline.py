@@ -22,6 +22,7 @@ from refit3d.io import Fragment
 from refit3d.joins import (
     MIN_SCORE,
     POLISH_ITERATIONS,
+    POLISH_SETTLED_H,
     Join,
     candidate_joins,
     content_key,
@@ -621,7 +622,7 @@ def _polished(asm, joins: list[Join], data: list, keys: list, iterations: int):
 
 
 def _polished_poses(poses: np.ndarray, joins: list[Join], data: list, keys: list,
-                    iterations: int, settled_h: float = 1e-5) -> np.ndarray:
+                    iterations: int, settled_h: float = POLISH_SETTLED_H) -> np.ndarray:
     """`poses` polished by `iterations` steps of :func:`refit3d.joins.polish_assembly`
     (fragments taken in the order of their content; `settled_h` its stopping rule)."""
     order = sorted(range(len(data)), key=lambda i: keys[i])
