@@ -260,6 +260,16 @@ def test_verify_accepts_true_join(halves):
     assert v2.accepted, v2.reason
 
 
+def test_the_pipelines_side_bar_keeps_a_true_join(halves):
+    from refit3d import joins
+
+    th = joins.VERIFY_THRESHOLDS
+    assert th.min_side_fraction > VerifyThresholds().min_side_fraction
+    v = run(halves, halves["T"], thresholds=th)
+    assert v.accepted, v.reason
+    assert v.evidence["side_fraction"] >= th.min_side_fraction
+
+
 def test_verify_is_invariant_to_frame_and_point_order(halves):
     hv = halves
     v = run(hv, hv["T"])

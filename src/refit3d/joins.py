@@ -199,8 +199,14 @@ PAIR_EPS = 1.0
 MAX_STATION_PAIRS = 4000
 #: Verification thresholds (:class:`refit3d.align.VerifyThresholds`), with the jigsaw-fill
 #: tolerance widened to what true joins of the synthetic vessels show after alignment
-#: (median fill error 0.05-0.10 at noise 0.05% of the diameter).
-VERIFY_THRESHOLDS = VerifyThresholds(max_fill_error=0.12, min_fill_ok=0.7)
+#: (median fill error 0.05-0.10 at noise 0.05% of the diameter), and the two surfaces on
+#: opposite sides of the seam along 85 % of it: of the accepted candidates in 51 cached runs
+#: (generator vessels of 6-24 pieces at noise 0.05-0.2 % of D, held-out objects cut by
+#: planes and by jagged fractures), 2 of 394 true ones lie under 0.85 (the lowest 0.74, the
+#: 5th percentile 0.96), and 109 of 1,571 wrong ones, among them two arcs of one circle on
+#: a spherical bowl laid together (0.84).
+VERIFY_THRESHOLDS = VerifyThresholds(max_fill_error=0.12, min_fill_ok=0.7,
+                                     min_side_fraction=0.85)
 #: A proposal's local soft support (:func:`refit3d.seam.rank_motions`) weighs each of b's
 #: stations by ``exp(-(d / (RANK_TOL_H h))^2)``, d its distance to a's contour.
 RANK_TOL_H = 1.0
@@ -1424,8 +1430,9 @@ def parameters() -> dict:
                 polish_iterations=POLISH_ITERATIONS, polish_recontact=POLISH_RECONTACT,
                 verify_max_fill_error=VERIFY_THRESHOLDS.max_fill_error,
                 verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok,
+                verify_min_side_fraction=VERIFY_THRESHOLDS.min_side_fraction,
                 rim_radius_tol=rim.RIM_RADIUS_TOL, rim_min_fragments=rim.RIM_MIN_FRAGMENTS,
-                rim_min_sagitta_h=rim.RIM_MIN_SAGITTA_H)
+                rim_min_sagitta_h=rim.RIM_MIN_SAGITTA_H, rim_anchor_run=rim.RIM_ANCHOR_RUN)
 
 
 def _twist_adjoint(G: np.ndarray) -> np.ndarray:
