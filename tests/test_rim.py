@@ -174,36 +174,3 @@ def test_rim_contact_tells_a_contact_along_the_rim_from_one_along_the_fracture()
     assert not joins.rim_contact(out[0], 0, bare, 0, np.eye(4), float(n0))
     assert joins.rim_contact(out[0], 0, dataclasses.replace(bare, rim=[np.ones(n0, bool)]),
                              0, np.eye(4), float(n0))
-
-
-def _arc_curve(radius, run, half_window, seed):
-    """An open curve at unit spacing along a circle of `radius`, whose middle `run`
-    stations are smooth, with `half_window` stations more either side; moved rigidly."""
-    rng = np.random.default_rng(seed)
-    n = run + 2 * half_window
-    t = np.arange(n) / radius
-    pts = np.column_stack([radius * np.cos(t), radius * np.sin(t), np.zeros(n)])
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    smooth = np.zeros(n, dtype=bool)
-    smooth[half_window:half_window + run] = True
-    return [(pts @ q.T + rng.normal(size=3) * 100, smooth, False, half_window)]
-
-
-def test_a_circle_is_the_rim_only_if_one_of_its_arcs_is_long():
-    hw = 8
-    # three short arcs of one radius (runs of smooth stations under a half window), as
-    # chance circular stretches of a jagged fracture agree in radius
-    short = [_arc_curve(30.0, run, hw, seed) for seed, run in enumerate((4, 6, 5))]
-    for ((_, smooth, closed, _),) in short:
-        (idx,) = rim.circular_arcs(smooth, closed=closed, half_window=hw)
-        assert len(idx) - 2 * hw < rim.RIM_ANCHOR_RUN * hw
-        length = len(idx) - 1.0
-        assert length**2 / (8 * 30.0) >= rim.RIM_MIN_SAGITTA_H  # a radius to share
-    assert not any(g[0].any() for g in rim.rim_stations(short, h=[1.0] * 3))
-    # a fourth fragment with a long arc of that radius makes the circle the rim, on all four
-    long_arc = _arc_curve(30.0, int(np.ceil(rim.RIM_ANCHOR_RUN * hw)), hw, 9)
-    got = rim.rim_stations(short + [long_arc], h=[1.0] * 4)
-    assert all(g[0].all() for g in got)
-    # ... but not a long arc of another radius
-    other = _arc_curve(30.0 * (1 + 2 * rim.RIM_RADIUS_TOL), 3 * hw, hw, 9)
-    assert not any(g[0].any() for g in rim.rim_stations(short + [other], h=[1.0] * 4)[:3])

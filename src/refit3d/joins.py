@@ -1432,7 +1432,7 @@ def parameters() -> dict:
                 verify_min_fill_ok=VERIFY_THRESHOLDS.min_fill_ok,
                 verify_min_side_fraction=VERIFY_THRESHOLDS.min_side_fraction,
                 rim_radius_tol=rim.RIM_RADIUS_TOL, rim_min_fragments=rim.RIM_MIN_FRAGMENTS,
-                rim_min_sagitta_h=rim.RIM_MIN_SAGITTA_H, rim_anchor_run=rim.RIM_ANCHOR_RUN)
+                rim_min_sagitta_h=rim.RIM_MIN_SAGITTA_H)
 
 
 def _twist_adjoint(G: np.ndarray) -> np.ndarray:

@@ -6,10 +6,10 @@ carries an arc of the same radius. A seam can never run along it. The per-fragme
 of :func:`refit3d.seam.smooth_stations` finds only the middle of such an arc (a station
 needs a clean circle on either side of it), and now and then a short, circular stretch
 of fracture. Here an arc counts as rim when arcs of about the same radius turn up on
-several fragments, one of them long, and then all of it is marked, ends included. A
-fracture that runs along a parallel of a surface of revolution (round a neck) is such an
-arc too, on the fragments of both sides; so the pipeline only lets the rim make a weak
-join suspect (:func:`refit3d.joins.rim_seam`).
+several fragments, and then all of it is marked, ends included. A fracture that runs
+along a parallel of a surface of revolution (round a neck) is such an arc too, on the
+fragments of both sides; so the pipeline only lets the rim make a weak join suspect
+(:func:`refit3d.joins.rim_seam`).
 
 Pure functions over numpy arrays; :func:`refit3d.joins.with_rims` applies them to the
 fragments' match data (paper 2.2: which contour stretches can mate at all).
@@ -23,8 +23,8 @@ import numpy as np
 
 from refit3d.seam import fit_circles
 
-__all__ = ["RIM_ANCHOR_RUN", "RIM_MIN_FRAGMENTS", "RIM_MIN_SAGITTA_H", "RIM_RADIUS_TOL",
-           "circular_arcs", "rim_stations"]
+__all__ = ["RIM_MIN_FRAGMENTS", "RIM_MIN_SAGITTA_H", "RIM_RADIUS_TOL", "circular_arcs",
+           "rim_stations"]
 
 #: Arcs are of one circle when their radii differ by less than this fraction.
 RIM_RADIUS_TOL = 0.05
@@ -33,11 +33,6 @@ RIM_MIN_FRAGMENTS = 3
 #: An arc's radius is measured only if the arc bulges (sagitta ``L^2 / 8 r``) at least
 #: this many spacings h: a nearly straight arc has no meaningful radius.
 RIM_MIN_SAGITTA_H = 1.0
-#: ... and one of those arcs is long: its run of smooth stations spans at least this many
-#: smoothing half windows (the arc, widened by a half window either side, three). Short
-#: circular stretches of a jagged fracture (runs of 3-10 stations with a half window of 15)
-#: agree in radius across fragments by chance; a rim shows a long stretch on some sherd.
-RIM_ANCHOR_RUN = 1.0
 
 
 def circular_arcs(smooth: np.ndarray, *, closed: bool, half_window: int) -> list[np.ndarray]:
@@ -100,13 +95,11 @@ def rim_stations(curves: Sequence[Sequence[tuple[np.ndarray, np.ndarray, bool, i
     -------
     list (per fragment) of lists (per curve) of ndarray of shape (M,), bool
         True on every arc (:func:`circular_arcs`) whose radius is that, within
-        ``RIM_RADIUS_TOL``, of arcs on at least ``RIM_MIN_FRAGMENTS - 1`` other fragments,
-        when one of the arcs of that radius (its own or theirs) has a run of smooth
-        stations of ``RIM_ANCHOR_RUN`` half windows or more; arcs whose sagitta is under
-        ``RIM_MIN_SAGITTA_H`` h are never rim. Fewer than ``RIM_MIN_FRAGMENTS`` fragments:
-        no rim is found.
+        ``RIM_RADIUS_TOL``, of arcs on at least ``RIM_MIN_FRAGMENTS - 1`` other fragments;
+        arcs whose sagitta is under ``RIM_MIN_SAGITTA_H`` h are never rim. Fewer than
+        ``RIM_MIN_FRAGMENTS`` fragments: no rim is found.
     """
-    arcs = []  # (fragment, curve, station indices, radius, long)
+    arcs = []  # (fragment, curve, station indices, radius)
     for f, (frag, hf) in enumerate(zip(curves, h, strict=True)):
         for c, (stations, smooth, closed, half_window) in enumerate(frag):
             stations = np.asarray(stations, dtype=np.float64)
@@ -117,15 +110,12 @@ def rim_stations(curves: Sequence[Sequence[tuple[np.ndarray, np.ndarray, bool, i
                 radius = float(fit_circles(p[None])[2][0])
                 length = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
                 if np.isfinite(radius) and length**2 / (8.0 * radius) >= RIM_MIN_SAGITTA_H * hf:
-                    run = len(idx) - 2 * half_window
-                    arcs.append((f, c, idx, radius, run >= RIM_ANCHOR_RUN * half_window))
+                    arcs.append((f, c, idx, radius))
     out = [[np.zeros(len(stations), dtype=bool) for stations, *_ in frag] for frag in curves]
     radii = np.array([a[3] for a in arcs])
     frags = np.array([a[0] for a in arcs], dtype=np.int64)
-    long_arc = np.array([a[4] for a in arcs], dtype=bool)
-    for f, c, idx, radius, _ in arcs:
+    for f, c, idx, radius in arcs:
         near = np.abs(radii - radius) < RIM_RADIUS_TOL * radius
-        if (len(np.unique(frags[near & (frags != f)])) + 1 >= RIM_MIN_FRAGMENTS
-                and long_arc[near].any()):
+        if len(np.unique(frags[near & (frags != f)])) + 1 >= RIM_MIN_FRAGMENTS:
             out[f][c][idx] = True
     return out
