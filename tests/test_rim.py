@@ -137,6 +137,11 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     held = dataclasses.replace(along, evidence={"slide_return": 0.1,
                                                 "slide_departure": joins.MIN_SLIDE_DEPARTURE})
     assert not joins.rim_seam(held, out)
+    # but a seam along the rim of both fragments stays suspect, however locked: a sherd
+    # laid rim on rim, turned about the seam's normal, continues the wall as a mirror image
+    rim_on_rim = join(range(n0 - 40, n0), range(0, 40))
+    for ev in (locked.evidence, held.evidence, stays.evidence):
+        assert joins.rim_seam(dataclasses.replace(rim_on_rim, evidence=ev), out)
     # the same seam on the fracture lines of both fragments
     assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
                                    range(outl[1][1] + 5, outl[1][1] + 45)), out)

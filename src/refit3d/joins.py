@@ -697,13 +697,23 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
     counted as smooth. False without rim labels, and for a join that its slide test holds
     (:func:`slide_locked`: the surfaces beside the seam leave themselves slid along it, or
-    the polish pulls it back): its surfaces, or its seam's ends and shape, lock it, however
-    smooth the seam (the "rim" of a real scan is often just where plane cuts of similar
-    radius run).
+    the polish pulls it back) while the rim runs along one side only: its surfaces, or its
+    seam's ends and shape, lock it, however smooth the seam (the "rim" of a real scan is
+    often just where plane cuts of similar radius run).
+
+    A seam along the rim on both sides stays suspect, locked or not. A sherd laid rim on
+    rim, turned half a turn about the seam's normal, continues the wall as its mirror image,
+    which near a rim that the wall meets square is the wall itself to second order; and a
+    rim with shape (a lobed vessel's) or a plane cut's ends lock that fit as well as a true
+    one. Of the cached candidates of 56 benchmark runs (top two accepted per pair, score at
+    least 12), 11 ran along the rim on both sides and were locked, 10 of them wrong; the
+    replays lost 2 false joins (a 24-piece lobed vessel's sherd laid on another's rim, a
+    held-out flask cut by planes) and one true one (a held-out bracket cut by planes in 6
+    pieces: 0.5 -> 0) (BENCHMARKS.md, thirty-seventh session's design measurements).
     """
     da, db = data[j.a], data[j.b]
-    return (_along_rim(da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
-            and not slide_locked(j, data))
+    args = (da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
+    return _along_rim(*args) and (_along_rim(*args, both=True) or not slide_locked(j, data))
 
 
 def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
