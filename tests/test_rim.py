@@ -121,10 +121,15 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
                           reason="", seam=(np.asarray(stations_a), np.asarray(stations_b)),
                           evidence={"slide_return": 0.0, "slide_departure": 1.0})
 
-    n0 = outl[0][1]
-    # a 40-station seam on the end of fragment 0's rim arc: along the rim
-    along = join(range(n0 - 40, n0), range(outl[1][1], outl[1][1] + 40))
+    n0, n1 = outl[0][1], outl[1][1]
+    # a 40-station seam on the end of fragment 0's rim arc, against the end of fragment 1's
+    # rim arc and its fracture: along the rim
+    along = join(range(n0 - 40, n0), range(n1 - 6, n1 + 34))
     assert joins.rim_seam(along, out)
+    # against fragment 1's fracture alone, a shaped edge that no circle fits, fragment 0's
+    # "rim" there can only be a chance arc: not suspect
+    shaped_mate = join(range(n0 - 40, n0), range(n1 + 5, n1 + 45))
+    assert not joins.rim_seam(shaped_mate, out)
     assert not joins.rim_seam(along, data)  # no rim labels (not from with_rims): never
     # a join that the polish pulled back when slid along its seam is locked, rim or not
     locked = dataclasses.replace(along, evidence={"slide_return": joins.MIN_SLIDE_RETURN,
@@ -143,8 +148,7 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     for ev in (locked.evidence, held.evidence, stays.evidence):
         assert joins.rim_seam(dataclasses.replace(rim_on_rim, evidence=ev), out)
     # the same seam on the fracture lines of both fragments
-    assert not joins.rim_seam(join(range(n0 + 5, n0 + 45),
-                                   range(outl[1][1] + 5, outl[1][1] + 45)), out)
+    assert not joins.rim_seam(join(range(n0 + 5, n0 + 45), range(n1 + 5, n1 + 45)), out)
 
 
 def test_rim_contact_tells_a_contact_along_the_rim_from_one_along_the_fracture():

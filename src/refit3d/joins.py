@@ -280,6 +280,9 @@ SMOOTH_WINDOW_H = 15.0
 SMOOTH_DEV_H = 0.3
 MAX_SMOOTH_SEAM = 0.4
 MIN_SHAPED_SEAM_H = 25.0
+#: A seam along the rim on one side only is no rim seam when under this fraction of the
+#: other side's stations are smooth or rim (:func:`rim_seam`).
+RIM_SHAPED_MATE = 0.1
 #: A seam whose stations deviate from a circle by less than this many h is ambiguous.
 MIN_SEAM_DEVIATION_H = 0.5
 #: A smooth seam (either test above) is ambiguous only if the join can slide along it:
@@ -695,25 +698,39 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     """Whether join `j`'s seam runs along the rim (:func:`with_rims`) or smooth stretches.
 
     The smooth-seam test of :func:`candidate_joins` (:func:`_smooth_seam`), with the rim
-    counted as smooth. False without rim labels, and for a join that its slide test holds
-    (:func:`slide_locked`: the surfaces beside the seam leave themselves slid along it, or
-    the polish pulls it back) while the rim runs along one side only: its surfaces, or its
-    seam's ends and shape, lock it, however smooth the seam (the "rim" of a real scan is
-    often just where plane cuts of similar radius run).
+    counted as smooth, on either side of the seam; False without rim labels. Two
+    exemptions, both for a seam along the rim on one side only:
+
+    * the other side is shaped: under ``RIM_SHAPED_MATE`` of its stations are smooth or
+      rim. A true seam never runs along the rim, and a jagged edge does not lie along a
+      circle, so the "rim" there is a short circular stretch of fracture whose radius other
+      fragments share by chance (on the 24-piece vase at 0.2 %, seed 1, six true
+      candidates of 16.7-24.7 ran along such arcs, and the three of 20 or more were
+      refused as rim bridges);
+    * its slide test holds it (:func:`slide_locked`: the surfaces beside the seam leave
+      themselves slid along it, or the polish pulls it back): its surfaces, or its seam's
+      ends and shape, lock it, however smooth the seam (the "rim" of a real scan is often
+      just where plane cuts of similar radius run).
 
     A seam along the rim on both sides stays suspect, locked or not. A sherd laid rim on
-    rim, turned half a turn about the seam's normal, continues the wall as its mirror image,
-    which near a rim that the wall meets square is the wall itself to second order; and a
-    rim with shape (a lobed vessel's) or a plane cut's ends lock that fit as well as a true
-    one. Of the cached candidates of 56 benchmark runs (top two accepted per pair, score at
-    least 12), 11 ran along the rim on both sides and were locked, 10 of them wrong; the
-    replays lost 2 false joins (a 24-piece lobed vessel's sherd laid on another's rim, a
-    held-out flask cut by planes) and one true one (a held-out bracket cut by planes in 6
-    pieces: 0.5 -> 0) (BENCHMARKS.md, thirty-seventh session's design measurements).
+    rim, turned half a turn about the seam's normal, continues the wall as its mirror
+    image, which near a rim that the wall meets square is the wall itself to second order;
+    and a rim with shape (a lobed vessel's) or a plane cut's ends lock that fit as well as
+    a true one. Of the accepted candidates of 56 cached benchmark runs (the best two per
+    pair, score at least 12), 11 ran along the rim on both sides and were locked, 10 of
+    them wrong; of those of score 20 or more that the rule before took for rim seams, 14
+    ran along the rim on one side with a shaped other side, all true (BENCHMARKS.md,
+    thirty-seventh session's design measurements).
     """
     da, db = data[j.a], data[j.b]
     args = (da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
-    return _along_rim(*args) and (_along_rim(*args, both=True) or not slide_locked(j, data))
+    if not _along_rim(*args):
+        return False
+    if _along_rim(*args, both=True):
+        return True
+    flagged = _flag_fractions(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
+                              db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
+    return min(flagged) >= RIM_SHAPED_MATE and not slide_locked(j, data)
 
 
 def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
@@ -731,7 +748,8 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
     * the slide test does not clear a contact: the one this test was written for (seed 0:
       a sherd wrongly joined along its rim to another's rim, its rim then lying along a
       third sherd's) was held by it;
-    * the rim must run along both sides, where :func:`rim_seam` asks for either: in seed
+    * the rim must run along both sides, where :func:`rim_seam` asks for either (but for
+      its exemptions): in seed
       2, two true second seams (scores 13.6 and 17.5) ran along stations marked rim on one
       side only (a fracture along an arc of the rim's radius).
 
