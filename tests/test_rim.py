@@ -142,11 +142,14 @@ def test_with_rims_marks_the_rim_and_rim_seam_tells_a_seam_along_it():
     held = dataclasses.replace(along, evidence={"slide_return": 0.1,
                                                 "slide_departure": joins.MIN_SLIDE_DEPARTURE})
     assert not joins.rim_seam(held, out)
-    # but a seam along the rim of both fragments stays suspect, however locked: a sherd
-    # laid rim on rim, turned about the seam's normal, continues the wall as a mirror image
+    # but a seam along the rim of both fragments stays suspect when only the polish pulls
+    # it back: a sherd laid rim on rim, turned about the seam's normal, continues the wall
+    # as a mirror image, and the rim's own shape locks that fit; only its surfaces leaving
+    # themselves clear it
     rim_on_rim = join(range(n0 - 40, n0), range(0, 40))
-    for ev in (locked.evidence, held.evidence, stays.evidence):
+    for ev in (locked.evidence, stays.evidence):
         assert joins.rim_seam(dataclasses.replace(rim_on_rim, evidence=ev), out)
+    assert not joins.rim_seam(dataclasses.replace(rim_on_rim, evidence=held.evidence), out)
     # the same seam on the fracture lines of both fragments
     assert not joins.rim_seam(join(range(n0 + 5, n0 + 45), range(n1 + 5, n1 + 45)), out)
 

@@ -712,22 +712,29 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
       ends and shape, lock it, however smooth the seam (the "rim" of a real scan is often
       just where plane cuts of similar radius run).
 
-    A seam along the rim on both sides stays suspect, locked or not. A sherd laid rim on
-    rim, turned half a turn about the seam's normal, continues the wall as its mirror
-    image, which near a rim that the wall meets square is the wall itself to second order;
-    and a rim with shape (a lobed vessel's) or a plane cut's ends lock that fit as well as
-    a true one. Of the accepted candidates of 56 cached benchmark runs (the best two per
-    pair, score at least 12), 11 ran along the rim on both sides and were locked, 10 of
-    them wrong; of those of score 20 or more that the rule before took for rim seams, 14
-    ran along the rim on one side with a shaped other side, all true (BENCHMARKS.md,
-    thirty-seventh session's design measurements).
+    A seam along the rim on both sides stays suspect unless its surfaces lock it (they
+    leave themselves by ``MIN_SLIDE_DEPARTURE`` times their scatter when it is slid); the
+    polish pulling it back does not clear it. A sherd laid rim on rim, turned half a turn
+    about the seam's normal, continues the wall as its mirror image, which near a rim that
+    the wall meets square is the wall itself to second order, and a rim with shape (a
+    lobed vessel's) pulls that fit back as it would a true one: the 24-piece lobed vessel
+    at 0.2 %, seed 1, had such a false join (piece_01-piece_10, 24.3, pulled back 0.64 of
+    the way, its surfaces departing 1.7 times their scatter). Not the departure too: plane
+    cuts across the bunny scans run along arcs of one radius on both sides, which the
+    surfaces lock, and refusing them cost the scans benchmark four of its settings. Of
+    the accepted candidates of 56 cached benchmark runs (the best two per pair, score at
+    least 12), 11 ran along the rim on both sides and were locked: 5 pulled back, all
+    wrong, and 6 held by the departure, 5 of them wrong; of those of score 20 or more that the rule
+    before took for rim seams, 14 ran along the rim on one side with a shaped other side,
+    all true (BENCHMARKS.md, thirty-seventh session's design measurements).
     """
     da, db = data[j.a], data[j.b]
     args = (da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
     if not _along_rim(*args):
         return False
     if _along_rim(*args, both=True):
-        return True
+        slide_locked(j, data)  # measures the departure if the candidate test did not
+        return not j.evidence.get("slide_departure", np.nan) >= MIN_SLIDE_DEPARTURE
     flagged = _flag_fractions(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
                               db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
     return min(flagged) >= RIM_SHAPED_MATE and not slide_locked(j, data)
