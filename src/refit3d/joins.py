@@ -719,14 +719,15 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     the wall meets square is the wall itself to second order, and a rim with shape (a
     lobed vessel's) pulls that fit back as it would a true one: the 24-piece lobed vessel
     at 0.2 %, seed 1, had such a false join (piece_01-piece_10, 24.3, pulled back 0.64 of
-    the way, its surfaces departing 1.7 times their scatter). Not the departure too: plane
-    cuts across the bunny scans run along arcs of one radius on both sides, which the
-    surfaces lock, and refusing them cost the scans benchmark four of its settings. Of
-    the accepted candidates of 56 cached benchmark runs (the best two per pair, score at
-    least 12), 11 ran along the rim on both sides and were locked: 5 pulled back, all
-    wrong, and 6 held by the departure, 5 of them wrong; of those of score 20 or more that the rule
-    before took for rim seams, 14 ran along the rim on one side with a shaped other side,
-    all true (BENCHMARKS.md, thirty-seventh session's design measurements).
+    the way, its surfaces departing 1.7 times their scatter). The departure still clears
+    it: plane cuts across the bunny scans run along arcs of one radius on both sides,
+    which the surfaces lock, and refusing those too cost the scans benchmark four of its
+    settings. Of the accepted candidates of 56 cached benchmark runs (the best two per
+    pair, score at least 12), 11 ran along the rim on both sides and were locked: 5
+    pulled back, all wrong, and 6 held by the departure, 5 of them wrong. Of those of
+    score 20 or more that the rule before took for rim seams, 14 ran along the rim on one
+    side with a shaped other side, all true (BENCHMARKS.md, thirty-seventh session's
+    design measurements).
     """
     da, db = data[j.a], data[j.b]
     args = (da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
@@ -756,9 +757,8 @@ def rim_contact(da: MatchData, ia: int, db: MatchData, ib: int, T: np.ndarray,
       a sherd wrongly joined along its rim to another's rim, its rim then lying along a
       third sherd's) was held by it;
     * the rim must run along both sides, where :func:`rim_seam` asks for either (but for
-      its exemptions): in seed
-      2, two true second seams (scores 13.6 and 17.5) ran along stations marked rim on one
-      side only (a fracture along an arc of the rim's radius).
+      its exemptions): in seed 2, two true second seams (scores 13.6 and 17.5) ran along
+      stations marked rim on one side only (a fracture along an arc of the rim's radius).
 
     Parameters
     ----------
