@@ -722,7 +722,7 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     the way, its surfaces departing 1.7 times their scatter). The departure still clears
     it: plane cuts across the bunny scans run along arcs of one radius on both sides,
     which the surfaces lock, and refusing those too cost the scans benchmark four of its
-    settings. Of the accepted candidates of 56 cached benchmark runs (the best two per
+    settings. Of the accepted candidates of 55 cached benchmark runs (the best two per
     pair, score at least 12), 11 ran along the rim on both sides and were locked: 5
     pulled back, all wrong, and 6 held by the departure, 5 of them wrong. Of those of
     score 20 or more that the rule before took for rim seams, 14 ran along the rim on one
@@ -730,14 +730,15 @@ def rim_seam(j: Join, data: Sequence[MatchData]) -> bool:
     design measurements).
     """
     da, db = data[j.a], data[j.b]
-    args = (da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1], j.seam_length)
-    if not _along_rim(*args):
+    flagged = _rim_fractions(da, j.curve_a, j.seam[0], db, j.curve_b, j.seam[1])
+    if flagged is None:
         return False
-    if _along_rim(*args, both=True):
+    along = [_smooth_seam(f, j.seam_length, 0.5 * (da.h + db.h)) for f in flagged]
+    if not any(along):
+        return False
+    if all(along):
         slide_locked(j, data)  # measures the departure if the candidate test did not
         return not j.evidence.get("slide_departure", np.nan) >= MIN_SLIDE_DEPARTURE
-    flagged = _flag_fractions(da.smooth[j.curve_a] | da.rim[j.curve_a], j.seam[0],
-                              db.smooth[j.curve_b] | db.rim[j.curve_b], j.seam[1])
     return min(flagged) >= RIM_SHAPED_MATE and not slide_locked(j, data)
 
 
@@ -788,12 +789,21 @@ def _along_rim(da: MatchData, ia: int, seam_a: np.ndarray, db: MatchData, ib: in
     """The smooth-seam test (:func:`_smooth_seam`) of seam stations `seam_a` of curve `ia`
     and `seam_b` of curve `ib`, the rim counted as smooth, on either side of the seam (on
     both with `both`); False without rim labels."""
-    if not (da.rim and db.rim):
+    fractions = _rim_fractions(da, ia, seam_a, db, ib, seam_b)
+    if fractions is None:
         return False
-    fractions = _flag_fractions(da.smooth[ia] | da.rim[ia], seam_a, db.smooth[ib] | db.rim[ib],
-                                seam_b)
     frac = min(fractions) if both else max(fractions)
     return _smooth_seam(frac, seam_length, 0.5 * (da.h + db.h))
+
+
+def _rim_fractions(da: MatchData, ia: int, seam_a: np.ndarray, db: MatchData, ib: int,
+                   seam_b: np.ndarray) -> tuple[float, float] | None:
+    """The fraction of seam stations `seam_a` of curve `ia` and `seam_b` of curve `ib` that
+    are smooth or rim, per side (:func:`_flag_fractions`); None without rim labels."""
+    if not (da.rim and db.rim):
+        return None
+    return _flag_fractions(da.smooth[ia] | da.rim[ia], seam_a, db.smooth[ib] | db.rim[ib],
+                           seam_b)
 
 
 def slide_locked(j: Join, data: Sequence[MatchData]) -> bool:
